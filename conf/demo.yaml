@@ -1,0 +1,12 @@
+# `qnav demo`: step a few worlds with a random policy, write demo.png and demo.gif into the run dir.
+defaults:
+  - demo_schema
+  - scenario: dynamic
+  - reward: null  # null: the scenario's own reward; or paper, sparse, safety
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/demo/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

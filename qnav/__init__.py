@@ -1,0 +1,20 @@
+"""qnav: configuration-driven experiments in learning-based mobile-robot navigation."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+
+__version__ = "0.1.0"
+
+GYM_ID = "qnav/Navigation-v0"
+if GYM_ID not in gymnasium.registry:
+    gymnasium.register(GYM_ID, entry_point="qnav.envs.gym_env:NavigationGymEnv")
+
+
+def make_env(*args: Any, **kwargs: Any):
+    """A batched TorchRL env; see `qnav.envs.torchrl_env.make_env` (imported lazily: torchrl is heavy)."""
+    from qnav.envs.torchrl_env import make_env as _make_env
+
+    return _make_env(*args, **kwargs)

@@ -1,0 +1,26 @@
+"""The `qnav` command: `qnav <subcommand> [hydra overrides]`, each subcommand a Hydra app over conf/."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+COMMANDS = {
+    "demo": ("qnav.cli.demo", "step a few worlds with a random policy and write a picture and a GIF"),
+    "bench": ("qnav.cli.bench", "env-steps per second of the simulator and the TorchRL env"),
+}
+
+USAGE = "usage: qnav <command> [hydra overrides ...]   (qnav <command> --help for its config)\n\ncommands:\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = sys.argv[1:] if argv is None else argv
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(USAGE + "\n".join(f"  {name:<10} {doc}" for name, (_, doc) in COMMANDS.items()))
+        raise SystemExit(0 if args else 2)
+    command = args[0]
+    if command not in COMMANDS:
+        print(f"qnav: unknown command {command!r}\n\n" + USAGE + "\n".join(f"  {n}" for n in COMMANDS), file=sys.stderr)
+        raise SystemExit(2)
+    sys.argv = [f"qnav {command}", *args[1:]]  # Hydra reads sys.argv
+    importlib.import_module(COMMANDS[command][0]).main()

@@ -1,0 +1,3 @@
+from qnav.cli import main
+
+main()

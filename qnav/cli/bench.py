@@ -1,0 +1,73 @@
+"""`qnav bench`: env-steps per second of the raw simulator and the TorchRL env, medians of repeats."""
+
+from __future__ import annotations
+
+import platform
+import statistics
+import time
+from datetime import date
+
+import torch
+
+from qnav.cli.app import hydra_app, run_dir
+from qnav.cli.schema import BenchConfig
+from qnav.envs.torchrl_env import NavigationEnv
+from qnav.sim import World, make_scenario
+
+
+def _time_world(world: World, actions: torch.Tensor) -> float:
+    """Seconds for len(actions) steps with per-world auto-reset, as a collector would run it."""
+    start = time.perf_counter()
+    for action in actions:
+        out = world.step(action)
+        done = out.terminated | out.truncated
+        if bool(done.any()):
+            world.reset(done)
+    if world.device.type == "cuda":
+        torch.cuda.synchronize()
+    return time.perf_counter() - start
+
+
+def _time_env(env: NavigationEnv, actions: torch.Tensor) -> float:
+    td = env.reset()
+    start = time.perf_counter()
+    for action in actions:
+        td["action"] = action
+        _, td = env.step_and_maybe_reset(td)
+    if env.device.type == "cuda":
+        torch.cuda.synchronize()
+    return time.perf_counter() - start
+
+
+def measure(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, float]:
+    steps = max(cfg.min_steps, min(cfg.max_steps, cfg.env_steps // batch))
+    actions = torch.randint(0, 4, (steps, batch), device=cfg.device)
+    world = World(make_scenario(scenario), batch, device=cfg.device, seed=0, compile=cfg.compile)
+    _time_world(world, actions[:5])  # warm-up (and compilation)
+    row = {"sim": batch * steps / statistics.median(_time_world(world, actions) for _ in range(cfg.repeats))}
+    if cfg.torchrl:
+        env = NavigationEnv(make_scenario(scenario), batch, device=cfg.device, seed=0, compile_sim=cfg.compile)
+        _time_env(env, actions[:5])
+        row["torchrl"] = batch * steps / statistics.median(_time_env(env, actions) for _ in range(cfg.repeats))
+    return row
+
+
+@hydra_app("bench")
+def main(cfg: BenchConfig) -> None:
+    torch.set_num_threads(cfg.threads)
+    header = "| preset | B | sim env-steps/s | TorchRL env-steps/s | TorchRL / sim |\n|---|---:|---:|---:|---:|"
+    lines = [
+        f"Measured {date.today()} on {platform.machine()} ({platform.processor() or 'cpu'}), device {cfg.device}, "
+        f"{cfg.threads} thread(s), compile={cfg.compile}, torch {torch.__version__}; medians of {cfg.repeats}.",
+        "",
+        header,
+    ]
+    print("\n".join(lines), flush=True)
+    for scenario in cfg.scenarios:
+        for batch in cfg.batch_sizes:
+            row = measure(cfg, scenario, batch)
+            env_rate = row.get("torchrl", float("nan"))
+            line = f"| {scenario} | {batch} | {row['sim']:,.0f} | {env_rate:,.0f} | {env_rate / row['sim']:.2f} |"
+            lines.append(line)
+            print(line, flush=True)
+    (run_dir() / cfg.output).write_text("\n".join(lines) + "\n")

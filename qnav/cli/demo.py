@@ -1,0 +1,35 @@
+"""`qnav demo`: a few worlds under a random policy; a top-down picture and a GIF of the first."""
+
+from __future__ import annotations
+
+import torch
+from PIL import Image
+from tqdm import tqdm
+
+from qnav.cli.app import hydra_app, log, run_dir
+from qnav.cli.schema import DemoConfig
+from qnav.envs.render import render_world
+from qnav.sim import World
+
+
+@hydra_app("demo")
+def main(cfg: DemoConfig) -> None:
+    world = World(cfg.scenario, cfg.num_worlds, device=cfg.device, seed=cfg.seed)
+    generator = torch.Generator(device=world.device).manual_seed(cfg.seed + 1)
+    frames, caught, contacts = [Image.fromarray(render_world(world))], 0, 0
+    for step in tqdm(range(cfg.steps), desc="demo", unit="step"):
+        action = torch.randint(0, 4, (cfg.num_worlds,), generator=generator, device=world.device)
+        out = world.step(action)
+        caught += int(out.caught.sum())
+        contacts += int(out.contacts.sum())
+        done = out.terminated | out.truncated
+        if bool(done.any()):
+            world.reset(done)
+        if (step + 1) % cfg.gif_every == 0:
+            frames.append(Image.fromarray(render_world(world)))
+    out_dir = run_dir()
+    frames[-1].save(out_dir / "demo.png")
+    frames[0].save(out_dir / "demo.gif", save_all=True, append_images=frames[1:], duration=40, loop=0)
+    steps = cfg.steps * cfg.num_worlds
+    log.info("%d env-steps: %d targets caught, %d obstacle contacts (random policy)", steps, caught, contacts)
+    print(f"wrote {out_dir / 'demo.png'} and {out_dir / 'demo.gif'}")

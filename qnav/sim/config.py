@@ -1,0 +1,296 @@
+"""Typed scenario settings for the simulator: every number of world.md is a field here.
+
+The dataclasses are plain Python (no Hydra import) so `qnav.sim` stays usable alone; `qnav.cli` registers
+them in Hydra's ConfigStore, where the `str` enums make a typo in an override fail with the list of choices.
+Validation runs in `__post_init__` and names the offending field.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from enum import StrEnum
+from typing import Any
+
+
+class Layout(StrEnum):
+    open = "open"
+    office = "office"
+    custom = "custom"
+
+
+class Boundary(StrEnum):
+    """How the robot and objects are kept inside the world."""
+
+    walls = "walls"  # circles collide with wall segments (robot pushed out, objects reflect)
+    clamp = "clamp"  # the WaterWorld demo: centres clamped to [1, W-1] x [1, H-1], no radius
+
+
+class WallContact(StrEnum):
+    stop = "stop"  # velocity zeroed on contact, as the original demo does at the border
+    slide = "slide"  # tangential part of the velocity kept
+
+
+class ObstacleContact(StrEnum):
+    respawn = "respawn"  # obstacle removed (and respawned per `respawn`), episode goes on
+    terminate = "terminate"  # terminal transition: the paper's "collision sample"
+
+
+class Respawn(StrEnum):
+    immediate = "immediate"  # a new object of the same type at a random free position at once
+    waterworld = "waterworld"  # the demo's trickle refill and ageing
+
+
+class CircleRange(StrEnum):
+    surface = "surface"  # true ray-circle intersection distance
+    waterworld = "waterworld"  # the demo's item test, quirk included (world.md)
+
+
+class RayDirection(StrEnum):
+    cos_sin = "cos_sin"  # ray k points along (cos a_k, sin a_k)
+    sin_cos = "sin_cos"  # the demo's eyes: (sin a_k, cos a_k)
+
+
+class ConfigError(ValueError):
+    """A setting that cannot describe a world; the message names the field."""
+
+
+def _check(condition: bool, name: str, message: str) -> None:
+    if not condition:
+        raise ConfigError(f"{name}: {message}")
+
+
+@dataclass
+class SensorConfig:
+    """The 360-degree laser: `n_rays` rays, 5 values each, then the robot's own vx, vy."""
+
+    n_rays: int = 30
+    fov: float = 360.0  # degrees covered by the rays
+    angle_step: float | None = None  # radians between rays; None = fov / n_rays (12 deg for 30 rays)
+    direction: RayDirection = RayDirection.cos_sin
+    max_range: float = 120.0
+    circle_range: CircleRange = CircleRange.surface
+    normalize_velocity: bool = True  # sensed object velocity / object_speed, own velocity / terminal speed
+
+    def __post_init__(self) -> None:
+        _check(self.n_rays > 0, "sensor.n_rays", f"must be > 0, got {self.n_rays}")
+        _check(0 < self.fov <= 360, "sensor.fov", f"must be in (0, 360], got {self.fov}")
+        _check(self.max_range > 0, "sensor.max_range", f"must be > 0, got {self.max_range}")
+        if self.angle_step is not None:
+            _check(self.angle_step > 0, "sensor.angle_step", f"must be > 0, got {self.angle_step}")
+
+    @property
+    def obs_dim(self) -> int:
+        return self.n_rays * 5 + 2
+
+    def ray_angles(self) -> list[float]:
+        step = self.angle_step if self.angle_step is not None else math.radians(self.fov) / self.n_rays
+        return [k * step for k in range(self.n_rays)]
+
+
+@dataclass
+class RewardConfig:
+    """Reward terms of world.md; the paper's +1 / -1, a safety penalty and optional shaping."""
+
+    target: float = 1.0
+    obstacle: float = -1.0
+    safety_penalty: float = 0.0  # k in -k * (1 - c / d_safe) when the clearance c < d_safe
+    wall: float = 0.0  # per step in wall contact
+    step: float = 0.0  # per step
+
+    def __post_init__(self) -> None:
+        _check(self.safety_penalty >= 0, "reward.safety_penalty", f"must be >= 0, got {self.safety_penalty}")
+
+
+@dataclass
+class ScenarioConfig:
+    """A world of world.md. Defaults are the `dynamic` preset's but for the object counts and speed."""
+
+    name: str = "custom"
+    width: float = 700.0
+    height: float = 500.0
+    layout: Layout = Layout.office
+    walls: list[list[float]] = field(default_factory=list)  # custom layout: [x1, y1, x2, y2] per segment
+    boundary: Boundary = Boundary.walls
+    # objects
+    n_targets: int | None = 25
+    n_obstacles: int | None = 25
+    n_objects: int | None = None  # with target_fraction, instead of n_targets / n_obstacles
+    target_fraction: float = 0.5
+    random_types: bool = False  # each spawn draws its type (target with prob. target_fraction)
+    object_radius: float = 10.0
+    object_speed: float = 2.5  # max per-axis speed; 0 = stationary
+    object_collisions: bool = False
+    spawn_margin: float = 10.0  # free space keeps this much clearance from walls and the robot
+    # robot
+    robot_radius: float = 10.0
+    accel: float = 1.0
+    damping: float = 0.95
+    wall_contact: WallContact = WallContact.stop
+    robot_start: list[float] | None = None  # fixed [x, y]; None = random free position each episode
+    # events and episodes
+    obstacle_contact: ObstacleContact = ObstacleContact.terminate
+    respawn: Respawn = Respawn.immediate
+    max_steps: int | None = 1000  # None = continuing task
+    safety_distance: float = 15.0
+    # WaterWorld rules (respawn: waterworld)
+    refill_every: int = 10
+    refill_prob: float = 0.25
+    max_age: int = 5000
+    age_check_every: int = 100
+    age_removal_prob: float = 0.1
+    random_initial_age: bool = False  # desynchronise worlds' ageing waves (metrics.md): ages uniform in [0, max_age)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def __post_init__(self) -> None:
+        self.layout, self.boundary = Layout(self.layout), Boundary(self.boundary)
+        self.wall_contact, self.obstacle_contact = (
+            WallContact(self.wall_contact),
+            ObstacleContact(self.obstacle_contact),
+        )
+        self.respawn = Respawn(self.respawn)
+        if isinstance(self.sensor, dict):
+            self.sensor = SensorConfig(**self.sensor)
+        if isinstance(self.reward, dict):
+            self.reward = RewardConfig(**self.reward)
+        self.sensor.direction = RayDirection(self.sensor.direction)
+        self.sensor.circle_range = CircleRange(self.sensor.circle_range)
+        for name in ("width", "height", "object_radius", "robot_radius", "accel"):
+            _check(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")
+        for name in ("object_speed", "spawn_margin", "safety_distance"):
+            _check(getattr(self, name) >= 0, name, f"must be >= 0, got {getattr(self, name)}")
+        _check(0 <= self.damping < 1, "damping", f"must be in [0, 1), got {self.damping}")
+        _check(0 <= self.target_fraction <= 1, "target_fraction", f"must be in [0, 1], got {self.target_fraction}")
+        if self.n_objects is not None:
+            _check(self.n_objects >= 0, "n_objects", f"must be >= 0, got {self.n_objects}")
+        else:
+            for name in ("n_targets", "n_obstacles"):
+                value = getattr(self, name)
+                _check(value is not None, name, "must be set when n_objects is null")
+                _check(value >= 0, name, f"must be >= 0, got {value}")
+        _check(self.max_steps is None or self.max_steps > 0, "max_steps", f"must be > 0 or null, got {self.max_steps}")
+        for name in ("refill_every", "age_check_every", "max_age"):
+            _check(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")
+        for name in ("refill_prob", "age_removal_prob"):
+            _check(0 <= getattr(self, name) <= 1, name, f"must be in [0, 1], got {getattr(self, name)}")
+        if self.robot_start is not None:
+            _check(len(self.robot_start) == 2, "robot_start", f"must be [x, y], got {self.robot_start}")
+            x, y = self.robot_start
+            _check(
+                0 <= x <= self.width and 0 <= y <= self.height,
+                "robot_start",
+                f"{self.robot_start} is outside the world",
+            )
+        if self.layout is Layout.custom:
+            _check(len(self.walls) > 0, "walls", "the custom layout needs at least one segment")
+        for i, seg in enumerate(self.walls):
+            _check(len(seg) == 4, f"walls[{i}]", f"must be [x1, y1, x2, y2], got {seg}")
+            x1, y1, x2, y2 = seg
+            _check((x1, y1) != (x2, y2), f"walls[{i}]", f"has zero length: {seg}")
+            inside = all(0 <= x <= self.width for x in (x1, x2)) and all(0 <= y <= self.height for y in (y1, y2))
+            _check(inside, f"walls[{i}]", f"{seg} lies outside the {self.width} x {self.height} world")
+        if self.layout is Layout.office:
+            _check(self.width >= 600 and self.height >= 400, "layout", "office needs a world of at least 600 x 400")
+        if self.boundary is Boundary.clamp:
+            _check(self.layout is Layout.open, "boundary", "clamp (the WaterWorld rule) needs layout open")
+        capacity = self.object_capacity()
+        _check(
+            self.total_objects <= capacity,
+            "n_objects" if self.n_objects is not None else "n_targets + n_obstacles",
+            f"{self.total_objects} objects do not fit the free space (at most {capacity} for these sizes)",
+        )
+
+    @property
+    def total_objects(self) -> int:
+        if self.n_objects is not None:
+            return self.n_objects
+        return self.n_targets + self.n_obstacles
+
+    @property
+    def terminal_speed(self) -> float:
+        """Speed the robot reaches holding one action: a * damping / (1 - damping)."""
+        return self.accel * self.damping / (1 - self.damping)
+
+    def object_capacity(self) -> int:
+        """Most objects the free space holds: their footprints may cover at most half of it."""
+        from qnav.sim.layouts import wall_length
+
+        reach = self.object_radius + self.spawn_margin
+        free_area = self.width * self.height - wall_length(self) * 2 * reach
+        footprint = math.pi * reach**2
+        return max(0, int(0.5 * free_area / footprint))
+
+
+def _merge(base: Any, overrides: dict[str, Any], prefix: str = "") -> Any:
+    """Return a copy of dataclass `base` with nested `overrides` applied; unknown keys are errors."""
+    known = {f.name: f for f in fields(base)}
+    changes = {}
+    for key, value in overrides.items():
+        if key not in known:
+            raise ConfigError(f"{prefix}{key}: unknown field (known: {', '.join(sorted(known))})")
+        current = getattr(base, key)
+        if is_dataclass(current) and isinstance(value, dict):
+            value = _merge(current, value, f"{prefix}{key}.")
+        changes[key] = value
+    return replace(base, **changes)
+
+
+PRESETS: dict[str, ScenarioConfig] = {}
+
+
+def _preset(config: ScenarioConfig) -> ScenarioConfig:
+    PRESETS[config.name] = config
+    return config
+
+
+_preset(
+    ScenarioConfig(
+        name="stationary",
+        n_targets=30,
+        n_obstacles=30,
+        object_speed=0.0,
+        reward=RewardConfig(safety_penalty=0.1),
+    )
+)
+_preset(
+    ScenarioConfig(
+        name="dynamic", n_targets=25, n_obstacles=25, object_speed=2.5, reward=RewardConfig(safety_penalty=0.1)
+    )
+)
+_preset(
+    ScenarioConfig(
+        name="waterworld",
+        layout=Layout.open,
+        boundary=Boundary.clamp,
+        n_targets=None,
+        n_obstacles=None,
+        n_objects=50,
+        target_fraction=0.5,
+        random_types=True,
+        object_speed=2.5,
+        spawn_margin=10.0,
+        robot_start=[300.0, 300.0],
+        obstacle_contact=ObstacleContact.respawn,
+        respawn=Respawn.waterworld,
+        max_steps=None,
+        sensor=SensorConfig(
+            angle_step=0.21,
+            direction=RayDirection.sin_cos,
+            circle_range=CircleRange.waterworld,
+            normalize_velocity=False,
+        ),
+        reward=RewardConfig(),
+    )
+)
+
+
+def make_scenario(scenario: str | ScenarioConfig = "dynamic", **overrides: Any) -> ScenarioConfig:
+    """A preset by name (or a given config) with nested overrides, e.g. `sensor={"n_rays": 16}`."""
+    if isinstance(scenario, str):
+        if scenario not in PRESETS:
+            raise ConfigError(f"scenario: unknown preset {scenario!r} (choose from {', '.join(PRESETS)})")
+        scenario = PRESETS[scenario]
+    scenario = copy.deepcopy(scenario)
+    return _merge(scenario, overrides) if overrides else scenario

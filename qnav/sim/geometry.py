@@ -1,0 +1,131 @@
+"""Batched 2D geometry: ray casting against segments and circles, circle-segment contact.
+
+Pure tensor functions with no data-dependent shapes, so `torch.compile` can fuse them. Shapes: B worlds,
+K rays, N circles, S segments. "No hit" is `inf`.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+INF = float("inf")
+
+
+def cross(a: Tensor, b: Tensor) -> Tensor:
+    """z-component of the 2D cross product over the last axis."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def cast_segments(origin: Tensor, dirs: Tensor, max_range: float, seg_a: Tensor, seg_e: Tensor, strict: bool) -> Tensor:
+    """Distance along each ray to the nearest segment, (B, K).
+
+    origin (B, 2), dirs (K, 2) unit vectors, seg_a (S, 2) start points, seg_e (S, 2) = end - start.
+    `strict` is the demo's line_intersect (0 < ua < 1 and 0 < ub < 1); otherwise a hit needs 0 < t <= range
+    and 0 <= s <= 1, so rays through a shared corner cannot slip between two segments.
+    """
+    ux, uy = dirs[:, 0, None], dirs[:, 1, None]  # (K, 1)
+    ex, ey = seg_e[:, 0], seg_e[:, 1]  # (S,)
+    denom = ux * ey - uy * ex  # (K, S)
+    rx = (seg_a[:, 0] - origin[:, 0, None])[:, None, :]  # (B, 1, S)
+    ry = (seg_a[:, 1] - origin[:, 1, None])[:, None, :]
+    t = (rx * ey - ry * ex) / denom  # (B, K, S)
+    s = (rx * uy - ry * ux) / denom
+    if strict:
+        ok = (t > 0) & (t < max_range) & (s > 0) & (s < 1)
+    else:
+        ok = (t > 0) & (t <= max_range) & (s >= 0) & (s <= 1)
+    return torch.where(ok & (denom != 0), t, INF).amin(dim=-1)
+
+
+def _ray_circle(qx: Tensor, qy: Tensor, ux: Tensor, uy: Tensor, max_range: float, radius: float, waterworld: bool):
+    """Ray-circle test for robot-relative centres (qx, qy) and ray directions (ux, uy), broadcast together.
+
+    Returns (key, range): `key` orders hits (inf: no hit); `range` is what the sensor reports.
+    """
+    if waterworld:  # the demo's line_point_intersect, quirk included (world.md)
+        perp = (ux * qy - uy * qx).abs()  # distance of the centre to the ray line
+        up_x, up_y = qx + perp * uy, qy - perp * ux  # up = p0 + d * (D.y, -D.x) / |D|, robot-relative
+        ua = torch.where(ux.abs() > uy.abs(), up_x / ux, up_y / uy)  # the demo's ua, times max_range
+        key = torch.where((perp <= radius) & (ua > 0) & (ua < max_range), ua, INF)
+        return key, torch.sqrt(up_x * up_x + up_y * up_y)
+    along = qx * ux + qy * uy  # projection of the centre on the ray
+    half2 = radius * radius - (qx * qx + qy * qy - along * along)
+    half = half2.clamp_min(0).sqrt()
+    near = along - half
+    key = torch.where((half2 >= 0) & (along + half > 0) & (near <= max_range), near.clamp_min(0), INF)
+    return key, key
+
+
+def cast_circles(
+    origin: Tensor,
+    dirs: Tensor,
+    max_range: float,
+    centres: Tensor,
+    radius: float,
+    alive: Tensor,
+    waterworld: bool,
+    payload: tuple[Tensor, ...],
+    unroll: bool = False,
+) -> tuple[Tensor, Tensor, list[Tensor]]:
+    """Nearest live circle along each ray: (key, range, payload values of that circle), each (B, K).
+
+    origin (B, 2), dirs (K, 2), centres (B, N, 2), alive (B, N), payload: per-circle values (B, N) to report
+    (type, velocity). Surface mode gives the true ray-circle distance, 0 when the ray starts inside a
+    circle. Ties go to the lower index. `unroll` loops over the circles keeping a running minimum: many
+    more ops in eager mode, but one fused loop without reductions under `torch.compile`.
+    """
+    ux, uy = dirs[:, 0], dirs[:, 1]  # (K,)
+    qx = centres[..., 0] - origin[:, 0, None]  # (B, N) robot -> centre
+    qy = centres[..., 1] - origin[:, 1, None]
+    if not unroll:
+        key, rng = _ray_circle(qx[..., None], qy[..., None], ux, uy, max_range, radius, waterworld)  # (B, N, K)
+        key = torch.where(alive[..., None], key, INF)
+        best, index = key.min(dim=1)
+        rng = torch.gather(rng, 1, index[:, None, :]).squeeze(1)
+        return best, rng, [torch.gather(values, 1, index) for values in payload]
+    best = origin.new_full((origin.shape[0], dirs.shape[0]), INF)
+    best_rng = best
+    picked = [torch.zeros_like(best) for _ in payload]
+    for n in range(centres.shape[1]):
+        key, rng = _ray_circle(qx[:, n, None], qy[:, n, None], ux, uy, max_range, radius, waterworld)  # (B, K)
+        closer = alive[:, n, None] & (key < best)
+        best = torch.where(closer, key, best)
+        best_rng = torch.where(closer, rng, best_rng)
+        picked = [torch.where(closer, values[:, n, None], old) for values, old in zip(payload, picked, strict=True)]
+    return best, best_rng, picked
+
+
+def segment_push(pos: Tensor, prev: Tensor, radius: float, seg_a: Tensor, seg_e: Tensor) -> Tensor:
+    """Correction that moves circles at `pos` (..., 2) out of every segment they overlap.
+
+    A circle whose centre crossed a segment's line since `prev` is pushed back to the side it came from,
+    so fast movers cannot tunnel. Corrections of several segments are combined per axis (largest push each
+    way), which is exact for the perpendicular walls of the layouts and never doubles a shared corner.
+    Works on x and y apart (no trailing axis of 2) so the compiled loop vectorises.
+    """
+    ax, ay, ex, ey = seg_a[:, 0], seg_a[:, 1], seg_e[:, 0], seg_e[:, 1]
+    seg_len = torch.sqrt(ex * ex + ey * ey)
+    rx, ry = pos[..., 0, None] - ax, pos[..., 1, None] - ay  # (..., S)
+    t = ((rx * ex + ry * ey) / (seg_len * seg_len)).clamp(0, 1)
+    dx, dy = rx - t * ex, ry - t * ey
+    dist = torch.sqrt(dx * dx + dy * dy)
+    side_before = ex * (prev[..., 1, None] - ay) - ey * (prev[..., 0, None] - ax)
+    crossed = ((ex * ry - ey * rx) * side_before < 0) & (t > 0) & (t < 1)
+    sign = torch.sign(side_before)
+    use_back = crossed | (dist < 1e-12)  # back: the unit normal towards the side it came from
+    inv = 1.0 / dist.clamp_min(1e-12)
+    depth = torch.where(crossed, radius + dist, radius - dist).clamp_min(0)
+    push_x = torch.where(use_back, -ey / seg_len * sign, dx * inv) * depth
+    push_y = torch.where(use_back, ex / seg_len * sign, dy * inv) * depth
+    push_x = push_x.clamp_min(0).amax(dim=-1) + push_x.clamp_max(0).amin(dim=-1)
+    push_y = push_y.clamp_min(0).amax(dim=-1) + push_y.clamp_max(0).amin(dim=-1)
+    return torch.stack((push_x, push_y), dim=-1)
+
+
+def segment_distance(points: Tensor, seg_a: Tensor, seg_e: Tensor) -> Tensor:
+    """Smallest distance from points (..., 2) to any segment, (...)."""
+    seg_len2 = (seg_e * seg_e).sum(-1)
+    rel = points[..., None, :] - seg_a
+    t = ((rel * seg_e).sum(-1) / seg_len2).clamp(0, 1)
+    return torch.linalg.vector_norm(rel - t[..., None] * seg_e, dim=-1).amin(dim=-1)

@@ -1,0 +1,384 @@
+"""The batched world: B independent copies of one scenario, stepped together as tensors.
+
+One tick follows the WaterWorld demo's order for every scenario (world.md): act, move the robot and resolve
+its wall contact, age the objects, check catches and contacts against the objects where they stand, move the
+objects (bounce), remove old ones (waterworld rule), respawn, then sense. `World.step` runs the tick as one
+pure tensor function (optionally `torch.compile`d); the random numbers it needs are drawn beforehand from the
+world's own `torch.Generator`, so a seed fixes the whole trajectory.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from qnav.sim import geometry
+from qnav.sim.config import (
+    Boundary,
+    CircleRange,
+    ConfigError,
+    ObstacleContact,
+    RayDirection,
+    Respawn,
+    ScenarioConfig,
+    WallContact,
+)
+from qnav.sim.layouts import wall_segments
+
+ACTION_NAMES = ("left", "right", "forward", "backward")
+# action k changes the velocity by accel * ACTION_DELTAS[k]: 0: vx -= a, 1: vx += a, 2: vy -= a, 3: vy += a
+ACTION_DELTAS = ((-1.0, 0.0), (1.0, 0.0), (0.0, -1.0), (0.0, 1.0))
+VALUES_PER_RAY = ("wall_range", "target_range", "obstacle_range", "sensed_vx", "sensed_vy")
+
+
+@dataclass
+class StepOutput:
+    """What one tick produced, per world. The events and clearance are the metrics' ground truth."""
+
+    obs: Tensor  # (B, obs_dim) float32
+    reward: Tensor  # (B,) float32
+    terminated: Tensor  # (B,) bool: obstacle contact with `obstacle_contact: terminate`
+    truncated: Tensor  # (B,) bool: `max_steps` reached
+    caught: Tensor  # (B,) int32 targets caught this tick
+    contacts: Tensor  # (B,) int32 obstacles touched this tick
+    wall_contact: Tensor  # (B,) bool robot touched a wall (or was clamped)
+    clearance: Tensor  # (B,) float32 smallest robot-obstacle surface distance when events were checked
+
+
+STATE_FIELDS = ("robot_pos", "robot_vel", "obj_pos", "obj_vel", "obj_target", "obj_alive", "obj_age", "steps", "clock")
+
+
+class World:
+    """B worlds of one scenario on one device.
+
+    State tensors (public, read them freely, write through `reset`/`step`): `robot_pos`, `robot_vel` (B, 2);
+    `obj_pos`, `obj_vel` (B, N, 2); `obj_target`, `obj_alive` (B, N) bool; `obj_age` (B, N); `steps` (B,)
+    ticks since the episode began; `clock` (B,) ticks since reset (the demo's clock).
+    """
+
+    def __init__(
+        self,
+        config: ScenarioConfig,
+        num_worlds: int = 1,
+        device: str | torch.device = "cpu",
+        seed: int | None = None,
+        compile: bool = False,
+    ) -> None:
+        if num_worlds <= 0:
+            raise ConfigError(f"num_worlds: must be > 0, got {num_worlds}")
+        self.config = config
+        self.num_worlds = num_worlds
+        self.device = torch.device(device)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed if seed is not None else torch.seed())
+        c, sensor = config, config.sensor
+        self.num_objects = c.total_objects
+        self.num_targets = c.n_targets if c.n_objects is None else round(c.n_objects * c.target_fraction)
+        self.obs_dim = sensor.obs_dim
+        self.clamp = c.boundary is Boundary.clamp
+        self.waterworld_sensor = sensor.circle_range is CircleRange.waterworld
+        self.waterworld_respawn = c.respawn is Respawn.waterworld
+
+        segments = torch.tensor(wall_segments(c), dtype=torch.float32, device=self.device)
+        self.seg_a, self.seg_e = segments[:, :2].contiguous(), (segments[:, 2:] - segments[:, :2]).contiguous()
+        angles = torch.tensor(sensor.ray_angles(), dtype=torch.float64)
+        first, second = torch.cos(angles), torch.sin(angles)
+        if sensor.direction is RayDirection.sin_cos:
+            first, second = second, first
+        self.ray_dirs = torch.stack((first, second), dim=-1).to(torch.float32).to(self.device)
+        self.action_deltas = torch.tensor(ACTION_DELTAS, device=self.device) * c.accel
+        # Sub-steps keep each robot move below its radius, so it cannot tunnel through a wall.
+        self.substeps = 1 if self.clamp else max(1, math.ceil(math.sqrt(2) * c.terminal_speed / c.robot_radius))
+        self.obj_vel_scale = 1.0 / c.object_speed if sensor.normalize_velocity and c.object_speed > 0 else 1.0
+        self.own_vel_scale = 1.0 / c.terminal_speed if sensor.normalize_velocity else 1.0
+        self.spawn_reach = c.object_radius + c.spawn_margin
+        self.robot_reach = c.robot_radius + c.spawn_margin
+
+        B, N = num_worlds, self.num_objects
+        zeros = lambda *shape, dtype=torch.float32: torch.zeros(*shape, dtype=dtype, device=self.device)
+        self.robot_pos, self.robot_vel = zeros(B, 2), zeros(B, 2)
+        self.obj_pos, self.obj_vel = zeros(B, N, 2), zeros(B, N, 2)
+        self.obj_target = zeros(B, N, dtype=torch.bool)
+        self.obj_alive = zeros(B, N, dtype=torch.bool)
+        self.obj_age = zeros(B, N, dtype=torch.int64)
+        self.obs = zeros(B, self.obs_dim)
+        self.steps = zeros(B, dtype=torch.int64)
+        self.clock = zeros(B, dtype=torch.int64)
+        self.compiled = compile
+        maybe_compile = (lambda fn: torch.compile(fn, dynamic=False)) if compile else (lambda fn: fn)
+        self._move_robot = maybe_compile(self._robot_impl)
+        self._physics = maybe_compile(self._physics_impl)
+        self._sense_all = maybe_compile(self._sense)
+        self.reset()
+
+    # ----------------------------------------------------------------------------------------------- state
+    def state(self) -> tuple[Tensor, ...]:
+        return tuple(getattr(self, name) for name in STATE_FIELDS)
+
+    def _set_state(self, state: tuple[Tensor, ...]) -> None:
+        for name, value in zip(STATE_FIELDS, state, strict=True):
+            setattr(self, name, value)
+
+    def _uniform(self, *shape: int) -> Tensor:
+        return torch.rand(*shape, generator=self.generator, device=self.device)
+
+    # ----------------------------------------------------------------------------------------------- reset
+    def reset(self, mask: Tensor | None = None, seed: int | None = None) -> Tensor:
+        """Start new episodes in the worlds where `mask` (B,) is true (all when None); returns all observations."""
+        if seed is not None:
+            self.generator.manual_seed(seed)
+        c = self.config
+        if mask is None:
+            index = torch.arange(self.num_worlds, device=self.device)
+        else:
+            index = mask.to(self.device).reshape(-1).nonzero().squeeze(-1)
+        n = index.numel()
+        if n == 0:
+            return self.obs
+        if c.robot_start is not None:
+            robot = torch.tensor(c.robot_start, dtype=torch.float32, device=self.device).expand(n, 2)
+        else:
+            robot = self._sample_free(n, 1, self.robot_reach, None).squeeze(1)
+        N = self.num_objects
+        if c.random_types:
+            target = self._uniform(n, N) < c.target_fraction
+        else:
+            target = (torch.arange(N, device=self.device) < self.num_targets).expand(n, N)
+        if c.random_initial_age:
+            age = (self._uniform(n, N) * c.max_age).long()
+        else:
+            age = torch.zeros(n, N, dtype=torch.int64, device=self.device)
+        self.robot_pos[index] = robot
+        self.robot_vel[index] = 0.0
+        self.obj_pos[index] = self._sample_free(n, N, self.spawn_reach, robot)
+        self.obj_vel[index] = (self._uniform(n, N, 2) * 2 - 1) * c.object_speed
+        self.obj_target[index] = target
+        self.obj_alive[index] = True
+        self.obj_age[index] = age
+        self.steps[index] = 0
+        self.clock[index] = 0
+        obs = self.obs.clone()  # a fresh tensor: earlier readings handed out stay as they were
+        obs[index] = self.sense(index)
+        self.obs = obs
+        return obs
+
+    def _sample_free(self, n: int, count: int, reach: float, robot: Tensor | None) -> Tensor:
+        """`count` free positions in each of `n` worlds (rejection sampling until every one is valid)."""
+        out = torch.empty(n, count, 2, device=self.device)
+        todo = torch.ones(n, count, dtype=torch.bool, device=self.device)
+        for _ in range(1000):
+            cand = self._box_positions(self._uniform(n, count, 2), reach)
+            ok = self._is_free(cand, reach, robot) & todo
+            out[ok] = cand[ok]
+            todo &= ~ok
+            if not todo.any():
+                return out
+        raise ConfigError("spawn: no free position found in 1000 tries; the layout leaves too little free space")
+
+    def _box_positions(self, unit: Tensor, reach: float) -> Tensor:
+        lo = torch.tensor([reach, reach], device=self.device)
+        hi = torch.tensor([self.config.width - reach, self.config.height - reach], device=self.device)
+        return lo + unit * (hi - lo)
+
+    def _is_free(self, points: Tensor, reach: float, robot: Tensor | None) -> Tensor:
+        """Free space: `reach` away from every wall and clear of the robot (walls rule only; the demo checks none)."""
+        if self.clamp:
+            return torch.ones(points.shape[:-1], dtype=torch.bool, device=self.device)
+        ok = geometry.segment_distance(points, self.seg_a, self.seg_e) >= reach
+        if robot is not None:
+            gap = torch.linalg.vector_norm(points - robot[:, None, :], dim=-1)
+            ok &= gap >= self.config.robot_radius + reach
+        return ok
+
+    # ------------------------------------------------------------------------------------------------ step
+    def step(self, action: Tensor) -> StepOutput:
+        """Advance every world one tick with `action` (B,) in {0, 1, 2, 3}. Finished worlds are not reset."""
+        # the waterworld rule's draws of this tick: the refill, then one age draw per slot
+        rand = self._uniform(self.num_worlds, 1 + self.num_objects) if self.waterworld_respawn else None
+        action = action.to(self.device).long().reshape(-1)
+        robot = self._move_robot(self.robot_pos, self.robot_vel, action)
+        state, need, events = self._physics(*robot, *self.state()[2:], rand)
+        self._set_state(state)
+        if self.num_objects and bool(need.any()):  # respawns are few per tick: placed eagerly, exactly
+            self._respawn(need)
+        self.obs = self._sense_all(*self.state()[:6])
+        return StepOutput(self.obs, *events)
+
+    def _respawn(self, need: Tensor) -> None:
+        """New objects in the slots of `need` (B, N) at free positions, with fresh velocity and age."""
+        c = self.config
+        world, slot = need.nonzero(as_tuple=True)
+        n = world.numel()
+        self.obj_pos[world, slot] = self._sample_free(n, 1, self.spawn_reach, self.robot_pos[world]).squeeze(1)
+        self.obj_vel[world, slot] = (self._uniform(n, 2) * 2 - 1) * c.object_speed
+        if c.random_types:
+            self.obj_target[world, slot] = self._uniform(n) < c.target_fraction
+        self.obj_age[world, slot] = 0
+        self.obj_alive[world, slot] = True
+
+    # The tick runs as three graphs (robot, events and objects, sensing): fused into one, inductor would
+    # recompute the robot's sub-steps per object and the objects' moves per ray.
+    def _robot_impl(self, robot_pos: Tensor, robot_vel: Tensor, action: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Accelerate, damp, move and resolve the walls: (position, velocity, wall contact)."""
+        c = self.config
+        robot_vel = (robot_vel + self.action_deltas[action]) * c.damping
+        if self.clamp:  # the demo: clamp to [1, W-1] x [1, H-1] and stop
+            robot_pos = robot_pos + robot_vel
+            hi = torch.tensor([c.width - 1.0, c.height - 1.0], device=robot_pos.device)
+            wall_contact = ((robot_pos < 1.0) | (robot_pos > hi)).any(-1)
+            robot_pos = torch.minimum(robot_pos.clamp_min(1.0), hi)
+            return robot_pos, torch.where(wall_contact[:, None], 0.0, robot_vel), wall_contact
+        wall_contact = torch.zeros(robot_pos.shape[0], dtype=torch.bool, device=robot_pos.device)
+        for _ in range(self.substeps):
+            prev = robot_pos
+            robot_pos = robot_pos + robot_vel / self.substeps
+            push = geometry.segment_push(robot_pos, prev, c.robot_radius, self.seg_a, self.seg_e)
+            robot_pos = robot_pos + push
+            push_len = torch.linalg.vector_norm(push, dim=-1, keepdim=True)
+            touched = push_len > 0
+            wall_contact = wall_contact | touched[:, 0]
+            if c.wall_contact is WallContact.stop:
+                robot_vel = torch.where(touched, 0.0, robot_vel)
+            else:
+                normal = push / push_len.clamp_min(1e-12)
+                into = (robot_vel * normal).sum(-1, keepdim=True).clamp_max(0)
+                robot_vel = robot_vel - torch.where(touched, into * normal, 0.0)
+        return robot_pos, robot_vel, wall_contact
+
+    def _physics_impl(
+        self, robot_pos, robot_vel, wall_contact, obj_pos, obj_vel, obj_target, obj_alive, obj_age, steps, clock, rand
+    ):
+        """Events, object motion, ageing, rewards and episode ends after the robot has moved."""
+        c = self.config
+        N = self.num_objects
+        clock = clock + 1
+        steps = steps + 1
+
+        # events, checked against the objects where they stand
+        obj_age = obj_age + obj_alive.long()
+        gap = torch.linalg.vector_norm(obj_pos - robot_pos[:, None, :], dim=-1) - (c.robot_radius + c.object_radius)
+        touching = obj_alive & (gap < 0)
+        caught = (touching & obj_target).sum(-1, dtype=torch.int32)
+        contacts = (touching & ~obj_target).sum(-1, dtype=torch.int32)
+        clearance = torch.where(obj_alive & ~obj_target, gap, geometry.INF).amin(-1) if N else steps * geometry.INF
+        removed = touching & obj_target if c.obstacle_contact is ObstacleContact.terminate else touching
+        obj_alive = obj_alive & ~removed
+
+        # the objects move and bounce
+        if c.object_speed > 0:
+            moved, bounced = self._move_objects(obj_pos, obj_vel, obj_alive)
+            obj_pos = torch.where(obj_alive[..., None], moved, obj_pos)
+            obj_vel = torch.where(obj_alive[..., None], bounced, obj_vel)
+
+        # removal by age; the slots that respawn this tick
+        if self.waterworld_respawn and N:
+            refill_draw, age_draw = rand[:, 0], rand[:, 1:]
+            check_age = (clock % c.age_check_every == 0)[:, None]
+            obj_alive = obj_alive & ~(check_age & (obj_age > c.max_age) & (age_draw < c.age_removal_prob))
+            refill = (obj_alive.sum(-1) < N) & (clock % c.refill_every == 0) & (refill_draw < c.refill_prob)
+            first_dead = torch.nn.functional.one_hot((~obj_alive).long().argmax(-1), N).bool()
+            need = first_dead & refill[:, None] & ~obj_alive
+        else:
+            need = ~obj_alive
+
+        reward = c.reward.target * caught + c.reward.obstacle * contacts + c.reward.step
+        reward = reward + c.reward.wall * wall_contact
+        if c.reward.safety_penalty > 0 and c.safety_distance > 0:
+            near = clearance < c.safety_distance
+            shortfall = 1 - clearance.clamp_min(0) / c.safety_distance
+            reward = reward - torch.where(near, c.reward.safety_penalty * shortfall, 0.0)
+        no = torch.zeros_like(wall_contact)
+        terminated = contacts > 0 if c.obstacle_contact is ObstacleContact.terminate else no
+        truncated = (steps >= c.max_steps) & ~terminated if c.max_steps is not None else no
+
+        state = (robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, obj_age, steps, clock)
+        return state, need, (reward.float(), terminated, truncated, caught, contacts, wall_contact, clearance)
+
+    def _move_objects(self, pos: Tensor, vel: Tensor, alive: Tensor) -> tuple[Tensor, Tensor]:
+        c = self.config
+        moved = pos + vel
+        if self.clamp:  # the demo: flip the velocity sign outside [1, W-1] x [1, H-1]
+            hi = torch.tensor([c.width - 1.0, c.height - 1.0], device=pos.device)
+            out = (moved < 1.0) | (moved > hi)
+            vel = torch.where(out, -vel, vel)
+            moved = torch.minimum(moved.clamp_min(1.0), hi)
+        else:
+            push = geometry.segment_push(moved, pos, c.object_radius, self.seg_a, self.seg_e)
+            moved = moved + push
+            push_len = torch.linalg.vector_norm(push, dim=-1, keepdim=True)
+            normal = push / push_len.clamp_min(1e-12)
+            into = (vel * normal).sum(-1, keepdim=True)
+            vel = torch.where((push_len > 0) & (into < 0), vel - 2 * into * normal, vel)
+        if c.object_collisions:
+            moved, vel = self._collide_objects(moved, vel, alive)
+        return moved, vel
+
+    def _collide_objects(self, pos: Tensor, vel: Tensor, alive: Tensor) -> tuple[Tensor, Tensor]:
+        """Equal-mass elastic collisions between overlapping, approaching objects (pairwise sums)."""
+        rel = pos[:, :, None, :] - pos[:, None, :, :]  # (B, N, N, 2) from j to i
+        dist = torch.linalg.vector_norm(rel, dim=-1)
+        n = self.num_objects
+        pair = alive[:, :, None] & alive[:, None, :] & ~torch.eye(n, dtype=torch.bool, device=pos.device)
+        overlap = pair & (dist < 2 * self.config.object_radius) & (dist > 1e-9)
+        normal = rel / dist.clamp_min(1e-9)[..., None]
+        closing = ((vel[:, :, None, :] - vel[:, None, :, :]) * normal).sum(-1)  # < 0: approaching
+        exchange = torch.where(overlap & (closing < 0), closing, 0.0)
+        vel = vel - (exchange[..., None] * normal).sum(2)
+        depth = torch.where(overlap, 2 * self.config.object_radius - dist, 0.0)
+        pos = pos + 0.5 * (depth[..., None] * normal).sum(2)
+        return pos, vel
+
+    # ----------------------------------------------------------------------------------------------- sense
+    def sense(self, index: Tensor | None = None) -> Tensor:
+        """The laser reading of the current state, recomputed (eagerly) for the worlds in `index` (all if None).
+
+        `World.obs` holds the reading of the last step or reset; call this after changing the state by hand.
+        """
+        state = [self.robot_pos, self.robot_vel, self.obj_pos, self.obj_vel, self.obj_target, self.obj_alive]
+        if index is not None:
+            state = [x[index] for x in state]
+        return self._sense(*state, unroll=False)
+
+    def _sense(self, robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, unroll: bool = True) -> Tensor:
+        c, max_range = self.config, self.config.sensor.max_range
+        wall_t = geometry.cast_segments(
+            robot_pos, self.ray_dirs, max_range, self.seg_a, self.seg_e, self.waterworld_sensor
+        )
+        B, K = wall_t.shape
+        if self.num_objects:
+            payload = (obj_target.float(), obj_vel[..., 0] * self.obj_vel_scale, obj_vel[..., 1] * self.obj_vel_scale)
+            key, rng, (is_target, sensed_vx, sensed_vy) = geometry.cast_circles(
+                robot_pos,
+                self.ray_dirs,
+                max_range,
+                obj_pos,
+                c.object_radius,
+                obj_alive,
+                self.waterworld_sensor,
+                payload,
+                unroll=unroll and self.compiled,
+            )
+            item = key < wall_t  # walls win ties (tested first in the demo)
+            is_target = is_target > 0.5
+        else:
+            item = torch.zeros_like(wall_t, dtype=torch.bool)
+            is_target, rng, sensed_vx, sensed_vy = item, wall_t, torch.zeros_like(wall_t), torch.zeros_like(wall_t)
+        ones = torch.ones_like(wall_t)
+        wall_val = torch.where(~item & (wall_t <= max_range), wall_t / max_range, ones)
+        target_val = torch.where(item & is_target, rng / max_range, ones)
+        obstacle_val = torch.where(item & ~is_target, rng / max_range, ones)
+        sensed_vx, sensed_vy = torch.where(item, sensed_vx, 0.0), torch.where(item, sensed_vy, 0.0)
+        rays = torch.stack((wall_val, target_val, obstacle_val, sensed_vx, sensed_vy), dim=-1)
+        return torch.cat((rays.reshape(B, K * 5), robot_vel * self.own_vel_scale), dim=-1)
+
+    # ----------------------------------------------------------------------------------------------- truth
+    def clearance(self) -> Tensor:
+        """Smallest robot-obstacle surface distance now, (B,); inf when no obstacle is present."""
+        c = self.config
+        gap = torch.linalg.vector_norm(self.obj_pos - self.robot_pos[:, None, :], dim=-1) - (
+            c.robot_radius + c.object_radius
+        )
+        return torch.where(self.obj_alive & ~self.obj_target, gap, geometry.INF).amin(-1)

@@ -1,0 +1,60 @@
+"""The `qnav` command end to end with tiny budgets, writing into tmp_path."""
+
+import subprocess
+import sys
+
+import pytest
+
+from qnav.cli import main
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "qnav.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_demo_writes_a_picture_and_a_gif(tmp_path):
+    main(["demo", "steps=12", "num_worlds=2", f"hydra.run.dir={tmp_path}"])
+    assert (tmp_path / "demo.png").stat().st_size > 1000
+    assert (tmp_path / "demo.gif").stat().st_size > 1000
+    assert (tmp_path / ".hydra" / "config.yaml").exists()
+
+
+def test_bench_prints_a_table(tmp_path, capsys):
+    main(
+        [
+            "bench",
+            "scenarios=[dynamic]",
+            "batch_sizes=[1,8]",
+            "max_steps=20",
+            "repeats=1",
+            "compile=false",
+            f"hydra.run.dir={tmp_path}",
+        ]
+    )
+    out = capsys.readouterr().out
+    assert "| dynamic | 1 |" in out and "| dynamic | 8 |" in out
+    assert "| dynamic | 8 |" in (tmp_path / "BENCHMARKS.sim.md").read_text()
+
+
+def test_a_typo_in_an_override_fails_clearly(tmp_path):
+    result = run_cli("demo", "scenario.n_obstacle=3", f"hydra.run.dir={tmp_path}")
+    assert result.returncode != 0 and "n_obstacle" in result.stderr
+    assert not (tmp_path / "demo.png").exists()
+
+
+def test_a_negative_count_fails_naming_the_field(tmp_path):
+    result = run_cli("demo", "scenario.n_obstacles=-2", f"hydra.run.dir={tmp_path}")
+    assert result.returncode == 2 and "n_obstacles: must be >= 0" in result.stderr
+
+
+def test_unknown_command_and_help():
+    assert run_cli("fly").returncode == 2
+    result = run_cli("--help")
+    assert result.returncode == 0 and "demo" in result.stdout
+
+
+@pytest.mark.parametrize("scenario", ["stationary", "waterworld"])
+def test_scenario_and_reward_groups_compose(tmp_path, scenario):
+    main(["demo", f"scenario={scenario}", "reward=sparse", "steps=3", "num_worlds=1", f"hydra.run.dir={tmp_path}"])
+    config = (tmp_path / ".hydra" / "config.yaml").read_text()
+    assert f"name: {scenario}" in config and "safety_penalty: 0.0" in config

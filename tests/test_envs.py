@@ -1,0 +1,94 @@
+"""The TorchRL and Gymnasium adapters pass their ecosystems' checkers and step the same simulator."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+from torchrl.envs.utils import check_env_specs
+
+import qnav
+from qnav.envs.gym_env import NavigationVectorEnv
+from qnav.envs.render import render_world
+
+
+@pytest.mark.parametrize("name", ["stationary", "dynamic", "waterworld"])
+def test_torchrl_env_specs(name):
+    env = qnav.make_env(name, num_envs=4, seed=0)
+    check_env_specs(env)
+    assert set(env.full_done_spec.keys()) == {"done", "terminated", "truncated"}
+    assert env.observation_spec["observation"].shape == (4, 152)
+
+
+def test_torchrl_env_auto_resets_finished_worlds():
+    env = qnav.make_env("stationary", num_envs=3, seed=0, max_steps=7)
+    td = env.rollout(20, break_when_any_done=False)
+    truncated = td["next", "truncated"].squeeze(-1)
+    assert truncated[:, 6].all() and truncated[:, 13].all() and not truncated[:, 7].any()
+    # the step after a truncation starts from a fresh episode: its observation is the reset one
+    assert not torch.equal(td["observation"][:, 7], td["next", "observation"][:, 6])
+
+
+def test_torchrl_env_overrides_reach_the_world():
+    env = qnav.make_env("dynamic", num_envs=2, n_obstacles=40, sensor={"n_rays": 16})
+    assert env.world.num_objects == 65 and env.observation_spec["observation"].shape == (2, 82)
+
+
+@pytest.mark.parametrize("name", ["stationary", "dynamic", "waterworld"])
+def test_gymnasium_env_passes_check_env(name):
+    env = gym.make(qnav.GYM_ID, scenario=name)
+    check_env(env.unwrapped, skip_render_check=False)
+    obs, _ = env.reset(seed=5)
+    again, _ = env.reset(seed=5)
+    assert obs.shape == (152,) and np.array_equal(obs, again)
+
+
+def test_gym_and_torchrl_step_the_same_world():
+    gym_env = gym.make(qnav.GYM_ID, scenario="dynamic").unwrapped
+    gym_env.reset(seed=1)
+    env = qnav.make_env("dynamic", num_envs=1)
+    td = env.reset()
+    env.world.generator.set_state(gym_env.world.generator.get_state())
+    for name in (
+        "robot_pos",
+        "robot_vel",
+        "obj_pos",
+        "obj_vel",
+        "obj_target",
+        "obj_alive",
+        "obj_age",
+        "steps",
+        "clock",
+    ):
+        setattr(env.world, name, getattr(gym_env.world, name).clone())
+    for action in [0, 1, 1, 2, 3, 3, 0]:
+        obs, reward, *_ = gym_env.step(action)
+        td["action"] = torch.tensor([action])
+        td = env.step(td)["next"].clone()
+        assert np.allclose(obs, td["observation"][0].numpy()) and reward == td["reward"].item()
+
+
+def test_vector_env_autoresets_in_the_same_step():
+    env = NavigationVectorEnv(3, "stationary", max_steps=4)
+    obs, _ = env.reset(seed=0)
+    for _ in range(4):
+        obs, reward, terminated, truncated, info = env.step(np.zeros(3, dtype=np.int64))
+    assert truncated.all() and info["_final_obs"].all() and obs.shape == (3, 152)
+
+
+def test_render_shows_walls_objects_and_robot():
+    env = qnav.make_env("stationary", num_envs=1, seed=0)
+    image = render_world(env.world)
+    assert image.shape == (501, 701, 3) and image.dtype == np.uint8
+    colours = {tuple(c) for c in image.reshape(-1, 3)[::7]}
+    assert {(40, 90, 230), (220, 40, 40), (30, 160, 60), (40, 40, 40)} <= colours
+
+
+@pytest.mark.parametrize("name", ["stationary", "dynamic", "waterworld"])
+def test_observations_stay_in_the_declared_space(name):
+    env = NavigationVectorEnv(32, name)
+    obs, _ = env.reset(seed=3)
+    space = env.single_observation_space
+    for _ in range(60):
+        obs, *_ = env.step(env.action_space.sample())
+        assert all(space.contains(o) for o in obs)

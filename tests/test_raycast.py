@@ -1,0 +1,140 @@
+"""The laser against a plain float64 Python reference on random worlds (walls, circles, occlusion)."""
+
+import math
+
+import pytest
+import torch
+
+from qnav.sim import World, make_scenario
+from qnav.sim.layouts import wall_segments
+
+EPS = 1e-3
+
+
+def reference_ray(p, u, max_range, segments, objects, radius, waterworld):
+    """(values of the ray, ambiguous): the first thing the ray from p along u meets, in float64."""
+    hits, ambiguous = [], False  # (key, kind, range, vx, vy); kind 0 wall, 1 target, 2 obstacle
+    for x1, y1, x2, y2 in segments:
+        ex, ey = x2 - x1, y2 - y1
+        denom = u[0] * ey - u[1] * ex
+        if abs(denom) < 1e-12:
+            continue
+        rx, ry = x1 - p[0], y1 - p[1]
+        t = (rx * ey - ry * ex) / denom
+        s = (rx * u[1] - ry * u[0]) / denom
+        near_edge = min(abs(s), abs(s - 1)) < 1e-4 or abs(t - max_range) < EPS or abs(t) < EPS
+        inside = (0 < t < max_range and 0 < s < 1) if waterworld else (0 < t <= max_range and 0 <= s <= 1)
+        if inside:
+            hits.append((t, 0, t, 0.0, 0.0))
+        if near_edge and (inside or 0 <= s <= 1):
+            ambiguous = True
+    for cx, cy, is_target, vx, vy in objects:
+        qx, qy = cx - p[0], cy - p[1]
+        kind = 1 if is_target else 2
+        if waterworld:
+            perp = abs(u[0] * qy - u[1] * qx)
+            upx, upy = qx + perp * u[1], qy - perp * u[0]
+            ua = upx / u[0] if abs(u[0]) > abs(u[1]) else upy / u[1]
+            if abs(perp - radius) < EPS or abs(ua) < EPS or abs(ua - max_range) < EPS:
+                ambiguous = True
+            if perp <= radius and 0 < ua < max_range:
+                hits.append((ua, kind, math.hypot(upx, upy), vx, vy))
+        else:
+            along = qx * u[0] + qy * u[1]
+            perp2 = qx * qx + qy * qy - along * along
+            if abs(math.sqrt(max(perp2, 0)) - radius) < EPS:
+                ambiguous = True
+            if perp2 <= radius * radius:
+                half = math.sqrt(radius * radius - perp2)
+                near, far = along - half, along + half
+                if abs(near - max_range) < EPS or abs(far) < EPS:
+                    ambiguous = True
+                if far > 0 and near <= max_range:
+                    hits.append((max(near, 0.0), kind, max(near, 0.0), vx, vy))
+    values = [1.0, 1.0, 1.0, 0.0, 0.0]
+    if hits:
+        hits.sort(key=lambda h: (h[0], h[1] != 0))  # walls first on ties
+        if len(hits) > 1 and hits[1][0] - hits[0][0] < EPS:
+            ambiguous = True
+        key, kind, rng, vx, vy = hits[0]
+        values[kind] = rng / max_range
+        values[3], values[4] = vx, vy
+    return values, ambiguous
+
+
+def random_walls(gen, n, width, height):
+    walls = []
+    while len(walls) < n:
+        x1, x2 = (torch.rand(2, generator=gen) * width).tolist()
+        y1, y2 = (torch.rand(2, generator=gen) * height).tolist()
+        if math.hypot(x2 - x1, y2 - y1) > 20:
+            walls.append([x1, y1, x2, y2])
+    return walls
+
+
+@pytest.mark.parametrize("mode", ["surface", "waterworld"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_laser_matches_float64_reference(mode, seed):
+    gen = torch.Generator().manual_seed(seed)
+    scenario = make_scenario(
+        "dynamic",
+        layout="custom",
+        walls=random_walls(gen, 6, 300, 300),
+        width=300.0,
+        height=300.0,
+        n_targets=12,
+        n_obstacles=12,
+        spawn_margin=0.0,
+        sensor={"circle_range": mode, "n_rays": 36, "max_range": 150.0, "normalize_velocity": False},
+    )
+    world = World(scenario, num_worlds=24, seed=seed)
+    # dense, overlapping objects anywhere (also around the robot) to exercise occlusion and starting inside
+    world.robot_pos = torch.rand(24, 2, generator=gen) * 300
+    world.obj_pos = torch.rand(24, 24, 2, generator=gen) * 300
+    world.obj_vel = torch.randn(24, 24, 2, generator=gen)
+    world.obj_alive = torch.rand(24, 24, generator=gen) < 0.9
+    obs = world.sense().double()
+    segments = wall_segments(scenario)
+    checked = 0
+    for b in range(24):
+        p = world.robot_pos[b].double().tolist()
+        objects = [
+            (
+                *world.obj_pos[b, i].double().tolist(),
+                bool(world.obj_target[b, i]),
+                *world.obj_vel[b, i].double().tolist(),
+            )
+            for i in range(24)
+            if world.obj_alive[b, i]
+        ]
+        for k, u in enumerate(world.ray_dirs.double().tolist()):
+            expected, ambiguous = reference_ray(p, u, 150.0, segments, objects, 10.0, mode == "waterworld")
+            if ambiguous:
+                continue
+            got = obs[b, 5 * k : 5 * k + 5].tolist()
+            assert got == pytest.approx(expected, abs=2e-4), (b, k, got, expected)
+            checked += 1
+    assert checked > 0.9 * 24 * 36
+
+
+def test_observation_layout_and_own_velocity():
+    scenario = make_scenario("dynamic", n_targets=0, n_obstacles=0, layout="open")
+    world = World(scenario, 1, seed=0)
+    world.robot_pos = torch.tensor([[350.0, 250.0]])
+    world.robot_vel = torch.tensor([[19.0, -9.5]])
+    obs = world.sense()[0]
+    assert obs.shape == (152,)
+    assert torch.all(obs[:150].reshape(30, 5)[:, :3] == 1.0)  # nothing within 120 in the open box
+    assert obs[150:].tolist() == pytest.approx([1.0, -0.5])  # normalised by the terminal speed 19
+
+
+def test_ray_k_points_at_k_times_12_degrees():
+    scenario = make_scenario("dynamic", n_targets=1, n_obstacles=0, layout="open", object_speed=0.0)
+    world = World(scenario, 1, seed=0)
+    world.robot_pos = torch.tensor([[350.0, 250.0]])
+    angle = math.radians(12 * 7)
+    world.obj_pos = torch.tensor([[[350 + 60 * math.cos(angle), 250 + 60 * math.sin(angle)]]])
+    obs = world.sense()[0, :150].reshape(30, 5)
+    hit = (obs[:, 1] < 1).nonzero().squeeze(-1).tolist()
+    assert hit == [7]
+    assert obs[7, 1].item() == pytest.approx(50 / 120, abs=1e-5)  # surface: 60 - radius 10
