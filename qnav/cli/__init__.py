@@ -7,6 +7,7 @@ import sys
 
 COMMANDS = {
     "demo": ("qnav.cli.demo", "step a few worlds with a random policy and write a picture and a GIF"),
+    "train": ("qnav.cli.train", "train a DQN brain (TorchRL collector + DQNLoss), tracked in MLflow"),
     "bench": ("qnav.cli.bench", "env-steps per second of the simulator and the TorchRL env"),
 }
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from qnav.agents.config import DQNConfig, EpsilonConfig, NetworkConfig
 from qnav.sim.config import RewardConfig, ScenarioConfig
 
 CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
@@ -42,9 +43,59 @@ class BenchConfig:
     output: str = "BENCHMARKS.sim.md"  # the table, written into the run dir
 
 
+@dataclass
+class CollectorConfig:
+    num_envs: int = 128  # worlds stepped together (one TorchRL env of batch [num_envs])
+    frames_per_batch: int = 2048  # frames per collector batch (num_envs x steps per world)
+    compile_sim: bool = True  # torch.compile the simulator's tick (a minute once, cached after)
+    device: str = "cpu"
+
+
+@dataclass
+class TrackingConfig:
+    tracking_uri: str | None = None  # null: $MLFLOW_TRACKING_URI, else sqlite:///outputs/mlflow.db
+    experiment: str | None = None  # null: qnav-<scenario name>
+    run_name: str | None = None  # null: <scenario>-<network>-<epsilon>-s<seed>
+    log_every: int = 1  # collector batches per logged metric row
+    checkpoint_every: int = 500_000  # frames between checkpoints (also one at the end)
+
+
+@dataclass
+class TrainEvalConfig:
+    """The quick evaluation that ends a training run: greedy brain vs a uniformly random policy."""
+
+    num_envs: int = 64
+    steps: int = 1000
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # offset by EVAL_SEED_OFFSET: disjoint from training
+
+
+@dataclass
+class TrainConfig:
+    scenario: ScenarioConfig = MISSING
+    network: NetworkConfig = MISSING
+    epsilon: EpsilonConfig = MISSING
+    algo: DQNConfig = MISSING
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    eval: TrainEvalConfig = field(default_factory=TrainEvalConfig)
+    seed: int = 0
+    threads: int = 1  # torch threads (more stall on a shared 2-core machine)
+    resume: str | None = None  # a run dir or MLflow run id to continue
+    progress: bool = True
+
+
 def register() -> None:
     cs = ConfigStore.instance()
     cs.store(group="scenario", name="schema", node=ScenarioConfig)
     cs.store(group="reward", name="schema", node=RewardConfig, package="scenario.reward")
     cs.store(name="demo_schema", node=DemoConfig)
     cs.store(name="bench_schema", node=BenchConfig)
+    cs.store(name="train_schema", node=TrainConfig)
+    for group, node in [
+        ("network", NetworkConfig),
+        ("epsilon", EpsilonConfig),
+        ("algo", DQNConfig),
+        ("collector", CollectorConfig),
+        ("tracking", TrackingConfig),
+    ]:
+        cs.store(group=group, name="schema", node=node)

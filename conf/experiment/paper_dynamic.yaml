@@ -1,0 +1,14 @@
+# @package _global_
+# Paper Section 3, experiment 2: the literal settings in the dynamic scenario (50 moving objects).
+defaults:
+  - override /scenario: dynamic
+  - override /reward: paper
+  - override /network: paper
+  - override /epsilon: constant
+algo:
+  optimizer: sgd
+  lr: 0.005
+  gamma: 0.9
+  loss: l2
+  double_dqn: false
+  grad_clip: null

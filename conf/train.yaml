@@ -1,0 +1,21 @@
+# `qnav train`: DQN on the batched world with TorchRL collectors and DQNLoss, tracked in MLflow.
+defaults:
+  - train_schema
+  - scenario: dynamic
+  - reward: null  # null: the scenario's own reward; or paper, sparse, safety
+  - network: paper_linear
+  - epsilon: linear
+  - algo: dqn
+  - collector: default
+  - tracking: default
+  - experiment: null
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,266 @@
+"""`qnav train`: the paper's Algorithm 2 on TorchRL parts, tracked in MLflow, ending with the brain.
+
+Read top to bottom: build (env, actor, exploration, loss, optimizer, replay, collector), then one loop that
+collects a batch, stores it, updates, logs and checkpoints, then save the brain and evaluate it.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import mlflow
+import torch
+from omegaconf import OmegaConf
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from tqdm import tqdm
+
+import qnav
+from qnav import tracking
+from qnav.agents.brain import save_brain
+from qnav.agents.dqn import make_actor, make_exploration, make_loss, make_optimizer
+from qnav.cli.app import hydra_app, log, run_dir
+from qnav.cli.schema import TrainConfig
+from qnav.envs.torchrl_env import NavigationEnv
+from qnav.eval import evaluate, random_policy
+from qnav.eval.plots import learning_curves
+
+CHECKPOINT = "checkpoint.pt"
+STORED_KEYS = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
+
+
+def run_name(cfg: TrainConfig) -> str:
+    return cfg.tracking.run_name or f"{cfg.scenario.name}-{cfg.network.name}-{cfg.epsilon.name}-s{cfg.seed}"
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    """Write then rename: a checkpoint is never left half-written, whatever kills the process."""
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict[str, float]:
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    algo, device = cfg.algo, torch.device(cfg.collector.device)
+    env = NavigationEnv(
+        cfg.scenario, cfg.collector.num_envs, device=device, seed=cfg.seed, compile_sim=cfg.collector.compile_sim
+    )
+    actor = make_actor(env, cfg.network)
+    policy, egreedy = make_exploration(actor, env, cfg.epsilon)
+    loss, updater = make_loss(actor, algo)
+    optimizer = make_optimizer(loss, algo)
+    replay = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(algo.replay_capacity, device=device), batch_size=algo.batch_size
+    )
+
+    frames, updates, history = 0, 0, []
+    checkpoint_path = out_dir / CHECKPOINT
+    if checkpoint_path.exists():  # resume: networks, optimizer, exploration, counters, RNG states
+        state = torch.load(checkpoint_path, weights_only=True)
+        loss.load_state_dict(state["loss"])
+        optimizer.load_state_dict(state["optimizer"])
+        egreedy.load_state_dict(state["egreedy"])
+        frames, updates = state["frames"], state["updates"]
+        torch.set_rng_state(state["torch_rng"])
+        env.world.generator.set_state(state["world_rng"])
+        log.info("resumed from %s at %d frames (the replay memory refills during warm-up)", checkpoint_path, frames)
+        warmup_until = frames + algo.warmup_frames
+    else:
+        warmup_until = algo.warmup_frames
+
+    remaining = algo.total_frames - frames
+    if remaining <= 0:
+        log.info("nothing left to train: %d of %d frames done", frames, algo.total_frames)
+    collector = Collector(
+        env,
+        policy,
+        frames_per_batch=cfg.collector.frames_per_batch,
+        total_frames=max(remaining, cfg.collector.frames_per_batch),
+        device=device,
+        auto_register_policy_transforms=False,
+        split_trajs=False,
+        trust_policy=True,
+    )
+
+    def checkpoint() -> None:
+        save_checkpoint(
+            checkpoint_path,
+            {
+                "loss": loss.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "egreedy": egreedy.state_dict(),
+                "frames": frames,
+                "updates": updates,
+                "torch_rng": torch.get_rng_state(),
+                "world_rng": env.world.generator.get_state(),
+                "mlflow_run_id": run_id,
+            },
+        )
+
+    bar = tqdm(
+        total=algo.total_frames, initial=frames, unit="frame", unit_scale=True, disable=not cfg.progress, desc="train"
+    )
+    next_checkpoint = frames + cfg.tracking.checkpoint_every
+    started, batches, start_frames = time.perf_counter(), 0, frames
+    for batch in collector if remaining > 0 else []:
+        n = batch.numel()
+        frames += n
+        batches += 1
+        egreedy.step(n)
+        replay.extend(batch.reshape(-1).select(*STORED_KEYS))
+
+        losses = []
+        if frames >= warmup_until:
+            for _ in range(algo.updates_per_batch):
+                sample = replay.sample()
+                loss_value = loss(sample)["loss"]
+                optimizer.zero_grad(set_to_none=True)
+                loss_value.backward()
+                if algo.grad_clip is not None:
+                    torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], algo.grad_clip)
+                optimizer.step()
+                updater.step()
+                updates += 1
+                losses.append(loss_value.detach())
+
+        if batches % cfg.tracking.log_every == 0:
+            row = {
+                "reward_per_step": batch["next", "reward"].mean().item(),
+                "targets_per_1k": 1000.0 * batch["next", "caught"].sum().item() / n,
+                "contacts_per_1k": 1000.0 * batch["next", "contacts"].sum().item() / n,
+                "q_mean": batch["chosen_action_value"].mean().item(),
+                "epsilon": egreedy.eps.item(),
+                "frames_per_s": (frames - start_frames) / (time.perf_counter() - started),
+            }
+            if losses:
+                row["loss"] = torch.stack(losses).mean().item()
+            history.append({"frames": frames, **row})
+            mlflow.log_metrics(row, step=frames, synchronous=False)
+            bar.set_postfix(
+                r=f"{row['reward_per_step']:+.4f}",
+                tgt=f"{row['targets_per_1k']:.1f}",
+                cnt=f"{row['contacts_per_1k']:.1f}",
+                eps=f"{row['epsilon']:.2f}",
+                refresh=False,
+            )
+        bar.update(n)
+        if frames >= next_checkpoint:
+            checkpoint()
+            next_checkpoint += cfg.tracking.checkpoint_every
+    bar.close()
+    collector.shutdown()
+    checkpoint()
+    elapsed = time.perf_counter() - started
+    log.info("trained %d frames, %d updates in %.0f s", frames, updates, elapsed)
+
+    network = actor.module[0].module  # QValueActor = (TensorDictModule(QNetwork), QValueModule)
+    brain_dir = save_brain(out_dir / "brain", network, cfg.scenario, {"frames": frames, "mlflow_run_id": run_id})
+    return {
+        "frames": frames,
+        "updates": updates,
+        "seconds": elapsed,
+        "history": history,
+        "brain_dir": brain_dir,
+        "network": network,
+        "frames_per_s": (frames - start_frames) / max(elapsed, 1e-9),
+    }
+
+
+def resolve_resume(resume: str) -> Path:
+    """The run dir of `resume`: a directory holding a checkpoint, or an MLflow run id tagged with one."""
+    path = Path(resume)
+    if (path / CHECKPOINT).exists():
+        return path
+    try:
+        run = mlflow.get_run(resume)
+    except mlflow.exceptions.MlflowException:
+        raise SystemExit(
+            f"qnav: resume={resume!r} is neither a run dir with {CHECKPOINT} nor a known MLflow run id"
+        ) from None
+    path = Path(run.data.tags.get("qnav.run_dir", ""))
+    if not (path / CHECKPOINT).exists():
+        raise SystemExit(f"qnav: run {resume} has no checkpoint at {path / CHECKPOINT}")
+    return path
+
+
+@hydra_app("train")
+def main(cfg: TrainConfig) -> None:
+    experiment_id = tracking.setup_experiment(
+        cfg.tracking.tracking_uri, cfg.tracking.experiment or f"qnav-{cfg.scenario.name}"
+    )
+    out_dir, run_id = run_dir(), None
+    if cfg.resume:
+        out_dir = resolve_resume(cfg.resume)
+        saved = OmegaConf.load(out_dir / "config.yaml")
+        cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
+        run_id = torch.load(out_dir / CHECKPOINT, weights_only=True)["mlflow_run_id"]
+        experiment_id = mlflow.get_run(run_id).info.experiment_id
+    else:
+        OmegaConf.save(OmegaConf.structured(cfg), out_dir / "config.yaml")
+
+    tags = {
+        "qnav.scenario": cfg.scenario.name,
+        "qnav.network": cfg.network.name,
+        "qnav.epsilon": cfg.epsilon.name,
+        "qnav.version": qnav.__version__,
+        "mlflow.source.git.commit": tracking.git_commit(),
+        "qnav.run_dir": str(out_dir.resolve()),
+        "qnav.command": "train",
+    }
+    with mlflow.start_run(
+        run_id=run_id,
+        experiment_id=experiment_id,
+        run_name=None if run_id else run_name(cfg),
+        tags=None if run_id else tags,
+    ) as run:
+        if run_id is None:
+            mlflow.log_params(tracking.flatten(OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)))
+            mlflow.log_artifact(str(out_dir / "config.yaml"))
+        result = train(cfg, out_dir, run.info.run_id)
+        mlflow.log_artifacts(str(result["brain_dir"]), artifact_path="brain")
+        if result["history"]:
+            picture = learning_curves(result["history"], out_dir / "learning_curves.png", title=run_name(cfg))
+            mlflow.log_artifact(str(picture))
+            pd_history = __import__("pandas").DataFrame(result["history"])
+            pd_history.to_csv(out_dir / "learning_curves.csv", index=False)
+            mlflow.log_artifact(str(out_dir / "learning_curves.csv"))
+
+        brain = result["network"].eval()
+        greedy = lambda obs: brain(obs).argmax(-1)
+        ev = cfg.eval
+        figures = {"dqn": evaluate(cfg.scenario, greedy, ev.num_envs, ev.steps, tuple(ev.seeds), cfg.collector.device)}
+        figures["random"] = evaluate(
+            cfg.scenario,
+            random_policy(torch.Generator().manual_seed(0)),
+            ev.num_envs,
+            ev.steps,
+            tuple(ev.seeds),
+            cfg.collector.device,
+        )
+        mlflow.log_metrics(
+            {f"eval.{policy}.{k}": v for policy, f in figures.items() for k, v in f.items() if v == v},
+            step=result["frames"],
+        )
+        mlflow.log_metric("train.frames_per_s", result["frames_per_s"], step=result["frames"])
+        print(
+            f"run {run.info.run_id} ({run_name(cfg)}): {result['frames']:,} frames in {result['seconds']:.0f} s "
+            f"({result['frames_per_s']:,.0f} frames/s); brain at {result['brain_dir']}"
+        )
+        print("| policy | targets/1k | contacts/1k | reward/step |\n|---|---:|---:|---:|")
+        for policy, f in figures.items():
+            print(
+                f"| {policy} | {f['targets_per_1k']:.2f} ± {f['targets_per_1k_ci95']:.2f} | "
+                f"{f['contacts_per_1k']:.2f} ± {f['contacts_per_1k_ci95']:.2f} | "
+                f"{f['reward_per_step']:+.4f} ± {f['reward_per_step_ci95']:.4f} |"
+            )

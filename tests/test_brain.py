@@ -1,0 +1,54 @@
+"""The brain file: weights and spec round-trip without pickle; a mismatched scenario is refused."""
+
+import json
+
+import pytest
+import torch
+
+from qnav.agents.brain import BrainMismatchError, load_brain, save_brain
+from qnav.agents.config import Head, NetworkConfig, Output
+from qnav.agents.networks import QNetwork
+from qnav.sim import make_scenario
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        NetworkConfig(),
+        NetworkConfig(name="paper", output=Output.sigmoid),
+        NetworkConfig(name="dueling", hidden=[32, 16], activation="relu", head=Head.dueling),
+    ],
+)
+def test_round_trip_gives_the_same_actions(tmp_path, spec):
+    network = QNetwork(spec, 152)
+    save_brain(tmp_path, network, make_scenario("dynamic"))
+    spec_json = json.loads((tmp_path / "brain.json").read_text())
+    assert spec_json["observation"]["obs_dim"] == 152 and spec_json["actions"] == [
+        "left",
+        "right",
+        "forward",
+        "backward",
+    ]
+    brain = load_brain(tmp_path)
+    obs = torch.randn(64, 152)
+    assert torch.equal(brain.act(obs), network(obs).argmax(-1))
+    brain.check_compatible(make_scenario("stationary"))  # same sensor: fine
+
+
+def test_paper_output_is_bounded():
+    q = QNetwork(NetworkConfig(output=Output.sigmoid), 152)(torch.randn(100, 152) * 10)
+    assert torch.all((q > 0) & (q < 1))
+
+
+def test_mismatched_observation_is_a_clear_error(tmp_path):
+    save_brain(tmp_path, QNetwork(NetworkConfig(), 152), make_scenario("dynamic"))
+    brain = load_brain(tmp_path)
+    with pytest.raises(BrainMismatchError, match="n_rays: brain 30 vs scenario 16"):
+        brain.check_compatible(make_scenario("dynamic", sensor={"n_rays": 16}))
+    with pytest.raises(BrainMismatchError, match="circle_range"):
+        brain.check_compatible(make_scenario("waterworld"))
+
+
+def test_missing_brain_is_a_clear_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no brain at"):
+        load_brain(tmp_path)

@@ -1,0 +1,54 @@
+"""Every option of every config group composes into a valid, typed config (Hydra's compose API)."""
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from qnav.cli import schema
+
+CONF = Path(schema.CONF_DIR)
+GROUPS = ["scenario", "reward", "network", "epsilon", "algo", "collector", "tracking", "experiment"]
+OPTIONS = [(g, p.stem) for g in GROUPS for p in sorted((CONF / g).glob("*.yaml"))]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    schema.register()
+
+
+def make(*overrides, name="train"):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return OmegaConf.to_object(compose(config_name=name, overrides=list(overrides)))
+
+
+@pytest.mark.parametrize(("group", "option"), OPTIONS)
+def test_every_group_option_composes(group, option):
+    cfg = make(f"{group}={option}")
+    assert isinstance(cfg, schema.TrainConfig)
+
+
+def test_defaults_and_overrides_reach_the_dataclasses():
+    cfg = make("scenario.n_obstacles=40", "network=mlp", "network.hidden=[64,32]", "epsilon=exponential")
+    assert cfg.scenario.n_obstacles == 40 and cfg.scenario.total_objects == 65
+    assert cfg.network.hidden == [64, 32] and cfg.epsilon.value(0) == 1.0
+    assert cfg.scenario.reward.safety_penalty == 0.1  # the dynamic preset's own reward
+
+
+def test_paper_experiments_use_the_papers_settings():
+    cfg = make("experiment=paper_dynamic")
+    assert cfg.scenario.name == "dynamic" and cfg.network.name == "paper" and cfg.network.output == "sigmoid"
+    assert (cfg.algo.gamma, cfg.algo.lr, cfg.algo.optimizer, cfg.epsilon.start) == (0.9, 0.005, "sgd", 0.2)
+    assert make("experiment=paper_stationary").scenario.n_obstacles == 30
+
+
+def test_reward_group_replaces_the_scenarios_reward():
+    assert make("scenario=waterworld").scenario.reward.safety_penalty == 0.0
+    assert make("scenario=waterworld", "reward=paper").scenario.reward.safety_penalty == 0.1
+    assert make("reward=safety").scenario.reward.safety_penalty == 0.5
+
+
+@pytest.mark.parametrize("name", ["demo", "bench"])
+def test_other_primary_configs_compose(name):
+    assert make(name=name) is not None

@@ -1,0 +1,119 @@
+"""`qnav train` end to end on tiny budgets: MLflow run, brain, resume after SIGKILL, bad overrides."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import mlflow
+import pytest
+import torch
+
+from qnav.agents.brain import load_brain
+
+TINY = [
+    "algo.total_frames=3072",
+    "algo.warmup_frames=512",
+    "algo.batch_size=64",
+    "algo.updates_per_batch=2",
+    "collector.num_envs=8",
+    "collector.frames_per_batch=256",
+    "collector.compile_sim=false",
+    "eval.steps=50",
+    "eval.num_envs=4",
+    "eval.seeds=[0,1]",
+    "progress=false",
+]
+
+
+def train_cli(tmp_path, *overrides, wait=True):
+    args = [sys.executable, "-m", "qnav.cli", "train", *TINY, f"tracking.tracking_uri={uri(tmp_path)}", *overrides]
+    if not wait:
+        return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.run(args, capture_output=True, text=True, timeout=600)
+
+
+def uri(tmp_path):
+    return f"sqlite:///{tmp_path / 'mlflow.db'}"
+
+
+def runs(tmp_path, experiment="qnav-dynamic"):
+    mlflow.set_tracking_uri(uri(tmp_path))
+    return mlflow.search_runs(experiment_names=[experiment], output_format="list")
+
+
+def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
+    result = train_cli(tmp_path, f"hydra.run.dir={tmp_path / 'run'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    (run,) = runs(tmp_path)
+    assert run.info.status == "FINISHED" and run.info.run_name == "dynamic-paper_linear-linear-s0"
+    assert run.data.params["algo.gamma"] == "0.9" and run.data.params["scenario.n_obstacles"] == "25"
+    for key in ("reward_per_step", "targets_per_1k", "contacts_per_1k", "loss", "q_mean", "epsilon", "frames_per_s"):
+        assert key in run.data.metrics, key
+    assert "eval.dqn.targets_per_1k" in run.data.metrics and "eval.random.contacts_per_1k" in run.data.metrics
+    assert run.data.tags["qnav.scenario"] == "dynamic" and run.data.tags["qnav.network"] == "paper_linear"
+    client = mlflow.MlflowClient()
+    names = {a.path for a in client.list_artifacts(run.info.run_id)}
+    assert {"brain", "config.yaml", "learning_curves.png", "learning_curves.csv"} <= names
+    assert {a.path for a in client.list_artifacts(run.info.run_id, "brain")} == {
+        "brain/brain.json",
+        "brain/brain.safetensors",
+    }
+    history = client.get_metric_history(run.info.run_id, "reward_per_step")
+    assert len(history) == 12 and history[-1].step == 3072  # one row per collector batch
+    brain = load_brain(f"runs:/{run.info.run_id}/brain")
+    local = load_brain(tmp_path / "run" / "brain")
+    obs = torch.randn(32, 152)
+    assert torch.equal(brain.act(obs), local.act(obs))
+
+
+def test_resume_after_sigkill_continues_frames_and_run(tmp_path):
+    run_dir = tmp_path / "run"
+    process = train_cli(
+        tmp_path, f"hydra.run.dir={run_dir}", "algo.total_frames=40960", "tracking.checkpoint_every=2048", wait=False
+    )
+    checkpoint = run_dir / "checkpoint.pt"
+    deadline = time.time() + 300
+    while not checkpoint.exists() and time.time() < deadline and process.poll() is None:
+        time.sleep(0.2)
+    assert checkpoint.exists(), process.stdout.read() if process.poll() is not None else "no checkpoint in time"
+    time.sleep(1.0)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    saved = torch.load(checkpoint, weights_only=True)
+    assert 2048 <= saved["frames"] < 40960
+    (killed,) = runs(tmp_path)
+    assert killed.info.status == "RUNNING"
+
+    result = train_cli(tmp_path, f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    (run,) = runs(tmp_path)  # the same MLflow run, finished
+    assert run.info.run_id == killed.info.run_id and run.info.status == "FINISHED"
+    final = torch.load(checkpoint, weights_only=True)
+    assert final["frames"] >= 40960 and final["egreedy"]["frames"] == final["frames"]
+    steps = [m.step for m in mlflow.MlflowClient().get_metric_history(run.info.run_id, "epsilon")]
+    assert max(steps) >= 40960 and any(s > saved["frames"] for s in steps)
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("algo.lr=-1", "algo.lr: must be > 0"),
+        ("algo.gamma=1.5", "algo.gamma: must be in [0, 1]"),
+        ("epsilon.start=2", "epsilon.start: must be in [0, 1]"),
+        ("scenario.n_obstacles=-4", "n_obstacles: must be >= 0"),
+        ("algo.lrr=0.1", "lrr"),
+        ("network=papper", "papper"),
+        ("algo.optimizer=rmsprop", "rmsprop"),
+    ],
+)
+def test_bad_overrides_fail_before_any_run(tmp_path, override, message):
+    result = train_cli(tmp_path, override, f"hydra.run.dir={tmp_path / 'run'}")
+    assert result.returncode != 0 and message in result.stderr, result.stderr[-2000:]
+    assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "run" / "brain").exists()
+
+
+def test_resume_of_an_unknown_run_is_a_clear_error(tmp_path):
+    result = train_cli(tmp_path, "resume=nonexistent-run", f"hydra.run.dir={tmp_path / 'run'}")
+    assert result.returncode != 0 and "resume='nonexistent-run'" in result.stderr
