@@ -97,18 +97,18 @@ class DQNConfig:
     name: str = "dqn"
     gamma: float = 0.9  # discount (paper 0.9)
     optimizer: Optimizer = Optimizer.adam
-    lr: float = 1e-3  # learning rate (paper 0.005 with SGD)
+    lr: float = 5e-4  # learning rate (paper 0.005 with SGD)
     replay_capacity: int = 200_000  # replay memory D, transitions
     batch_size: int = 256  # minibatch sampled from D per update
     updates_per_batch: int = 8  # gradient steps per collected batch
     warmup_frames: int = 10_000  # frames collected before the first update
     target_update: TargetUpdate = TargetUpdate.hard
-    hard_every: int = 250  # updates between target copies (hard)
+    hard_every: int = 500  # updates between target copies (hard)
     tau: float = 0.005  # Polyak weight (soft)
     double_dqn: bool = True
     loss: Loss = Loss.smooth_l1
     grad_clip: float | None = 10.0  # max gradient norm; null = none
-    total_frames: int = 3_000_000
+    total_frames: int = 5_000_000
 
     def __post_init__(self) -> None:
         self.optimizer, self.loss = Optimizer(self.optimizer), Loss(self.loss)

@@ -112,11 +112,10 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict[st
         total=algo.total_frames, initial=frames, unit="frame", unit_scale=True, disable=not cfg.progress, desc="train"
     )
     next_checkpoint = frames + cfg.tracking.checkpoint_every
-    started, batches, start_frames = time.perf_counter(), 0, frames
-    for batch in collector if remaining > 0 else []:
+    started, start_frames = time.perf_counter(), frames
+    for batches, batch in enumerate(collector if remaining > 0 else [], start=1):
         n = batch.numel()
         frames += n
-        batches += 1
         egreedy.step(n)
         replay.extend(batch.reshape(-1).select(*STORED_KEYS))
 

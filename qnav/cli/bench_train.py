@@ -1,0 +1,119 @@
+"""`qnav bench-train`: end-to-end training throughput (frames/s, updates included) of the TorchRL pipeline
+against a minimal pure-torch DQN loop on the same simulator, network and settings, in the same process."""
+
+from __future__ import annotations
+
+import copy
+import statistics
+import time
+from datetime import date
+
+import torch
+import torch.nn.functional as F
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+from qnav.agents.dqn import make_actor, make_exploration, make_loss, make_optimizer
+from qnav.agents.networks import QNetwork
+from qnav.cli.app import hydra_app, run_dir
+from qnav.cli.schema import TrainConfig
+from qnav.cli.train import STORED_KEYS
+from qnav.envs.torchrl_env import NavigationEnv
+from qnav.sim import World
+
+
+def torchrl_pipeline(cfg: TrainConfig, batches: int) -> float:
+    """Frames/s of the training loop of `qnav train` (collector, replay, DQNLoss, updater), after warm-up."""
+    algo = cfg.algo
+    env = NavigationEnv(cfg.scenario, cfg.collector.num_envs, seed=cfg.seed, compile_sim=cfg.collector.compile_sim)
+    actor = make_actor(env, cfg.network)
+    policy, egreedy = make_exploration(actor, env, cfg.epsilon)
+    loss, updater = make_loss(actor, algo)
+    optimizer = make_optimizer(loss, algo)
+    replay = TensorDictReplayBuffer(storage=LazyTensorStorage(algo.replay_capacity), batch_size=algo.batch_size)
+    fpb = cfg.collector.frames_per_batch
+    collector = Collector(env, policy, frames_per_batch=fpb, total_frames=fpb * (batches + 3),
+                          auto_register_policy_transforms=False, split_trajs=False, trust_policy=True)
+    start = None
+    for i, batch in enumerate(collector):
+        if i == 3:  # after compilation and the first replay fill
+            start = time.perf_counter()
+        egreedy.step(batch.numel())
+        replay.extend(batch.reshape(-1).select(*STORED_KEYS))
+        for _ in range(algo.updates_per_batch):
+            loss_value = loss(replay.sample())["loss"]
+            optimizer.zero_grad(set_to_none=True)
+            loss_value.backward()
+            if algo.grad_clip is not None:
+                torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], algo.grad_clip)
+            optimizer.step()
+            updater.step()
+    collector.shutdown()
+    return fpb * batches / (time.perf_counter() - start)
+
+
+def pure_loop(cfg: TrainConfig, batches: int) -> float:
+    """The same algorithm written as plain tensors: no TensorDict, no collector, no loss module."""
+    algo, B = cfg.algo, cfg.collector.num_envs
+    world = World(cfg.scenario, B, seed=cfg.seed, compile=cfg.collector.compile_sim)
+    net = QNetwork(cfg.network, world.obs_dim)
+    target = copy.deepcopy(net).requires_grad_(False)
+    optimizer = torch.optim.Adam(net.parameters(), lr=algo.lr)
+    cap, D = algo.replay_capacity, world.obs_dim
+    buf_obs, buf_next = torch.zeros(cap, D), torch.zeros(cap, D)
+    buf_act, buf_rew, buf_term = torch.zeros(cap, dtype=torch.long), torch.zeros(cap), torch.zeros(cap, dtype=torch.bool)
+    size = pointer = updates = 0
+    steps_per_batch = cfg.collector.frames_per_batch // B
+    obs, start = world.obs, None
+    for i in range(batches + 3):
+        if i == 3:
+            start = time.perf_counter()
+        for _ in range(steps_per_batch):
+            with torch.no_grad():
+                action = net(obs).argmax(-1)
+            explore = torch.rand(B) < cfg.epsilon.value(0)
+            action = torch.where(explore, torch.randint(0, 4, (B,)), action)
+            out = world.step(action)
+            idx = (pointer + torch.arange(B)) % cap
+            buf_obs[idx], buf_next[idx], buf_act[idx] = obs, out.obs, action
+            buf_rew[idx], buf_term[idx] = out.reward, out.terminated
+            pointer, size = (pointer + B) % cap, min(size + B, cap)
+            done = out.terminated | out.truncated
+            obs = world.reset(done) if bool(done.any()) else out.obs
+        for _ in range(algo.updates_per_batch):
+            j = torch.randint(0, size, (algo.batch_size,))
+            q = net(buf_obs[j]).gather(-1, buf_act[j, None]).squeeze(-1)
+            with torch.no_grad():
+                next_q = target(buf_next[j]).gather(-1, net(buf_next[j]).argmax(-1, keepdim=True)).squeeze(-1)
+                y = buf_rew[j] + algo.gamma * (~buf_term[j]) * next_q
+            loss = F.smooth_l1_loss(q, y)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), algo.grad_clip or float("inf"))
+            optimizer.step()
+            updates += 1
+            if updates % algo.hard_every == 0:
+                target.load_state_dict(net.state_dict())
+    return cfg.collector.frames_per_batch * batches / (time.perf_counter() - start)
+
+
+@hydra_app("train")
+def main(cfg: TrainConfig) -> None:
+    torch.set_num_threads(cfg.threads)
+    batches, repeats = 30, 3
+    torchrl_rates = [torchrl_pipeline(cfg, batches) for _ in range(repeats)]
+    pure_rates = [pure_loop(cfg, batches) for _ in range(repeats)]
+    rl, pure = statistics.median(torchrl_rates), statistics.median(pure_rates)
+    lines = [
+        f"Measured {date.today()}, {cfg.threads} thread(s), scenario {cfg.scenario.name}, {cfg.collector.num_envs} envs, "
+        f"{cfg.collector.frames_per_batch} frames and {cfg.algo.updates_per_batch} updates of {cfg.algo.batch_size} "
+        f"per batch, network {cfg.network.name}; medians of {repeats} x {batches} batches.",
+        "",
+        "| pipeline | frames/s (updates included) |",
+        "|---|---:|",
+        f"| TorchRL (Collector, TensorDictReplayBuffer, DQNLoss, HardUpdate) | {rl:,.0f} |",
+        f"| pure torch loop | {pure:,.0f} |",
+        f"| TorchRL / pure | {rl / pure:.2f} |",
+    ]
+    print("\n".join(lines))
+    (run_dir() / "BENCHMARKS.train.md").write_text("\n".join(lines) + "\n")
