@@ -1,4 +1,5 @@
 # One command each: `make train` (the main job) and `make test`. Both build the environment first.
+# A plain `torch` requirement would pull a multi-GB CUDA build: torch 2.13.0 (CPU) is installed first.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin

@@ -52,3 +52,15 @@ def test_mismatched_observation_is_a_clear_error(tmp_path):
 def test_missing_brain_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="no brain at"):
         load_brain(tmp_path)
+
+
+def test_brain_policy_drives_a_matching_torchrl_env(tmp_path):
+    import qnav
+
+    save_brain(tmp_path, QNetwork(NetworkConfig(), 152), make_scenario("dynamic"))
+    brain = load_brain(tmp_path)
+    env = qnav.make_env("dynamic", num_envs=3, seed=0)
+    td = env.rollout(5, brain.policy(env), break_when_any_done=False)
+    assert torch.equal(td["action"], brain.act(td["observation"]))
+    with pytest.raises(BrainMismatchError):
+        brain.policy(qnav.make_env("dynamic", num_envs=1, sensor={"max_range": 200.0}))

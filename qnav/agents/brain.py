@@ -64,6 +64,13 @@ class Brain:
         """Greedy actions (B,) for observations (B, obs_dim)."""
         return self.network(observation).argmax(dim=-1)
 
+    def policy(self, env) -> torch.nn.Module:
+        """A greedy TorchRL policy (observation -> action) for `env`, after checking it matches the brain."""
+        from torchrl.modules import QValueActor
+
+        self.check_compatible(env.scenario)
+        return QValueActor(self.network, in_keys=["observation"], spec=env.action_spec_unbatched)
+
 
 def save_brain(directory: str | Path, network: QNetwork, scenario: ScenarioConfig, extra: dict | None = None) -> Path:
     """Write brain.safetensors and brain.json into `directory` (each via a temporary file and a rename)."""

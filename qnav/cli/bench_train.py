@@ -32,8 +32,15 @@ def torchrl_pipeline(cfg: TrainConfig, batches: int) -> float:
     optimizer = make_optimizer(loss, algo)
     replay = TensorDictReplayBuffer(storage=LazyTensorStorage(algo.replay_capacity), batch_size=algo.batch_size)
     fpb = cfg.collector.frames_per_batch
-    collector = Collector(env, policy, frames_per_batch=fpb, total_frames=fpb * (batches + 3),
-                          auto_register_policy_transforms=False, split_trajs=False, trust_policy=True)
+    collector = Collector(
+        env,
+        policy,
+        frames_per_batch=fpb,
+        total_frames=fpb * (batches + 3),
+        auto_register_policy_transforms=False,
+        split_trajs=False,
+        trust_policy=True,
+    )
     start = None
     for i, batch in enumerate(collector):
         if i == 3:  # after compilation and the first replay fill
@@ -61,7 +68,11 @@ def pure_loop(cfg: TrainConfig, batches: int) -> float:
     optimizer = torch.optim.Adam(net.parameters(), lr=algo.lr)
     cap, D = algo.replay_capacity, world.obs_dim
     buf_obs, buf_next = torch.zeros(cap, D), torch.zeros(cap, D)
-    buf_act, buf_rew, buf_term = torch.zeros(cap, dtype=torch.long), torch.zeros(cap), torch.zeros(cap, dtype=torch.bool)
+    buf_act, buf_rew, buf_term = (
+        torch.zeros(cap, dtype=torch.long),
+        torch.zeros(cap),
+        torch.zeros(cap, dtype=torch.bool),
+    )
     size = pointer = updates = 0
     steps_per_batch = cfg.collector.frames_per_batch // B
     obs, start = world.obs, None

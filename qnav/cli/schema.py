@@ -13,6 +13,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
 from qnav.agents.config import DQNConfig, EpsilonConfig, NetworkConfig
+from qnav.baselines import PotentialFieldConfig
 from qnav.sim.config import RewardConfig, ScenarioConfig
 
 CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
@@ -84,6 +85,24 @@ class TrainConfig:
     progress: bool = True
 
 
+@dataclass
+class EvaluateConfig:
+    scenario: ScenarioConfig = MISSING
+    policy: str = "brain"  # brain, random, greedy, potential_field
+    brain: str | None = None  # a brain folder or runs:/<run id>/brain (policy=brain)
+    epsilon: float = 0.0  # exploration while evaluating a brain (0: greedy)
+    num_envs: int = 64  # worlds per seed, stepped together
+    steps: int = 1000  # recorded ticks per world and seed
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # independent, disjoint from training
+    burn_in: int | None = None  # unrecorded ticks first; null: 10,000 for a continuing scenario, else 0
+    record_steps: int = 1000  # ticks of world 0's first episode kept for Fig. 5, the trajectory and the GIF
+    gif_every: int = 4  # every n-th recorded tick becomes a GIF frame
+    potential_field: PotentialFieldConfig = field(default_factory=PotentialFieldConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    device: str = "cpu"
+    threads: int = 1
+
+
 def register() -> None:
     cs = ConfigStore.instance()
     cs.store(group="scenario", name="schema", node=ScenarioConfig)
@@ -91,6 +110,7 @@ def register() -> None:
     cs.store(name="demo_schema", node=DemoConfig)
     cs.store(name="bench_schema", node=BenchConfig)
     cs.store(name="train_schema", node=TrainConfig)
+    cs.store(name="evaluate_schema", node=EvaluateConfig)
     for group, node in [
         ("network", NetworkConfig),
         ("epsilon", EpsilonConfig),

@@ -79,14 +79,15 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict[st
     else:
         warmup_until = algo.warmup_frames
 
-    remaining = algo.total_frames - frames
+    fpb = cfg.collector.frames_per_batch
+    remaining = -(-(algo.total_frames - frames) // fpb) * fpb  # whole collector batches
     if remaining <= 0:
         log.info("nothing left to train: %d of %d frames done", frames, algo.total_frames)
     collector = Collector(
         env,
         policy,
-        frames_per_batch=cfg.collector.frames_per_batch,
-        total_frames=max(remaining, cfg.collector.frames_per_batch),
+        frames_per_batch=fpb,
+        total_frames=max(remaining, fpb),
         device=device,
         auto_register_policy_transforms=False,
         split_trajs=False,
@@ -238,15 +239,10 @@ def main(cfg: TrainConfig) -> None:
         brain = result["network"].eval()
         greedy = lambda obs: brain(obs).argmax(-1)
         ev = cfg.eval
-        figures = {"dqn": evaluate(cfg.scenario, greedy, ev.num_envs, ev.steps, tuple(ev.seeds), cfg.collector.device)}
-        figures["random"] = evaluate(
-            cfg.scenario,
-            random_policy(torch.Generator().manual_seed(0)),
-            ev.num_envs,
-            ev.steps,
-            tuple(ev.seeds),
-            cfg.collector.device,
-        )
+        seeds, device = tuple(ev.seeds), cfg.collector.device
+        figures = {"dqn": evaluate(cfg.scenario, greedy, ev.num_envs, ev.steps, seeds, device).figures}
+        coin = random_policy(torch.Generator().manual_seed(0))
+        figures["random"] = evaluate(cfg.scenario, coin, ev.num_envs, ev.steps, seeds, device).figures
         mlflow.log_metrics(
             {f"eval.{policy}.{k}": v for policy, f in figures.items() for k, v in f.items() if v == v},
             step=result["frames"],

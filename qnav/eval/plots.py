@@ -37,3 +37,66 @@ def learning_curves(history: list[dict], path: str | Path, title: str = "") -> P
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def clearance_over_time(recording, safety_distance: float, path: str | Path, title: str = "") -> Path:
+    """The paper's Fig. 5: clearance to the nearest obstacle over one episode, the safety distance as a line,
+    contacts (red x) and catches (blue o) marked."""
+    steps = recording.steps
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    finite = steps["clearance"].replace([float("inf")], float("nan"))
+    ax.plot(steps["step"], finite, color="k", linewidth=1, label="clearance to nearest obstacle")
+    ax.axhline(safety_distance, color="tab:orange", linestyle="--", label=f"safety distance ({safety_distance:g})")
+    ax.axhline(0, color="grey", linewidth=0.5)
+    hits = steps[steps["contacts"] > 0]
+    ax.scatter(hits["step"], hits["clearance"], color="tab:red", marker="x", zorder=3, label="contact")
+    caught = steps[steps["caught"] > 0]
+    ax.scatter(
+        caught["step"], finite[caught.index], color="tab:blue", marker="o", s=18, zorder=3, label="target caught"
+    )
+    ax.set_xlabel("step")
+    ax.set_ylabel("clearance (px)")
+    ax.set_title(title)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def trajectory(recording, width: float, height: float, radius: float, path: str | Path, title: str = "") -> Path:
+    """Top-down plot of one episode: walls, the objects where they started, the robot's path."""
+    fig, ax = plt.subplots(figsize=(8, 8 * height / width))
+    for x1, y1, x2, y2 in recording.walls:
+        ax.plot([x1, x2], [y1, y2], color="k", linewidth=2)
+    if recording.objects:
+        first = recording.objects[0]
+        for x, y, is_target, alive in first:
+            if alive:
+                ax.add_patch(plt.Circle((x, y), radius, color="tab:blue" if is_target else "tab:red", alpha=0.6))
+    steps = recording.steps
+    ax.plot(steps["robot_x"], steps["robot_y"], color="tab:green", linewidth=1.2, label="robot path")
+    if len(steps):
+        ax.scatter(steps["robot_x"].iloc[:1], steps["robot_y"].iloc[:1], color="tab:green", marker="s", label="start")
+    ax.set_xlim(0, width)
+    ax.set_ylim(height, 0)  # y down, as on screen
+    ax.set_aspect("equal")
+    ax.set_title(title)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def animation(frames, path: str | Path, fps: int = 20) -> Path:
+    """An animated GIF of rendered frames."""
+    from PIL import Image
+
+    images = [Image.fromarray(frame) for frame in frames]
+    path = Path(path)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    return path

@@ -84,11 +84,7 @@ class World:
 
         segments = torch.tensor(wall_segments(c), dtype=torch.float32, device=self.device)
         self.seg_a, self.seg_e = segments[:, :2].contiguous(), (segments[:, 2:] - segments[:, :2]).contiguous()
-        angles = torch.tensor(sensor.ray_angles(), dtype=torch.float64)
-        first, second = torch.cos(angles), torch.sin(angles)
-        if sensor.direction is RayDirection.sin_cos:
-            first, second = second, first
-        self.ray_dirs = torch.stack((first, second), dim=-1).to(torch.float32).to(self.device)
+        self.ray_dirs = self.ray_directions(c).to(self.device)
         self.action_deltas = torch.tensor(ACTION_DELTAS, device=self.device) * c.accel
         # Sub-steps keep each robot move below its radius, so it cannot tunnel through a wall.
         self.substeps = 1 if self.clamp else max(1, math.ceil(math.sqrt(2) * c.terminal_speed / c.robot_radius))
@@ -108,11 +104,25 @@ class World:
         self.steps = zeros(B, dtype=torch.int64)
         self.clock = zeros(B, dtype=torch.int64)
         self.compiled = compile
+        if compile:  # each World (scenario, B) is a specialisation of the same code: allow many in one process
+            torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 256)
+            torch._dynamo.config.accumulated_recompile_limit = max(
+                torch._dynamo.config.accumulated_recompile_limit, 4096
+            )
         maybe_compile = (lambda fn: torch.compile(fn, dynamic=False)) if compile else (lambda fn: fn)
         self._move_robot = maybe_compile(self._robot_impl)
         self._physics = maybe_compile(self._physics_impl)
         self._sense_all = maybe_compile(self._sense)
         self.reset()
+
+    @staticmethod
+    def ray_directions(config: ScenarioConfig) -> Tensor:
+        """Unit vectors (K, 2) of the laser's rays, in observation order."""
+        angles = torch.tensor(config.sensor.ray_angles(), dtype=torch.float64)
+        first, second = torch.cos(angles), torch.sin(angles)
+        if config.sensor.direction is RayDirection.sin_cos:
+            first, second = second, first
+        return torch.stack((first, second), dim=-1).to(torch.float32)
 
     # ----------------------------------------------------------------------------------------------- state
     def state(self) -> tuple[Tensor, ...]:

@@ -1,0 +1,17 @@
+# `qnav evaluate`: a brain (brain=<folder | runs:/<id>/brain>) or a baseline (policy=random|greedy|potential_field)
+# on any scenario and override; every figure of metrics.md with 95% intervals, logged to MLflow.
+defaults:
+  - evaluate_schema
+  - scenario: dynamic
+  - reward: null
+  - tracking: default
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

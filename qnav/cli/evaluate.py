@@ -1,0 +1,145 @@
+"""`qnav evaluate`: a brain or a baseline on any scenario; metrics.md's figures, tables and pictures in MLflow."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import mlflow
+import torch
+
+import qnav
+from qnav import tracking
+from qnav.agents.brain import BrainMismatchError, load_brain
+from qnav.baselines import BASELINES, make_baseline
+from qnav.cli.app import hydra_app, log, run_dir
+from qnav.cli.schema import EvaluateConfig
+from qnav.eval import evaluate, random_policy
+from qnav.eval.plots import animation, clearance_over_time, trajectory
+
+SUMMARY = (
+    "targets_per_1k",
+    "contacts_per_1k",
+    "reward_per_step",
+    "safety_rate",
+    "ci_mean",
+    "ci_p95",
+    "ci_violation_rate",
+    "min_clearance",
+    "episode_return",
+    "episodes_without_contact",
+)
+
+
+def fail(message: str) -> None:
+    print(f"qnav: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def make_policy(cfg: EvaluateConfig):
+    """(policy, brain or None) for the config; a brain is checked against the scenario first."""
+    if cfg.policy != "brain":
+        if cfg.policy not in BASELINES:
+            fail(f"policy: unknown policy {cfg.policy!r} (choose from brain, {', '.join(BASELINES)})")
+        return make_baseline(cfg.policy, cfg.scenario, gains=cfg.potential_field), None
+    if not cfg.brain:
+        fail("policy=brain needs brain=<folder | runs:/<run id>/brain>")
+    if not 0 <= cfg.epsilon <= 1:
+        fail(f"epsilon: must be in [0, 1], got {cfg.epsilon}")
+    try:
+        brain = load_brain(cfg.brain, cfg.device)
+        brain.check_compatible(cfg.scenario)
+    except (FileNotFoundError, BrainMismatchError, mlflow.exceptions.MlflowException) as error:
+        fail(str(error))
+    coin = random_policy(torch.Generator(device=cfg.device).manual_seed(12345))
+
+    def act(obs: torch.Tensor) -> torch.Tensor:
+        greedy = brain.act(obs)
+        if cfg.epsilon == 0:
+            return greedy
+        explore = torch.rand(obs.shape[0], device=obs.device) < cfg.epsilon
+        return torch.where(explore, coin(obs), greedy)
+
+    return act, brain
+
+
+def summary_table(figures: dict[str, float]) -> str:
+    lines = ["| figure | value | 95% CI (±) |", "|---|---:|---:|"]
+    for key in SUMMARY:
+        if key in figures:
+            lines.append(f"| {key} | {figures[key]:.4g} | {figures.get(key + '_ci95', float('nan')):.2g} |")
+    return "\n".join(lines)
+
+
+@hydra_app("evaluate")
+def main(cfg: EvaluateConfig) -> None:
+    torch.set_num_threads(cfg.threads)
+    policy, brain = make_policy(cfg)
+    scenario = cfg.scenario
+    parent = brain.spec.get("mlflow_run_id") if brain is not None else None
+    experiment_id = tracking.setup_experiment(
+        cfg.tracking.tracking_uri, cfg.tracking.experiment or f"qnav-{scenario.name}"
+    )
+    if parent:
+        try:
+            experiment_id = mlflow.get_run(parent).info.experiment_id  # evaluations fold under their training run
+        except mlflow.exceptions.MlflowException:
+            parent = None
+    burn_in = cfg.burn_in if cfg.burn_in is not None else (10_000 if scenario.max_steps is None else 0)
+    name = cfg.tracking.run_name or f"eval-{cfg.policy}-{scenario.name}"
+    tags = {
+        "qnav.command": "evaluate",
+        "qnav.policy": cfg.policy,
+        "qnav.scenario": scenario.name,
+        "qnav.version": qnav.__version__,
+        "mlflow.source.git.commit": tracking.git_commit(),
+    }
+    if cfg.brain:
+        tags["qnav.brain"] = cfg.brain
+    if parent:
+        tags["mlflow.parentRunId"] = parent
+    out_dir = run_dir()
+    with mlflow.start_run(experiment_id=experiment_id, run_name=name, tags=tags) as run:
+        from omegaconf import OmegaConf
+
+        mlflow.log_params(tracking.flatten(OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)))
+        log.info(
+            "evaluating %s on %s: %d seeds x %d worlds x %d steps (burn-in %d)",
+            cfg.policy,
+            scenario.name,
+            len(cfg.seeds),
+            cfg.num_envs,
+            cfg.steps,
+            burn_in,
+        )
+        result = evaluate(
+            scenario,
+            policy,
+            cfg.num_envs,
+            cfg.steps,
+            tuple(cfg.seeds),
+            cfg.device,
+            burn_in,
+            cfg.record_steps,
+            cfg.gif_every,
+        )
+        mlflow.log_metrics({k: v for k, v in result.figures.items() if v == v})
+        result.steps.to_parquet(out_dir / "steps.parquet")
+        result.episodes.to_csv(out_dir / "episodes.csv", index=False)
+        table = summary_table(result.figures)
+        (out_dir / "summary.md").write_text(f"# {name}\n\n{table}\n")
+        pictures = []
+        rec = result.recording
+        if rec is not None and len(rec.steps):
+            title = f"{cfg.policy} on {scenario.name}"
+            pictures.append(clearance_over_time(rec, scenario.safety_distance, out_dir / "fig5_clearance.png", title))
+            pictures.append(
+                trajectory(
+                    rec, scenario.width, scenario.height, scenario.object_radius, out_dir / "trajectory.png", title
+                )
+            )
+            if rec.frames:
+                pictures.append(animation(rec.frames, out_dir / "episode.gif"))
+        for path in [out_dir / "steps.parquet", out_dir / "episodes.csv", out_dir / "summary.md", *pictures]:
+            mlflow.log_artifact(str(Path(path)))
+        print(f"run {run.info.run_id} ({name}), artifacts in {out_dir}\n{table}")
