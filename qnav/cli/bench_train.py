@@ -116,7 +116,8 @@ def main(cfg: TrainConfig) -> None:
     pure_rates = [pure_loop(cfg, batches) for _ in range(repeats)]
     rl, pure = statistics.median(torchrl_rates), statistics.median(pure_rates)
     lines = [
-        f"Measured {date.today()}, {cfg.threads} thread(s), scenario {cfg.scenario.name}, {cfg.collector.num_envs} envs, "
+        f"Measured {date.today()}, {cfg.threads} thread(s), scenario {cfg.scenario.name}, "
+        f"{cfg.collector.num_envs} envs, "
         f"{cfg.collector.frames_per_batch} frames and {cfg.algo.updates_per_batch} updates of {cfg.algo.batch_size} "
         f"per batch, network {cfg.network.name}; medians of {repeats} x {batches} batches.",
         "",
