@@ -103,6 +103,21 @@ class EvaluateConfig:
     threads: int = 1
 
 
+@dataclass
+class CompareConfig:
+    experiments: list[str] = field(default_factory=list)  # experiment names; empty: every qnav experiment
+    filter: str = ""  # an MLflow filter, e.g. "tags.qnav.command = 'evaluate'"
+    tags: dict[str, str] = field(default_factory=dict)  # tag equalities, e.g. {qnav.policy: greedy}
+    sweep: str | None = None  # a sweep id (tag qnav.sweep_id)
+    run_ids: list[str] = field(default_factory=list)
+    metrics: list[str] = field(default_factory=lambda: ["targets_per_1k", "contacts_per_1k", "reward_per_step", "ci_mean"])
+    columns: list[str] = field(default_factory=lambda: ["tags.mlflow.runName", "tags.qnav.command", "tags.qnav.policy",
+                                                        "tags.qnav.scenario"])
+    plot: bool = True  # a bar chart per metric, with 95% intervals when the runs have them
+    tracking_uri: str | None = None
+    output: str = "comparison"  # file stem in the run dir: .csv, .md, .png
+
+
 def register() -> None:
     cs = ConfigStore.instance()
     cs.store(group="scenario", name="schema", node=ScenarioConfig)
@@ -111,6 +126,7 @@ def register() -> None:
     cs.store(name="bench_schema", node=BenchConfig)
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="evaluate_schema", node=EvaluateConfig)
+    cs.store(name="compare_schema", node=CompareConfig)
     for group, node in [
         ("network", NetworkConfig),
         ("epsilon", EpsilonConfig),

@@ -1,0 +1,28 @@
+"""`qnav compare`: the runs of a sweep, an experiment or a filter side by side, as a table and a chart."""
+
+from __future__ import annotations
+
+import mlflow
+
+from qnav import tracking
+from qnav.cli.app import hydra_app, run_dir
+from qnav.cli.schema import CompareConfig
+from qnav.eval.compare import bar_chart, search, table
+
+
+@hydra_app("compare")
+def main(cfg: CompareConfig) -> None:
+    mlflow.set_tracking_uri(cfg.tracking_uri or tracking.default_tracking_uri())
+    runs = search(cfg.experiments, cfg.filter, dict(cfg.tags), cfg.sweep, list(cfg.run_ids))
+    if runs.empty:
+        print("qnav compare: no runs match")
+        return
+    frame = table(runs, list(cfg.metrics), list(cfg.columns))
+    out = run_dir()
+    frame.to_csv(out / f"{cfg.output}.csv", index=False)
+    markdown = frame.to_markdown(index=False, floatfmt=".4g")
+    (out / f"{cfg.output}.md").write_text(markdown + "\n")
+    print(markdown)
+    if cfg.plot:
+        print(f"chart: {bar_chart(frame, list(cfg.metrics), out / f'{cfg.output}.png')}")
+    print(f"table: {out / cfg.output}.csv, .md")

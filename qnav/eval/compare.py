@@ -1,0 +1,62 @@
+"""Run comparisons as pandas DataFrames built from MLflow's `search_runs`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from qnav.eval.plots import plt
+
+
+def search(
+    experiments: list[str] | None = None,
+    filter_string: str = "",
+    tags: dict[str, str] | None = None,
+    sweep: str | None = None,
+    run_ids: list[str] | None = None,
+) -> pd.DataFrame:
+    """Runs of the given experiments (all `qnav-*` ones when empty) matching every condition."""
+    import mlflow
+
+    clauses = [filter_string] if filter_string else []
+    clauses += [f"tags.`{key}` = '{value}'" for key, value in (tags or {}).items()]
+    if sweep:
+        clauses.append(f"tags.`qnav.sweep_id` = '{sweep}'")
+    names = experiments or [e.name for e in mlflow.search_experiments() if e.name.startswith("qnav")]
+    if not names:
+        return pd.DataFrame()
+    runs = mlflow.search_runs(experiment_names=names, filter_string=" and ".join(clauses), output_format="pandas")
+    if run_ids and len(runs):
+        runs = runs[runs["run_id"].isin(run_ids)]
+    return runs.reset_index(drop=True)
+
+
+def table(runs: pd.DataFrame, metrics: list[str], columns: list[str]) -> pd.DataFrame:
+    """run_id, the chosen columns and each metric with its `_ci95` when logged."""
+    keep = ["run_id"] + [c for c in columns if c in runs.columns]
+    for metric in metrics:
+        for name in (f"metrics.{metric}", f"metrics.{metric}_ci95"):
+            if name in runs.columns:
+                keep.append(name)
+    out = runs[keep].copy()
+    out.columns = [c.removeprefix("metrics.").removeprefix("tags.") for c in out.columns]
+    return out
+
+
+def bar_chart(frame: pd.DataFrame, metrics: list[str], path: str | Path, label: str = "mlflow.runName") -> Path:
+    """One panel per metric, a bar per run, 95% intervals as error bars."""
+    present = [m for m in metrics if m in frame.columns]
+    fig, axes = plt.subplots(1, max(len(present), 1), figsize=(4 * max(len(present), 1), 3.8), squeeze=False)
+    names = frame[label].fillna(frame["run_id"].str[:8]) if label in frame.columns else frame["run_id"].str[:8]
+    for ax, metric in zip(axes[0], present, strict=False):
+        errors = frame[f"{metric}_ci95"] if f"{metric}_ci95" in frame.columns else None
+        ax.bar(range(len(frame)), frame[metric], yerr=errors, capsize=3, color="tab:blue", alpha=0.8)
+        ax.set_xticks(range(len(frame)), names, rotation=60, ha="right", fontsize=7)
+        ax.set_title(metric)
+        ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,38 @@
+"""`qnav compare` builds its table from MLflow's search_runs, filtered by tags, sweep or run ids."""
+
+import mlflow
+import pandas as pd
+
+from qnav import tracking
+from qnav.cli import main
+
+
+def make_runs(uri):
+    experiment = tracking.setup_experiment(uri, "qnav-dynamic")
+    ids = {}
+    for policy, targets in [("greedy", 30.0), ("random", 7.0), ("brain", 16.0)]:
+        tags = {"qnav.policy": policy, "qnav.command": "evaluate", "qnav.sweep_id": "s1" if policy != "brain" else "s2"}
+        with mlflow.start_run(experiment_id=experiment, run_name=f"eval-{policy}", tags=tags) as run:
+            mlflow.log_metrics({"targets_per_1k": targets, "targets_per_1k_ci95": 1.0, "ci_mean": 0.05})
+            ids[policy] = run.info.run_id
+    return ids
+
+
+def test_compare_filters_and_writes_table_and_chart(tmp_path, capsys):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    ids = make_runs(uri)
+    main(["compare", f"tracking_uri={uri}", "sweep=s1", f"hydra.run.dir={tmp_path / 'a'}"])
+    frame = pd.read_csv(tmp_path / "a" / "comparison.csv")
+    assert sorted(frame["qnav.policy"]) == ["greedy", "random"]
+    assert set(frame["targets_per_1k"]) == {30.0, 7.0} and "targets_per_1k_ci95" in frame
+    assert (tmp_path / "a" / "comparison.png").stat().st_size > 1000
+    assert "eval-greedy" in (tmp_path / "a" / "comparison.md").read_text()
+
+    main(["compare", f"tracking_uri={uri}", f"run_ids=[{ids['brain']}]", f"hydra.run.dir={tmp_path / 'b'}"])
+    assert pd.read_csv(tmp_path / "b" / "comparison.csv")["run_id"].tolist() == [ids["brain"]]
+
+    main(["compare", f"tracking_uri={uri}", "+tags={qnav.policy: random}", f"hydra.run.dir={tmp_path / 'c'}"])
+    assert pd.read_csv(tmp_path / "c" / "comparison.csv")["qnav.policy"].tolist() == ["random"]
+    capsys.readouterr()
+    main(["compare", f"tracking_uri={uri}", "sweep=none", f"hydra.run.dir={tmp_path / 'd'}"])
+    assert "no runs match" in capsys.readouterr().out
