@@ -43,3 +43,15 @@ def make_optimizer(loss: DQNLoss, algo: DQNConfig) -> torch.optim.Optimizer:
     if algo.optimizer is Optimizer.sgd:
         return torch.optim.SGD(params, lr=algo.lr)
     return torch.optim.Adam(params, lr=algo.lr)
+
+
+def update(loss: DQNLoss, optimizer: torch.optim.Optimizer, updater, sample, grad_clip: float | None) -> torch.Tensor:
+    """One gradient step on a replay sample, then the target network's update; returns the detached loss."""
+    loss_value = loss(sample)["loss"]
+    optimizer.zero_grad(set_to_none=True)
+    loss_value.backward()
+    if grad_clip is not None:
+        torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], grad_clip)
+    optimizer.step()
+    updater.step()
+    return loss_value.detach()

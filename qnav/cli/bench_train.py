@@ -13,7 +13,7 @@ import torch.nn.functional as F
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-from qnav.agents.dqn import make_actor, make_exploration, make_loss, make_optimizer
+from qnav.agents.dqn import make_actor, make_exploration, make_loss, make_optimizer, update
 from qnav.agents.networks import QNetwork
 from qnav.cli.app import hydra_app, run_dir
 from qnav.cli.schema import TrainConfig
@@ -48,13 +48,7 @@ def torchrl_pipeline(cfg: TrainConfig, batches: int) -> float:
         egreedy.step(batch.numel())
         replay.extend(batch.reshape(-1).select(*STORED_KEYS))
         for _ in range(algo.updates_per_batch):
-            loss_value = loss(replay.sample())["loss"]
-            optimizer.zero_grad(set_to_none=True)
-            loss_value.backward()
-            if algo.grad_clip is not None:
-                torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], algo.grad_clip)
-            optimizer.step()
-            updater.step()
+            update(loss, optimizer, updater, replay.sample(), algo.grad_clip)
     collector.shutdown()
     return fpb * batches / (time.perf_counter() - start)
 

@@ -110,9 +110,12 @@ class CompareConfig:
     tags: dict[str, str] = field(default_factory=dict)  # tag equalities, e.g. {qnav.policy: greedy}
     sweep: str | None = None  # a sweep id (tag qnav.sweep_id)
     run_ids: list[str] = field(default_factory=list)
-    metrics: list[str] = field(default_factory=lambda: ["targets_per_1k", "contacts_per_1k", "reward_per_step", "ci_mean"])
-    columns: list[str] = field(default_factory=lambda: ["tags.mlflow.runName", "tags.qnav.command", "tags.qnav.policy",
-                                                        "tags.qnav.scenario"])
+    metrics: list[str] = field(
+        default_factory=lambda: ["targets_per_1k", "contacts_per_1k", "reward_per_step", "ci_mean"]
+    )
+    columns: list[str] = field(
+        default_factory=lambda: ["tags.mlflow.runName", "tags.qnav.command", "tags.qnav.policy", "tags.qnav.scenario"]
+    )
     plot: bool = True  # a bar chart per metric, with 95% intervals when the runs have them
     tracking_uri: str | None = None
     output: str = "comparison"  # file stem in the run dir: .csv, .md, .png

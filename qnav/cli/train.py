@@ -20,7 +20,7 @@ from tqdm import tqdm
 import qnav
 from qnav import tracking
 from qnav.agents.brain import save_brain
-from qnav.agents.dqn import make_actor, make_exploration, make_loss, make_optimizer
+from qnav.agents.dqn import make_actor, make_exploration, make_loss, make_optimizer, update
 from qnav.cli.app import hydra_app, log, run_dir
 from qnav.cli.schema import TrainConfig
 from qnav.envs.torchrl_env import NavigationEnv
@@ -123,16 +123,8 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict[st
         losses = []
         if frames >= warmup_until:
             for _ in range(algo.updates_per_batch):
-                sample = replay.sample()
-                loss_value = loss(sample)["loss"]
-                optimizer.zero_grad(set_to_none=True)
-                loss_value.backward()
-                if algo.grad_clip is not None:
-                    torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], algo.grad_clip)
-                optimizer.step()
-                updater.step()
+                losses.append(update(loss, optimizer, updater, replay.sample(), algo.grad_clip))
                 updates += 1
-                losses.append(loss_value.detach())
 
         if batches % cfg.tracking.log_every == 0:
             row = {

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from qnav.eval.plots import plt
+from qnav.eval.plots import _save, plt
 
 
 def search(
@@ -55,8 +55,4 @@ def bar_chart(frame: pd.DataFrame, metrics: list[str], path: str | Path, label: 
         ax.set_xticks(range(len(frame)), names, rotation=60, ha="right", fontsize=7)
         ax.set_title(metric)
         ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)

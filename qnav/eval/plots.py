@@ -10,6 +10,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 
+def _save(fig, path: str | Path, dpi: int = 110) -> Path:
+    path = Path(path)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def learning_curves(history: list[dict], path: str | Path, title: str = "") -> Path:
     """Reward per step, targets and contacts per 1k, epsilon and loss over frames, as one PNG."""
     frames = [row["frames"] for row in history]
@@ -32,11 +40,7 @@ def learning_curves(history: list[dict], path: str | Path, title: str = "") -> P
     for ax in axes[1]:
         ax.set_xlabel("frames")
     fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def clearance_over_time(recording, safety_distance: float, path: str | Path, title: str = "") -> Path:
@@ -59,11 +63,7 @@ def clearance_over_time(recording, safety_distance: float, path: str | Path, tit
     ax.set_title(title)
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def trajectory(recording, width: float, height: float, radius: float, path: str | Path, title: str = "") -> Path:
@@ -85,11 +85,7 @@ def trajectory(recording, width: float, height: float, radius: float, path: str 
     ax.set_aspect("equal")
     ax.set_title(title)
     ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=100)
 
 
 def animation(frames, path: str | Path, fps: int = 20) -> Path:
