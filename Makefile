@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train demo bench test test-slow lint ui clean
+.PHONY: setup train demo bench paper test test-slow lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,13 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/qnav bench $(ARGS)
+
+# The paper's two experiments (its literal settings), then the report of brains vs baselines in docs/results.
+paper: $(STAMP)
+	$(BIN)/qnav train experiment=paper_stationary hydra.run.dir=outputs/paper/paper_stationary
+	$(BIN)/qnav train experiment=paper_dynamic hydra.run.dir=outputs/paper/paper_dynamic
+	$(BIN)/qnav report +brains.paper_stationary=outputs/paper/paper_stationary/brain \
+		+brains.paper_dynamic=outputs/paper/paper_dynamic/brain $(ARGS)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(ARGS)

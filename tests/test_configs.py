@@ -52,3 +52,10 @@ def test_reward_group_replaces_the_scenarios_reward():
 @pytest.mark.parametrize("name", ["demo", "bench"])
 def test_other_primary_configs_compose(name):
     assert make(name=name) is not None
+
+
+@pytest.mark.parametrize("preset", ["stationary", "dynamic", "waterworld"])
+def test_conf_presets_equal_the_python_presets(preset):
+    from qnav.sim import make_scenario
+
+    assert make(f"scenario={preset}").scenario == make_scenario(preset)

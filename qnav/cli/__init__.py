@@ -9,6 +9,7 @@ COMMANDS = {
     "demo": ("qnav.cli.demo", "step a few worlds with a random policy and write a picture and a GIF"),
     "train": ("qnav.cli.train", "train a DQN brain (TorchRL collector + DQNLoss), tracked in MLflow"),
     "evaluate": ("qnav.cli.evaluate", "evaluate a brain or a baseline: collision index, safety, targets; MLflow"),
+    "report": ("qnav.cli.report", "the paper's experiments: brains vs baselines per scenario, table and Fig. 5"),
     "compare": ("qnav.cli.compare", "compare MLflow runs: a table (CSV, Markdown) and a chart of chosen metrics"),
     "bench-train": ("qnav.cli.bench_train", "training frames/s: the TorchRL pipeline vs a pure torch loop"),
     "bench": ("qnav.cli.bench", "env-steps per second of the simulator and the TorchRL env"),

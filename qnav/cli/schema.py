@@ -121,6 +121,23 @@ class CompareConfig:
     output: str = "comparison"  # file stem in the run dir: .csv, .md, .png
 
 
+@dataclass
+class ReportConfig:
+    """The paper's two experiments side by side: brains and baselines on each scenario, tables and Fig. 5."""
+
+    scenarios: list[str] = field(default_factory=lambda: ["stationary", "dynamic"])
+    brains: dict[str, str] = field(default_factory=dict)  # label -> brain folder or runs:/<id>/brain
+    baselines: list[str] = field(default_factory=lambda: ["random", "greedy", "potential_field"])
+    num_envs: int = 64
+    steps: int = 1000
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
+    gif_every: int = 4
+    potential_field: PotentialFieldConfig = field(default_factory=PotentialFieldConfig)
+    output: str = "docs/results"  # folder for results.md, results.csv and the pictures
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    threads: int = 1
+
+
 def register() -> None:
     cs = ConfigStore.instance()
     cs.store(group="scenario", name="schema", node=ScenarioConfig)
@@ -130,6 +147,7 @@ def register() -> None:
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="evaluate_schema", node=EvaluateConfig)
     cs.store(name="compare_schema", node=CompareConfig)
+    cs.store(name="report_schema", node=ReportConfig)
     for group, node in [
         ("network", NetworkConfig),
         ("epsilon", EpsilonConfig),

@@ -1,0 +1,12 @@
+# `qnav report`: the paper's Section 3 as a table: each brain (+brains.<label>=<location>) and each baseline
+# evaluated on each scenario, with Fig. 5, trajectories and GIFs, written to `output` and logged to MLflow.
+defaults:
+  - report_schema
+  - tracking: default
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/report/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

@@ -1,0 +1,81 @@
+"""`qnav report`: brains and baselines on the paper's scenarios: a results table, Fig. 5 per scenario, GIFs."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+
+import mlflow
+import pandas as pd
+import torch
+
+import qnav
+from qnav import tracking
+from qnav.agents.brain import BrainMismatchError, load_brain
+from qnav.baselines import make_baseline
+from qnav.cli.app import hydra_app, log
+from qnav.cli.evaluate import SUMMARY
+from qnav.cli.schema import ReportConfig
+from qnav.eval import evaluate
+from qnav.eval.plots import animation, clearance_over_time, trajectory
+from qnav.sim import make_scenario
+
+
+@hydra_app("report")
+def main(cfg: ReportConfig) -> None:
+    torch.set_num_threads(cfg.threads)
+    out = Path(cfg.output)
+    out.mkdir(parents=True, exist_ok=True)
+    brains = {}
+    for label, location in cfg.brains.items():
+        try:
+            brains[label] = load_brain(location)
+        except (FileNotFoundError, mlflow.exceptions.MlflowException) as error:
+            print(f"qnav: brains.{label}: {error}", file=sys.stderr)
+            raise SystemExit(2) from None
+    rows, pictures = [], []
+    for name in cfg.scenarios:
+        scenario = make_scenario(name)
+        policies = {label: brain.act for label, brain in brains.items()}
+        policies.update({b: make_baseline(b, scenario, gains=cfg.potential_field) for b in cfg.baselines})
+        for label, policy in policies.items():
+            if label in brains:
+                try:
+                    brains[label].check_compatible(scenario)
+                except BrainMismatchError as error:
+                    print(f"qnav: brains.{label}: {error}", file=sys.stderr)
+                    raise SystemExit(2) from None
+            log.info("%s on %s", label, name)
+            result = evaluate(scenario, policy, cfg.num_envs, cfg.steps, tuple(cfg.seeds), record=cfg.steps,
+                              frame_every=cfg.gif_every if label in brains else 0)
+            rows.append({"scenario": name, "policy": label, **result.figures})
+            rec = result.recording
+            if rec is not None and len(rec.steps) and label in brains:
+                stem = f"{name}_{label}"
+                title = f"{label} in the {name} scenario"
+                pictures.append(clearance_over_time(rec, scenario.safety_distance, out / f"fig5_{stem}.png", title))
+                pictures.append(trajectory(rec, scenario.width, scenario.height, scenario.object_radius,
+                                           out / f"trajectory_{stem}.png", title))
+                if rec.frames:
+                    pictures.append(animation(rec.frames, out / f"episode_{stem}.gif"))
+    table = pd.DataFrame(rows)
+    table.to_csv(out / "results.csv", index=False)
+    shown = ["scenario", "policy"]
+    for key in SUMMARY:
+        if key in table:
+            table[key] = [f"{v:.4g} ± {e:.2g}" for v, e in zip(table[key], table[f"{key}_ci95"], strict=True)]
+            shown.append(key)
+    markdown = table[shown].to_markdown(index=False)
+    command = "qnav report " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    (out / "results.md").write_text(
+        f"# Results: the paper's experiments\n\nMade by `{command}` (qnav {qnav.__version__}, commit "
+        f"{tracking.git_commit()[:10]}); {len(cfg.seeds)} evaluation seeds x {cfg.num_envs} worlds x {cfg.steps} "
+        f"steps per row; ± is a 95% interval over seeds.\n\n{markdown}\n"
+    )
+    experiment_id = tracking.setup_experiment(cfg.tracking.tracking_uri, cfg.tracking.experiment or "qnav-report")
+    with mlflow.start_run(experiment_id=experiment_id, run_name="report", tags={"qnav.command": "report"}):
+        for path in [out / "results.csv", out / "results.md", *pictures]:
+            mlflow.log_artifact(str(path))
+    print(markdown)
+    print(f"report in {out}")
