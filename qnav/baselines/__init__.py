@@ -17,12 +17,17 @@ from qnav.sim.world import ACTION_DELTAS, World
 
 @dataclass
 class PotentialFieldConfig:
-    """Attraction to sensed targets, repulsion from sensed obstacles and walls inside `influence`."""
+    """Attraction to sensed targets, repulsion from sensed obstacles and walls inside `influence`.
+
+    Defaults tuned by a 12-point grid on the dynamic scenario (attraction 1, 2 x repulsion 0.25, 0.5, 1 x
+    influence 0.25, 0.4; evaluation seeds 100-102, not those of the reports): best reward per step
+    0.0187 at (1, 1, 0.4); see docs/results/README.md.
+    """
 
     attraction: float = 1.0  # gain on targets, weighted by closeness (1 - range)
-    repulsion: float = 0.5  # gain on obstacles: (1/range - 1/influence), range in units of max_range
+    repulsion: float = 1.0  # gain on obstacles: (1/range - 1/influence), range in units of max_range
     wall_repulsion: float = 0.2  # the same for walls
-    influence: float = 0.35  # repulsion acts below this fraction of the laser range
+    influence: float = 0.4  # repulsion acts below this fraction of the laser range
     damping: float = 0.5  # subtracts this times the (normalised) own velocity
 
 

@@ -1,0 +1,24 @@
+"""`qnav report`: brains and baselines per scenario into a results table and the paper's Fig. 5."""
+
+import pandas as pd
+
+from qnav.agents.brain import save_brain
+from qnav.agents.config import NetworkConfig
+from qnav.agents.networks import QNetwork
+from qnav.cli import main
+from qnav.sim import make_scenario
+
+
+def test_report_writes_table_and_pictures(tmp_path):
+    save_brain(tmp_path / "brain", QNetwork(NetworkConfig(), 152), make_scenario("dynamic"))
+    out = tmp_path / "results"
+    main(["report", f"+brains.dqn={tmp_path / 'brain'}", "baselines=[random,greedy]", "num_envs=4", "steps=100",
+          "seeds=[0,1]", "gif_every=25", f"output={out}", f"tracking.tracking_uri=sqlite:///{tmp_path / 'db.sqlite'}",
+          f"hydra.run.dir={tmp_path / 'run'}"])
+    table = pd.read_csv(out / "results.csv")
+    assert sorted(set(table["policy"])) == ["dqn", "greedy", "random"]
+    assert sorted(set(table["scenario"])) == ["dynamic", "stationary"]
+    assert {"ci_mean", "ci_mean_ci95", "targets_per_1k", "safety_rate"} <= set(table.columns)
+    for scenario in ("stationary", "dynamic"):
+        assert (out / f"fig5_{scenario}_dqn.png").exists() and (out / f"trajectory_{scenario}_dqn.png").exists()
+    assert "qnav report" in (out / "results.md").read_text()
