@@ -21,7 +21,7 @@ class PotentialFieldConfig:
 
     Defaults tuned by a 12-point grid on the dynamic scenario (attraction 1, 2 x repulsion 0.25, 0.5, 1 x
     influence 0.25, 0.4; evaluation seeds 100-102, not those of the reports): best reward per step
-    0.0187 at (1, 1, 0.4); see docs/results/README.md.
+    0.0187 at (1, 1, 0.4); see docs/results/potential_field_tuning.md.
     """
 
     attraction: float = 1.0  # gain on targets, weighted by closeness (1 - range)
