@@ -122,6 +122,7 @@ def main(cfg: EvaluateConfig) -> None:
             burn_in,
             cfg.record_steps,
             cfg.gif_every,
+            cfg.compile_sim,
         )
         mlflow.log_metrics({k: v for k, v in result.figures.items() if v == v})
         result.steps.to_parquet(out_dir / "steps.parquet")

@@ -99,6 +99,7 @@ class EvaluateConfig:
     gif_every: int = 4  # every n-th recorded tick becomes a GIF frame
     potential_field: PotentialFieldConfig = field(default_factory=PotentialFieldConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    compile_sim: bool = False  # torch.compile the evaluation worlds (worth it for long continuing runs)
     device: str = "cpu"
     threads: int = 1
 

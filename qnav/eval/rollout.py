@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
@@ -54,13 +54,17 @@ def rollout(
     burn_in: int = 0,
     record: int = 0,
     frame_every: int = 0,
+    compile: bool = False,
 ) -> tuple[pd.DataFrame, Recording | None]:
     """`steps` recorded ticks (after `burn_in` unrecorded ones) in `num_envs` worlds seeded `EVAL_SEED_OFFSET + seed`.
 
     `record` > 0 keeps world 0's first episode (at most `record` ticks) with object positions, and every
-    `frame_every`-th tick a rendered frame.
+    `frame_every`-th tick a rendered frame. A continuing scenario starts with random item ages, so that worlds
+    reset together do not age in step (metrics.md).
     """
-    world = World(scenario, num_envs, device=device, seed=EVAL_SEED_OFFSET + seed)
+    if scenario.max_steps is None:
+        scenario = replace(scenario, random_initial_age=True)
+    world = World(scenario, num_envs, device=device, seed=EVAL_SEED_OFFSET + seed, compile=compile)
     for _ in range(burn_in):
         out = world.step(policy(world.obs))
         world.reset(out.terminated | out.truncated)
@@ -131,6 +135,7 @@ def evaluate(
     burn_in: int = 0,
     record: int = 0,
     frame_every: int = 0,
+    compile: bool = False,
 ) -> Evaluation:
     """Figures of metrics.md over `seeds` (each an independent batch of worlds) with 95% intervals."""
     from qnav.eval.metrics import episode_table
