@@ -49,7 +49,8 @@ def save_checkpoint(path: Path, state: dict) -> None:
     os.replace(tmp, path)
 
 
-def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict[str, float]:
+def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict:
+    """Train for `cfg.algo.total_frames` (resuming from `out_dir`'s checkpoint if any); return figures and the net."""
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     algo, device = cfg.algo, torch.device(cfg.collector.device)
@@ -110,7 +111,12 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict[st
         )
 
     bar = tqdm(
-        total=algo.total_frames, initial=frames, unit="frame", unit_scale=True, disable=not cfg.progress, desc="train"
+        total=frames + max(remaining, 0),
+        initial=frames,
+        unit="frame",
+        unit_scale=True,
+        disable=not cfg.progress,
+        desc="train",
     )
     next_checkpoint = frames + cfg.tracking.checkpoint_every
     started, start_frames = time.perf_counter(), frames
