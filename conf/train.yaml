@@ -11,6 +11,9 @@ defaults:
   - experiment: null
   - _self_
 
+eval:
+  scenarios: ["${scenario.name}"]  # where the brain is evaluated at the end (child runs); e.g. [stationary,dynamic]
+
 hydra:
   run:
     dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}

@@ -12,9 +12,20 @@ from qnav.sim import make_scenario
 def test_report_writes_table_and_pictures(tmp_path):
     save_brain(tmp_path / "brain", QNetwork(NetworkConfig(), 152), make_scenario("dynamic"))
     out = tmp_path / "results"
-    main(["report", f"+brains.dqn={tmp_path / 'brain'}", "baselines=[random,greedy]", "num_envs=4", "steps=100",
-          "seeds=[0,1]", "gif_every=25", f"output={out}", f"tracking.tracking_uri=sqlite:///{tmp_path / 'db.sqlite'}",
-          f"hydra.run.dir={tmp_path / 'run'}"])
+    main(
+        [
+            "report",
+            f"+brains.dqn={tmp_path / 'brain'}",
+            "baselines=[random,greedy]",
+            "num_envs=4",
+            "steps=100",
+            "seeds=[0,1]",
+            "gif_every=25",
+            f"output={out}",
+            f"tracking.tracking_uri=sqlite:///{tmp_path / 'db.sqlite'}",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ]
+    )
     table = pd.read_csv(out / "results.csv")
     assert sorted(set(table["policy"])) == ["dqn", "greedy", "random"]
     assert sorted(set(table["scenario"])) == ["dynamic", "stationary"]

@@ -46,8 +46,15 @@ def runs(tmp_path, experiment="qnav-dynamic"):
 def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
     result = train_cli(tmp_path, f"hydra.run.dir={tmp_path / 'run'}")
     assert result.returncode == 0, result.stderr[-3000:]
-    (run,) = runs(tmp_path)
+    parents = [r for r in runs(tmp_path) if "mlflow.parentRunId" not in r.data.tags]
+    children = [r for r in runs(tmp_path) if "mlflow.parentRunId" in r.data.tags]
+    (run,) = parents
     assert run.info.status == "FINISHED" and run.info.run_name == "dynamic-paper_linear-linear-s0"
+    (child,) = children  # the end-of-training evaluation on the listed scenarios (default: its own)
+    assert child.data.tags["mlflow.parentRunId"] == run.info.run_id and child.info.run_name == "eval-brain-dynamic"
+    assert "ci_mean" in child.data.metrics and "safety_rate" in child.data.metrics
+    child_files = {a.path for a in mlflow.MlflowClient().list_artifacts(child.info.run_id)}
+    assert {"fig5_clearance.png", "trajectory.png", "episode.gif", "steps.parquet"} <= child_files
     assert run.data.params["algo.gamma"] == "0.9" and run.data.params["scenario.n_obstacles"] == "25"
     for key in ("reward_per_step", "targets_per_1k", "contacts_per_1k", "loss", "q_mean", "epsilon", "frames_per_s"):
         assert key in run.data.metrics, key
@@ -88,7 +95,7 @@ def test_resume_after_sigkill_continues_frames_and_run(tmp_path):
 
     result = train_cli(tmp_path, f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}")
     assert result.returncode == 0, result.stderr[-3000:]
-    (run,) = runs(tmp_path)  # the same MLflow run, finished
+    (run,) = [r for r in runs(tmp_path) if "mlflow.parentRunId" not in r.data.tags]  # the same run, finished
     assert run.info.run_id == killed.info.run_id and run.info.status == "FINISHED"
     final = torch.load(checkpoint, weights_only=True)
     assert final["frames"] >= 40960 and final["egreedy"]["frames"] == final["frames"]

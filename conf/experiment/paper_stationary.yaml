@@ -13,3 +13,5 @@ algo:
   loss: l2
   double_dqn: false
   grad_clip: null
+eval:
+  scenarios: [stationary, dynamic]

@@ -71,6 +71,28 @@ def summary_table(figures: dict[str, float]) -> str:
     return "\n".join(lines)
 
 
+def log_evaluation(result, scenario, policy: str, name: str, out_dir: Path) -> str:
+    """Figures, tables and pictures of an evaluation into `out_dir` and the active MLflow run; the summary."""
+    mlflow.log_metrics({k: v for k, v in result.figures.items() if v == v})
+    result.steps.to_parquet(out_dir / "steps.parquet")
+    result.episodes.to_csv(out_dir / "episodes.csv", index=False)
+    table = summary_table(result.figures)
+    (out_dir / "summary.md").write_text(f"# {name}\n\n{table}\n")
+    files = [out_dir / "steps.parquet", out_dir / "episodes.csv", out_dir / "summary.md"]
+    rec = result.recording
+    if rec is not None and len(rec.steps):
+        title = f"{policy} on {scenario.name}"
+        files.append(clearance_over_time(rec, scenario.safety_distance, out_dir / "fig5_clearance.png", title))
+        files.append(
+            trajectory(rec, scenario.width, scenario.height, scenario.object_radius, out_dir / "trajectory.png", title)
+        )
+        if rec.frames:
+            files.append(animation(rec.frames, out_dir / "episode.gif"))
+    for path in files:
+        mlflow.log_artifact(str(path))
+    return table
+
+
 @hydra_app("evaluate")
 def main(cfg: EvaluateConfig) -> None:
     torch.set_num_threads(cfg.threads)
@@ -124,23 +146,5 @@ def main(cfg: EvaluateConfig) -> None:
             cfg.gif_every,
             cfg.compile_sim,
         )
-        mlflow.log_metrics({k: v for k, v in result.figures.items() if v == v})
-        result.steps.to_parquet(out_dir / "steps.parquet")
-        result.episodes.to_csv(out_dir / "episodes.csv", index=False)
-        table = summary_table(result.figures)
-        (out_dir / "summary.md").write_text(f"# {name}\n\n{table}\n")
-        pictures = []
-        rec = result.recording
-        if rec is not None and len(rec.steps):
-            title = f"{cfg.policy} on {scenario.name}"
-            pictures.append(clearance_over_time(rec, scenario.safety_distance, out_dir / "fig5_clearance.png", title))
-            pictures.append(
-                trajectory(
-                    rec, scenario.width, scenario.height, scenario.object_radius, out_dir / "trajectory.png", title
-                )
-            )
-            if rec.frames:
-                pictures.append(animation(rec.frames, out_dir / "episode.gif"))
-        for path in [out_dir / "steps.parquet", out_dir / "episodes.csv", out_dir / "summary.md", *pictures]:
-            mlflow.log_artifact(str(Path(path)))
+        table = log_evaluation(result, scenario, cfg.policy, name, out_dir)
         print(f"run {run.info.run_id} ({name}), artifacts in {out_dir}\n{table}")

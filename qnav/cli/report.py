@@ -47,16 +47,31 @@ def main(cfg: ReportConfig) -> None:
                     print(f"qnav: brains.{label}: {error}", file=sys.stderr)
                     raise SystemExit(2) from None
             log.info("%s on %s", label, name)
-            result = evaluate(scenario, policy, cfg.num_envs, cfg.steps, tuple(cfg.seeds), record=cfg.steps,
-                              frame_every=cfg.gif_every if label in brains else 0)
+            result = evaluate(
+                scenario,
+                policy,
+                cfg.num_envs,
+                cfg.steps,
+                tuple(cfg.seeds),
+                record=cfg.steps,
+                frame_every=cfg.gif_every if label in brains else 0,
+            )
             rows.append({"scenario": name, "policy": label, **result.figures})
             rec = result.recording
             if rec is not None and len(rec.steps) and label in brains:
                 stem = f"{name}_{label}"
                 title = f"{label} in the {name} scenario"
                 pictures.append(clearance_over_time(rec, scenario.safety_distance, out / f"fig5_{stem}.png", title))
-                pictures.append(trajectory(rec, scenario.width, scenario.height, scenario.object_radius,
-                                           out / f"trajectory_{stem}.png", title))
+                pictures.append(
+                    trajectory(
+                        rec,
+                        scenario.width,
+                        scenario.height,
+                        scenario.object_radius,
+                        out / f"trajectory_{stem}.png",
+                        title,
+                    )
+                )
                 if rec.frames:
                     pictures.append(animation(rec.frames, out / f"episode_{stem}.gif"))
     table = pd.DataFrame(rows)

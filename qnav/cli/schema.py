@@ -63,8 +63,13 @@ class TrackingConfig:
 
 @dataclass
 class TrainEvalConfig:
-    """The quick evaluation that ends a training run: greedy brain vs a uniformly random policy."""
+    """The evaluation that ends a training run: the greedy brain on each listed scenario (a child run each,
+    with every figure of metrics.md, Fig. 5, trajectory and GIF), and a uniformly random policy on the training
+    scenario for comparison."""
 
+    scenarios: list[str] = field(
+        default_factory=list
+    )  # presets; the training scenario's name means it, overrides included
     num_envs: int = 64
     steps: int = 1000
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # offset by EVAL_SEED_OFFSET: disjoint from training

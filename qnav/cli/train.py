@@ -22,10 +22,12 @@ from qnav import tracking
 from qnav.agents.brain import save_brain
 from qnav.agents.dqn import make_actor, make_exploration, make_loss, make_optimizer, update
 from qnav.cli.app import hydra_app, log, run_dir
+from qnav.cli.evaluate import log_evaluation
 from qnav.cli.schema import TrainConfig
 from qnav.envs.torchrl_env import NavigationEnv
 from qnav.eval import evaluate, random_policy
 from qnav.eval.plots import learning_curves
+from qnav.sim import make_scenario
 
 CHECKPOINT = "checkpoint.pt"
 STORED_KEYS = (
@@ -238,7 +240,23 @@ def main(cfg: TrainConfig) -> None:
         greedy = lambda obs: brain(obs).argmax(-1)
         ev = cfg.eval
         seeds, device = tuple(ev.seeds), cfg.collector.device
-        figures = {"dqn": evaluate(cfg.scenario, greedy, ev.num_envs, ev.steps, seeds, device).figures}
+        figures = {}
+        for name in ev.scenarios:  # a child run per scenario, with every figure and picture of metrics.md
+            scenario = cfg.scenario if name == cfg.scenario.name else make_scenario(name)
+            child_dir = out_dir / f"eval_{name}"
+            child_dir.mkdir(exist_ok=True)
+            evaluation = evaluate(
+                scenario, greedy, ev.num_envs, ev.steps, seeds, device, record=ev.steps, frame_every=4
+            )
+            tags = {"qnav.command": "evaluate", "qnav.policy": "brain", "qnav.scenario": name}
+            with mlflow.start_run(
+                run_name=f"eval-brain-{name}", nested=True, tags=tags, experiment_id=run.info.experiment_id
+            ):
+                log_evaluation(evaluation, scenario, "brain", f"eval-brain-{name}", child_dir)
+            if scenario is cfg.scenario:
+                figures["dqn"] = evaluation.figures
+        if "dqn" not in figures:
+            figures["dqn"] = evaluate(cfg.scenario, greedy, ev.num_envs, ev.steps, seeds, device).figures
         coin = random_policy(torch.Generator().manual_seed(0))
         figures["random"] = evaluate(cfg.scenario, coin, ev.num_envs, ev.steps, seeds, device).figures
         mlflow.log_metrics(
