@@ -95,6 +95,7 @@ class DQNConfig:
     """Q-learning with a network (the paper's Algorithm 2): replay memory, target network, epsilon-greedy."""
 
     name: str = "dqn"
+    kind: str = "dqn"  # dqn, or tabular_q: the paper's Algorithm 1 (a baseline; uses gamma, alpha, total_frames)
     gamma: float = 0.9  # discount (paper 0.9)
     optimizer: Optimizer = Optimizer.adam
     lr: float = 5e-4  # learning rate (paper 0.005 with SGD)
@@ -109,10 +110,13 @@ class DQNConfig:
     loss: Loss = Loss.smooth_l1
     grad_clip: float | None = 10.0  # max gradient norm; null = none
     total_frames: int = 5_000_000
+    alpha: float = 0.1  # tabular_q: the table's learning rate
 
     def __post_init__(self) -> None:
         self.optimizer, self.loss = Optimizer(self.optimizer), Loss(self.loss)
         self.target_update = TargetUpdate(self.target_update)
+        _check(self.kind in ("dqn", "tabular_q"), "algo.kind", f"must be dqn or tabular_q, got {self.kind!r}")
+        _check(0 < self.alpha <= 1, "algo.alpha", f"must be in (0, 1], got {self.alpha}")
         _check(0 <= self.gamma <= 1, "algo.gamma", f"must be in [0, 1], got {self.gamma}")
         _check(self.lr > 0, "algo.lr", f"must be > 0, got {self.lr}")
         _check(0 < self.tau <= 1, "algo.tau", f"must be in (0, 1], got {self.tau}")

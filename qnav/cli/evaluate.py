@@ -12,6 +12,7 @@ import qnav
 from qnav import tracking
 from qnav.agents.brain import BrainMismatchError, load_brain
 from qnav.baselines import BASELINES, make_baseline
+from qnav.baselines.tabular import TabularQ
 from qnav.cli.app import hydra_app, log, run_dir
 from qnav.cli.schema import EvaluateConfig
 from qnav.eval import evaluate, random_policy
@@ -38,9 +39,16 @@ def fail(message: str) -> None:
 
 def make_policy(cfg: EvaluateConfig):
     """(policy, brain or None) for the config; a brain is checked against the scenario first."""
+    if cfg.policy == "tabular_q":
+        if not cfg.brain:
+            fail("policy=tabular_q needs brain=<folder holding tabular_q.safetensors>")
+        try:
+            return TabularQ.load(cfg.brain, cfg.scenario).act, None
+        except (FileNotFoundError, BrainMismatchError) as error:
+            fail(str(error))
     if cfg.policy != "brain":
         if cfg.policy not in BASELINES:
-            fail(f"policy: unknown policy {cfg.policy!r} (choose from brain, {', '.join(BASELINES)})")
+            fail(f"policy: unknown policy {cfg.policy!r} (choose from brain, tabular_q, {', '.join(BASELINES)})")
         return make_baseline(cfg.policy, cfg.scenario, gains=cfg.potential_field), None
     if not cfg.brain:
         fail("policy=brain needs brain=<folder | runs:/<run id>/brain>")

@@ -93,8 +93,8 @@ class TrainConfig:
 @dataclass
 class EvaluateConfig:
     scenario: ScenarioConfig = MISSING
-    policy: str = "brain"  # brain, random, greedy, potential_field
-    brain: str | None = None  # a brain folder or runs:/<run id>/brain (policy=brain)
+    policy: str = "brain"  # brain, tabular_q, random, greedy, potential_field
+    brain: str | None = None  # a brain folder or runs:/<run id>/brain (policy=brain); the Q-table folder (tabular_q)
     epsilon: float = 0.0  # exploration while evaluating a brain (0: greedy)
     num_envs: int = 64  # worlds per seed, stepped together
     steps: int = 1000  # recorded ticks per world and seed

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import mlflow
+import pandas as pd
 import torch
 from omegaconf import OmegaConf
 from torchrl.collectors import Collector
@@ -21,6 +22,7 @@ import qnav
 from qnav import tracking
 from qnav.agents.brain import save_brain
 from qnav.agents.dqn import make_actor, make_exploration, make_loss, make_optimizer, update
+from qnav.baselines.tabular import train_tabular
 from qnav.cli.app import hydra_app, log, run_dir
 from qnav.cli.evaluate import log_evaluation
 from qnav.cli.schema import TrainConfig
@@ -41,7 +43,8 @@ STORED_KEYS = (
 
 
 def run_name(cfg: TrainConfig) -> str:
-    return cfg.tracking.run_name or f"{cfg.scenario.name}-{cfg.network.name}-{cfg.epsilon.name}-s{cfg.seed}"
+    model = cfg.algo.name if cfg.algo.kind == "tabular_q" else cfg.network.name
+    return cfg.tracking.run_name or f"{cfg.scenario.name}-{model}-{cfg.epsilon.name}-s{cfg.seed}"
 
 
 def save_checkpoint(path: Path, state: dict) -> None:
@@ -211,7 +214,7 @@ def main(cfg: TrainConfig) -> None:
 
     tags = {
         "qnav.scenario": cfg.scenario.name,
-        "qnav.network": cfg.network.name,
+        "qnav.network": cfg.network.name if cfg.algo.kind == "dqn" else cfg.algo.kind,
         "qnav.epsilon": cfg.epsilon.name,
         "qnav.version": qnav.__version__,
         "mlflow.source.git.commit": tracking.git_commit(),
@@ -227,17 +230,40 @@ def main(cfg: TrainConfig) -> None:
         if run_id is None:
             mlflow.log_params(tracking.flatten(OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)))
             mlflow.log_artifact(str(out_dir / "config.yaml"))
-        result = train(cfg, out_dir, run.info.run_id)
-        mlflow.log_artifacts(str(result["brain_dir"]), artifact_path="brain")
+        if cfg.algo.kind == "tabular_q":  # the paper's Algorithm 1, a baseline
+            started = time.perf_counter()
+            agent, history = train_tabular(
+                cfg.scenario,
+                cfg.epsilon,
+                cfg.algo.total_frames,
+                cfg.collector.num_envs,
+                cfg.algo.alpha,
+                cfg.algo.gamma,
+                cfg.seed,
+                progress=cfg.progress,
+            )
+            elapsed = time.perf_counter() - started
+            folder = agent.save(out_dir / "tabular_q")
+            mlflow.log_artifacts(str(folder), artifact_path="tabular_q")
+            greedy, policy_name = agent.act, "tabular_q"
+            result = {
+                "frames": cfg.algo.total_frames,
+                "seconds": elapsed,
+                "history": history,
+                "brain_dir": folder,
+                "frames_per_s": cfg.algo.total_frames / elapsed,
+            }
+        else:
+            result = train(cfg, out_dir, run.info.run_id)
+            mlflow.log_artifacts(str(result["brain_dir"]), artifact_path="brain")
+            brain = result["network"].eval()
+            greedy, policy_name = (lambda obs: brain(obs).argmax(-1)), "brain"
         if result["history"]:
             picture = learning_curves(result["history"], out_dir / "learning_curves.png", title=run_name(cfg))
             mlflow.log_artifact(str(picture))
-            pd_history = __import__("pandas").DataFrame(result["history"])
-            pd_history.to_csv(out_dir / "learning_curves.csv", index=False)
+            pd.DataFrame(result["history"]).to_csv(out_dir / "learning_curves.csv", index=False)
             mlflow.log_artifact(str(out_dir / "learning_curves.csv"))
 
-        brain = result["network"].eval()
-        greedy = lambda obs: brain(obs).argmax(-1)
         ev = cfg.eval
         seeds, device = tuple(ev.seeds), cfg.collector.device
         figures = {}
@@ -248,15 +274,14 @@ def main(cfg: TrainConfig) -> None:
             evaluation = evaluate(
                 scenario, greedy, ev.num_envs, ev.steps, seeds, device, record=ev.steps, frame_every=4
             )
-            tags = {"qnav.command": "evaluate", "qnav.policy": "brain", "qnav.scenario": name}
-            with mlflow.start_run(
-                run_name=f"eval-brain-{name}", nested=True, tags=tags, experiment_id=run.info.experiment_id
-            ):
-                log_evaluation(evaluation, scenario, "brain", f"eval-brain-{name}", child_dir)
+            tags = {"qnav.command": "evaluate", "qnav.policy": policy_name, "qnav.scenario": name}
+            label = f"eval-{policy_name}-{name}"
+            with mlflow.start_run(run_name=label, nested=True, tags=tags, experiment_id=run.info.experiment_id):
+                log_evaluation(evaluation, scenario, policy_name, label, child_dir)
             if scenario is cfg.scenario:
-                figures["dqn"] = evaluation.figures
-        if "dqn" not in figures:
-            figures["dqn"] = evaluate(cfg.scenario, greedy, ev.num_envs, ev.steps, seeds, device).figures
+                figures[cfg.algo.kind] = evaluation.figures
+        if cfg.algo.kind not in figures:
+            figures[cfg.algo.kind] = evaluate(cfg.scenario, greedy, ev.num_envs, ev.steps, seeds, device).figures
         coin = random_policy(torch.Generator().manual_seed(0))
         figures["random"] = evaluate(cfg.scenario, coin, ev.num_envs, ev.steps, seeds, device).figures
         mlflow.log_metrics(
