@@ -29,8 +29,9 @@ bench: $(STAMP)
 paper: $(STAMP)
 	$(BIN)/qnav train experiment=paper_stationary hydra.run.dir=outputs/paper/paper_stationary
 	$(BIN)/qnav train experiment=paper_dynamic hydra.run.dir=outputs/paper/paper_dynamic
+	$(BIN)/qnav train algo=tabular_q hydra.run.dir=outputs/paper/tabular_q
 	$(BIN)/qnav report +brains.paper_stationary=outputs/paper/paper_stationary/brain \
-		+brains.paper_dynamic=outputs/paper/paper_dynamic/brain $(ARGS)
+		+brains.paper_dynamic=outputs/paper/paper_dynamic/brain +tables.tabular_q=outputs/paper/tabular_q/tabular_q $(ARGS)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(ARGS)

@@ -5,6 +5,7 @@ import pandas as pd
 from qnav.agents.brain import save_brain
 from qnav.agents.config import NetworkConfig
 from qnav.agents.networks import QNetwork
+from qnav.baselines.tabular import TabularQ
 from qnav.cli import main
 from qnav.sim import make_scenario
 
@@ -27,7 +28,7 @@ def test_report_writes_table_and_pictures(tmp_path):
         ]
     )
     table = pd.read_csv(out / "results.csv")
-    assert sorted(set(table["policy"])) == ["dqn", "greedy", "random"]
+    assert sorted(set(table["policy"])) == ["dqn", "greedy", "random", "tabular_q"]
     assert sorted(set(table["scenario"])) == ["dynamic", "stationary"]
     assert {"ci_mean", "ci_mean_ci95", "targets_per_1k", "safety_rate"} <= set(table.columns)
     for scenario in ("stationary", "dynamic"):

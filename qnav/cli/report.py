@@ -14,6 +14,7 @@ import qnav
 from qnav import tracking
 from qnav.agents.brain import BrainMismatchError, load_brain
 from qnav.baselines import make_baseline
+from qnav.baselines.tabular import TabularQ
 from qnav.cli.app import hydra_app, log
 from qnav.cli.evaluate import SUMMARY
 from qnav.cli.schema import ReportConfig
@@ -38,6 +39,12 @@ def main(cfg: ReportConfig) -> None:
     for name in cfg.scenarios:
         scenario = make_scenario(name)
         policies = {label: brain.act for label, brain in brains.items()}
+        for label, folder in cfg.tables.items():
+            try:
+                policies[label] = TabularQ.load(folder, scenario).act
+            except (FileNotFoundError, BrainMismatchError) as error:
+                print(f"qnav: tables.{label}: {error}", file=sys.stderr)
+                raise SystemExit(2) from None
         policies.update({b: make_baseline(b, scenario, gains=cfg.potential_field) for b in cfg.baselines})
         for label, policy in policies.items():
             if label in brains:

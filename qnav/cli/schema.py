@@ -133,6 +133,7 @@ class ReportConfig:
 
     scenarios: list[str] = field(default_factory=lambda: ["stationary", "dynamic"])
     brains: dict[str, str] = field(default_factory=dict)  # label -> brain folder or runs:/<id>/brain
+    tables: dict[str, str] = field(default_factory=dict)  # label -> tabular_q folder (the paper's Algorithm 1)
     baselines: list[str] = field(default_factory=lambda: ["random", "greedy", "potential_field"])
     num_envs: int = 64
     steps: int = 1000
