@@ -5,7 +5,6 @@ import pandas as pd
 from qnav.agents.brain import save_brain
 from qnav.agents.config import NetworkConfig
 from qnav.agents.networks import QNetwork
-from qnav.baselines.tabular import TabularQ
 from qnav.cli import main
 from qnav.sim import make_scenario
 
@@ -13,10 +12,12 @@ from qnav.sim import make_scenario
 def test_report_writes_table_and_pictures(tmp_path):
     save_brain(tmp_path / "brain", QNetwork(NetworkConfig(), 152), make_scenario("dynamic"))
     out = tmp_path / "results"
+    TabularQ(make_scenario("dynamic")).save(tmp_path / "table")
     main(
         [
             "report",
             f"+brains.dqn={tmp_path / 'brain'}",
+            f"+tables.tabular_q={tmp_path / 'table'}",
             "baselines=[random,greedy]",
             "num_envs=4",
             "steps=100",
