@@ -5,6 +5,7 @@ import pandas as pd
 from qnav.agents.brain import save_brain
 from qnav.agents.config import NetworkConfig
 from qnav.agents.networks import QNetwork
+from qnav.baselines.tabular import TabularQ
 from qnav.cli import main
 from qnav.sim import make_scenario
 
