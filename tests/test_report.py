@@ -34,5 +34,7 @@ def test_report_writes_table_and_pictures(tmp_path):
     assert sorted(set(table["scenario"])) == ["dynamic", "stationary"]
     assert {"ci_mean", "ci_mean_ci95", "targets_per_1k", "safety_rate"} <= set(table.columns)
     for scenario in ("stationary", "dynamic"):
-        assert (out / f"fig5_{scenario}_dqn.png").exists() and (out / f"trajectory_{scenario}_dqn.png").exists()
+        assert (out / f"fig5_clearance_{scenario}_dqn.png").exists() and (
+            out / f"trajectory_{scenario}_dqn.png"
+        ).exists()
     assert "qnav report" in (out / "results.md").read_text()

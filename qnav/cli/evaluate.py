@@ -16,7 +16,7 @@ from qnav.baselines.tabular import TabularQ
 from qnav.cli.app import hydra_app, log, run_dir
 from qnav.cli.schema import EvaluateConfig
 from qnav.eval import evaluate, random_policy
-from qnav.eval.plots import animation, clearance_over_time, trajectory
+from qnav.eval.plots import episode_pictures
 
 SUMMARY = (
     "targets_per_1k",
@@ -87,15 +87,7 @@ def log_evaluation(result, scenario, policy: str, name: str, out_dir: Path) -> s
     table = summary_table(result.figures)
     (out_dir / "summary.md").write_text(f"# {name}\n\n{table}\n")
     files = [out_dir / "steps.parquet", out_dir / "episodes.csv", out_dir / "summary.md"]
-    rec = result.recording
-    if rec is not None and len(rec.steps):
-        title = f"{policy} on {scenario.name}"
-        files.append(clearance_over_time(rec, scenario.safety_distance, out_dir / "fig5_clearance.png", title))
-        files.append(
-            trajectory(rec, scenario.width, scenario.height, scenario.object_radius, out_dir / "trajectory.png", title)
-        )
-        if rec.frames:
-            files.append(animation(rec.frames, out_dir / "episode.gif"))
+    files += episode_pictures(result.recording, scenario, f"{policy} on {scenario.name}", out_dir)
     for path in files:
         mlflow.log_artifact(str(path))
     return table

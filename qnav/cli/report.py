@@ -19,7 +19,7 @@ from qnav.cli.app import hydra_app, log
 from qnav.cli.evaluate import SUMMARY
 from qnav.cli.schema import ReportConfig
 from qnav.eval import evaluate
-from qnav.eval.plots import animation, clearance_over_time, trajectory
+from qnav.eval.plots import episode_pictures
 from qnav.sim import make_scenario
 
 
@@ -64,23 +64,9 @@ def main(cfg: ReportConfig) -> None:
                 frame_every=cfg.gif_every if label in brains else 0,
             )
             rows.append({"scenario": name, "policy": label, **result.figures})
-            rec = result.recording
-            if rec is not None and len(rec.steps) and label in brains:
-                stem = f"{name}_{label}"
+            if label in brains:
                 title = f"{label} in the {name} scenario"
-                pictures.append(clearance_over_time(rec, scenario.safety_distance, out / f"fig5_{stem}.png", title))
-                pictures.append(
-                    trajectory(
-                        rec,
-                        scenario.width,
-                        scenario.height,
-                        scenario.object_radius,
-                        out / f"trajectory_{stem}.png",
-                        title,
-                    )
-                )
-                if rec.frames:
-                    pictures.append(animation(rec.frames, out / f"episode_{stem}.gif"))
+                pictures += episode_pictures(result.recording, scenario, title, out, f"_{name}_{label}")
     table = pd.DataFrame(rows)
     table.to_csv(out / "results.csv", index=False)
     shown = ["scenario", "policy"]

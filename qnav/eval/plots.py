@@ -96,3 +96,24 @@ def animation(frames, path: str | Path, fps: int = 20) -> Path:
     path = Path(path)
     images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
     return path
+
+
+def episode_pictures(recording, scenario, title: str, folder: str | Path, suffix: str = "") -> list[Path]:
+    """Fig. 5, the trajectory and (when frames were kept) the GIF of a recorded episode, into `folder`."""
+    folder = Path(folder)
+    if recording is None or not len(recording.steps):
+        return []
+    paths = [
+        clearance_over_time(recording, scenario.safety_distance, folder / f"fig5_clearance{suffix}.png", title),
+        trajectory(
+            recording,
+            scenario.width,
+            scenario.height,
+            scenario.object_radius,
+            folder / f"trajectory{suffix}.png",
+            title,
+        ),
+    ]
+    if recording.frames:
+        paths.append(animation(recording.frames, folder / f"episode{suffix}.gif"))
+    return paths
