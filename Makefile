@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train demo bench paper test test-slow lint clean
+.PHONY: setup train demo bench paper paper-report test test-slow lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,10 @@ paper: $(STAMP)
 	$(BIN)/qnav train experiment=paper_stationary hydra.run.dir=outputs/paper/paper_stationary
 	$(BIN)/qnav train experiment=paper_dynamic hydra.run.dir=outputs/paper/paper_dynamic
 	$(BIN)/qnav train algo=tabular_q hydra.run.dir=outputs/paper/tabular_q
+	$(MAKE) paper-report
+
+# The report alone, from the brains `make paper` trained.
+paper-report: $(STAMP)
 	$(BIN)/qnav report +brains.paper_stationary=outputs/paper/paper_stationary/brain \
 		+brains.paper_dynamic=outputs/paper/paper_dynamic/brain +tables.tabular_q=outputs/paper/tabular_q/tabular_q $(ARGS)
 
