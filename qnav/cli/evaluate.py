@@ -18,6 +18,7 @@ from qnav.cli.schema import EvaluateConfig
 from qnav.eval import evaluate, random_policy
 from qnav.eval.plots import episode_pictures
 
+STEADY_STATE_TICKS = 500_000  # the least a continuing scenario is measured over (metrics.md)
 SUMMARY = (
     "targets_per_1k",
     "contacts_per_1k",
@@ -108,6 +109,10 @@ def main(cfg: EvaluateConfig) -> None:
         except mlflow.exceptions.MlflowException:
             parent = None
     burn_in = cfg.burn_in if cfg.burn_in is not None else (10_000 if scenario.max_steps is None else 0)
+    steps = cfg.steps
+    if scenario.max_steps is None and cfg.num_envs * steps * len(cfg.seeds) < STEADY_STATE_TICKS:
+        steps = -(-STEADY_STATE_TICKS // (cfg.num_envs * len(cfg.seeds)))  # metrics.md: >= 500k robot-ticks
+        log.info("continuing scenario: %d steps per world to reach %d robot-ticks", steps, STEADY_STATE_TICKS)
     name = cfg.tracking.run_name or f"eval-{cfg.policy}-{scenario.name}"
     tags = {
         "qnav.command": "evaluate",
@@ -131,14 +136,14 @@ def main(cfg: EvaluateConfig) -> None:
             scenario.name,
             len(cfg.seeds),
             cfg.num_envs,
-            cfg.steps,
+            steps,
             burn_in,
         )
         result = evaluate(
             scenario,
             policy,
             cfg.num_envs,
-            cfg.steps,
+            steps,
             tuple(cfg.seeds),
             cfg.device,
             burn_in,

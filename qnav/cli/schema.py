@@ -97,7 +97,7 @@ class EvaluateConfig:
     brain: str | None = None  # a brain folder or runs:/<run id>/brain (policy=brain); the Q-table folder (tabular_q)
     epsilon: float = 0.0  # exploration while evaluating a brain (0: greedy)
     num_envs: int = 64  # worlds per seed, stepped together
-    steps: int = 1000  # recorded ticks per world and seed
+    steps: int = 1000  # recorded ticks per world and seed (continuing scenarios: raised to reach 500k in all)
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # independent, disjoint from training
     burn_in: int | None = None  # unrecorded ticks first; null: 10,000 for a continuing scenario, else 0
     record_steps: int = 1000  # ticks of world 0's first episode kept for Fig. 5, the trajectory and the GIF
