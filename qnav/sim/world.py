@@ -175,15 +175,19 @@ class World:
         self.obs = obs
         return obs
 
-    def _sample_free(self, n: int, count: int, reach: float, robot: Tensor | None) -> Tensor:
-        """`count` free positions in each of `n` worlds (rejection sampling until every one is valid)."""
+    def _sample_free(self, n: int, count: int, reach: float, robot: Tensor | None, tries: int = 4) -> Tensor:
+        """`count` free positions in each of `n` worlds: `tries` candidates per position at once, the first free
+        one taken, the rare remainder drawn again until every position is free (rejection sampling)."""
         out = torch.empty(n, count, 2, device=self.device)
         todo = torch.ones(n, count, dtype=torch.bool, device=self.device)
-        for _ in range(1000):
-            cand = self._box_positions(self._uniform(n, count, 2), reach)
-            ok = self._is_free(cand, reach, robot) & todo
-            out[ok] = cand[ok]
-            todo &= ~ok
+        for _ in range(250):
+            cand = self._box_positions(self._uniform(n, count, tries, 2), reach)  # (n, count, tries, 2)
+            ok = self._is_free(cand.reshape(n, count * tries, 2), reach, robot).reshape(n, count, tries)
+            first = ok.to(torch.uint8).argmax(dim=-1)  # the first free candidate of each position
+            found = ok.any(dim=-1) & todo
+            pick = torch.gather(cand, 2, first[..., None, None].expand(n, count, 1, 2)).squeeze(2)
+            out = torch.where(found[..., None], pick, out)
+            todo &= ~found
             if not todo.any():
                 return out
         raise ConfigError("spawn: no free position found in 1000 tries; the layout leaves too little free space")
