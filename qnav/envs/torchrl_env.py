@@ -11,8 +11,6 @@ from torchrl.envs import EnvBase
 
 from qnav.sim import ScenarioConfig, World, make_scenario
 
-# ground truth beside the observation, for metrics: per sub-environment, shape (B, 1)
-INFO_KEYS = ("caught", "contacts", "clearance", "wall_contact")
 
 
 class NavigationEnv(EnvBase):

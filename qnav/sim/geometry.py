@@ -12,11 +12,6 @@ from torch import Tensor
 INF = float("inf")
 
 
-def cross(a: Tensor, b: Tensor) -> Tensor:
-    """z-component of the 2D cross product over the last axis."""
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-
-
 def cast_segments(origin: Tensor, dirs: Tensor, max_range: float, seg_a: Tensor, seg_e: Tensor, strict: bool) -> Tensor:
     """Distance along each ray to the nearest segment, (B, K).
 
