@@ -12,7 +12,6 @@ from torchrl.envs import EnvBase
 from qnav.sim import ScenarioConfig, World, make_scenario
 
 
-
 class NavigationEnv(EnvBase):
     """TorchRL `EnvBase` over a `qnav.sim.World` of `num_envs` worlds (batch size [B]).
 
