@@ -7,6 +7,7 @@ from pathlib import Path
 
 import mlflow
 import torch
+from omegaconf import OmegaConf
 
 import qnav
 from qnav import tracking
@@ -127,8 +128,6 @@ def main(cfg: EvaluateConfig) -> None:
         tags["mlflow.parentRunId"] = parent
     out_dir = run_dir()
     with mlflow.start_run(experiment_id=experiment_id, run_name=name, tags=tags) as run:
-        from omegaconf import OmegaConf
-
         mlflow.log_params(tracking.flatten(OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)))
         log.info(
             "evaluating %s on %s: %d seeds x %d worlds x %d steps (burn-in %d)",

@@ -68,7 +68,7 @@ def rollout(
     for _ in range(burn_in):
         out = world.step(policy(world.obs))
         world.reset(out.terminated | out.truncated)
-    episode = torch.arange(num_envs, device=world.device) * 0
+    episode = torch.zeros(num_envs, dtype=torch.long, device=world.device)  # episodes finished per world
     columns: dict[str, list[np.ndarray]] = {
         k: [] for k in ("clearance", "caught", "contacts", "reward", "done", "episode")
     }
