@@ -2,9 +2,10 @@
 
 One tick follows the WaterWorld demo's order for every scenario (world.md): act, move the robot and resolve
 its wall contact, age the objects, check catches and contacts against the objects where they stand, move the
-objects (bounce), remove old ones (waterworld rule), respawn, then sense. `World.step` runs the tick as one
-pure tensor function (optionally `torch.compile`d); the random numbers it needs are drawn beforehand from the
-world's own `torch.Generator`, so a seed fixes the whole trajectory.
+objects (bounce), remove old ones (waterworld rule), respawn, then sense. `World.step` runs the tick as three
+pure tensor functions (robot; events and objects; sensing), optionally `torch.compile`d, and places the few
+respawns eagerly between them. Every random number comes from the world's own `torch.Generator`, so a seed
+fixes the whole trajectory.
 """
 
 from __future__ import annotations
