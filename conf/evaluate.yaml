@@ -15,3 +15,7 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  callbacks:  # a multirun is one MLflow parent run with a child run per job (qnav/cli/sweep.py)
+    sweep:
+      _target_: qnav.cli.sweep.SweepCallback
+      command: evaluate

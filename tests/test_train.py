@@ -57,8 +57,10 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
     assert {"fig5_clearance.png", "trajectory.png", "episode.gif", "steps.parquet"} <= child_files
     assert run.data.params["algo.gamma"] == "0.9" and run.data.params["scenario.n_obstacles"] == "25"
     for key in ("reward_per_step", "targets_per_1k", "contacts_per_1k", "loss", "q_mean", "epsilon", "frames_per_s"):
-        assert key in run.data.metrics, key
-    assert "eval.dqn.targets_per_1k" in run.data.metrics and "eval.random.contacts_per_1k" in run.data.metrics
+        assert f"train.{key}" in run.data.metrics, key
+    # the brain's final figures under metrics.md's names (as in an evaluate run), the random baseline's prefixed
+    assert run.data.metrics["targets_per_1k"] == child.data.metrics["targets_per_1k"]
+    assert "ci_mean_ci95" in run.data.metrics and "random.contacts_per_1k" in run.data.metrics
     assert run.data.tags["qnav.scenario"] == "dynamic" and run.data.tags["qnav.network"] == "paper_linear"
     client = mlflow.MlflowClient()
     names = {a.path for a in client.list_artifacts(run.info.run_id)}
@@ -67,7 +69,7 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
         "brain/brain.json",
         "brain/brain.safetensors",
     }
-    history = client.get_metric_history(run.info.run_id, "reward_per_step")
+    history = client.get_metric_history(run.info.run_id, "train.reward_per_step")
     assert len(history) == 12 and history[-1].step == 3072  # one row per collector batch
     brain = load_brain(f"runs:/{run.info.run_id}/brain")
     local = load_brain(tmp_path / "run" / "brain")
@@ -99,7 +101,7 @@ def test_resume_after_sigkill_continues_frames_and_run(tmp_path):
     assert run.info.run_id == killed.info.run_id and run.info.status == "FINISHED"
     final = torch.load(checkpoint, weights_only=True)
     assert final["frames"] >= 40960 and final["egreedy"]["frames"] == final["frames"]
-    steps = [m.step for m in mlflow.MlflowClient().get_metric_history(run.info.run_id, "epsilon")]
+    steps = [m.step for m in mlflow.MlflowClient().get_metric_history(run.info.run_id, "train.epsilon")]
     assert max(steps) >= 40960 and any(s > saved["frames"] for s in steps)
 
 

@@ -47,7 +47,7 @@ def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[],
             return fn(typed)
 
         def main() -> Any:
-            schema.register()
+            schema.register(config_name)
             return hydra.main(version_base="1.3", config_path=schema.CONF_DIR, config_name=config_name)(job)()
 
         return main

@@ -16,8 +16,10 @@ from qnav.baselines import BASELINES, make_baseline
 from qnav.baselines.tabular import TabularQ
 from qnav.cli.app import hydra_app, log, run_dir
 from qnav.cli.schema import EvaluateConfig
+from qnav.cli.sweep import open_experiment
 from qnav.eval import evaluate, random_policy
 from qnav.eval.plots import episode_pictures
+from qnav.tracking.sweeps import job_name
 
 STEADY_STATE_TICKS = 500_000  # the least a continuing scenario is measured over (metrics.md)
 SUMMARY = (
@@ -100,21 +102,20 @@ def main(cfg: EvaluateConfig) -> None:
     torch.set_num_threads(cfg.threads)
     policy, brain = make_policy(cfg)
     scenario = cfg.scenario
-    parent = brain.spec.get("mlflow_run_id") if brain is not None else None
-    experiment_id = tracking.setup_experiment(
-        cfg.tracking.tracking_uri, cfg.tracking.experiment or f"qnav-{scenario.name}"
-    )
-    if parent:
+    trained_by = brain.spec.get("mlflow_run_id") if brain is not None else None
+    experiment_id, sweep_tags = open_experiment(cfg.tracking, scenario.name)
+    parent = None
+    if trained_by and not sweep_tags:  # outside a sweep, evaluations fold under their training run
         try:
-            experiment_id = mlflow.get_run(parent).info.experiment_id  # evaluations fold under their training run
+            experiment_id, parent = mlflow.get_run(trained_by).info.experiment_id, trained_by
         except mlflow.exceptions.MlflowException:
-            parent = None
+            trained_by = None
     burn_in = cfg.burn_in if cfg.burn_in is not None else (10_000 if scenario.max_steps is None else 0)
     steps = cfg.steps
     if scenario.max_steps is None and cfg.num_envs * steps * len(cfg.seeds) < STEADY_STATE_TICKS:
         steps = -(-STEADY_STATE_TICKS // (cfg.num_envs * len(cfg.seeds)))  # metrics.md: >= 500k robot-ticks
         log.info("continuing scenario: %d steps per world to reach %d robot-ticks", steps, STEADY_STATE_TICKS)
-    name = cfg.tracking.run_name or f"eval-{cfg.policy}-{scenario.name}"
+    name = job_name(cfg.tracking.run_name or f"eval-{cfg.policy}-{scenario.name}", sweep_tags)
     tags = {
         "qnav.command": "evaluate",
         "qnav.policy": cfg.policy,
@@ -124,8 +125,11 @@ def main(cfg: EvaluateConfig) -> None:
     }
     if cfg.brain:
         tags["qnav.brain"] = cfg.brain
+    if trained_by:
+        tags["qnav.trained_by"] = trained_by
     if parent:
         tags["mlflow.parentRunId"] = parent
+    tags |= sweep_tags
     out_dir = run_dir()
     with mlflow.start_run(experiment_id=experiment_id, run_name=name, tags=tags) as run:
         mlflow.log_params(tracking.flatten(OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)))

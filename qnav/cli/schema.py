@@ -7,16 +7,25 @@ an unknown enum value fails at composition, and `OmegaConf.to_object` runs their
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, OmegaConf
 
 from qnav.agents.config import DQNConfig, EpsilonConfig, NetworkConfig
 from qnav.baselines import PotentialFieldConfig
-from qnav.sim.config import RewardConfig, ScenarioConfig
+from qnav.sim.config import ConfigError, RewardConfig, ScenarioConfig
 
-CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+ROOT = Path(__file__).resolve().parents[2]
+CONF_DIR = str(ROOT / "conf")
+SWEEPS_DIR = ROOT / "sweeps"  # `+sweep=<name>`: sweeps/<name>.yaml; `qnav tune space=<name>`: sweeps/tune/<name>.yaml
+
+
+class Goal(StrEnum):
+    maximize = "maximize"
+    minimize = "minimize"
 
 
 @dataclass
@@ -59,6 +68,8 @@ class TrackingConfig:
     run_name: str | None = None  # null: <scenario>-<network>-<epsilon>-s<seed>
     log_every: int = 1  # collector batches per logged metric row
     checkpoint_every: int = 500_000  # frames between checkpoints (also one at the end)
+    sweep_metric: str = "reward_per_step"  # a multirun's parent run names the job best at this final metric
+    sweep_goal: Goal = Goal.maximize
 
 
 @dataclass
@@ -73,6 +84,16 @@ class TrainEvalConfig:
     num_envs: int = 64
     steps: int = 1000
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # offset by EVAL_SEED_OFFSET: disjoint from training
+    interim_every: int = 0  # frames between short greedy evaluations while training (metrics interim.*); 0: none
+    interim_envs: int = 16
+    interim_steps: int = 500  # on the first eval seed
+
+    def __post_init__(self) -> None:
+        if self.interim_every < 0:
+            raise ConfigError(f"eval.interim_every: must be >= 0, got {self.interim_every}")
+        for name in ("num_envs", "steps", "interim_envs", "interim_steps"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"eval.{name}: must be > 0, got {getattr(self, name)}")
 
 
 @dataclass
@@ -120,7 +141,13 @@ class CompareConfig:
         default_factory=lambda: ["targets_per_1k", "contacts_per_1k", "reward_per_step", "ci_mean"]
     )
     columns: list[str] = field(
-        default_factory=lambda: ["tags.mlflow.runName", "tags.qnav.command", "tags.qnav.policy", "tags.qnav.scenario"]
+        default_factory=lambda: [
+            "tags.mlflow.runName",
+            "tags.qnav.command",
+            "tags.qnav.policy",
+            "tags.qnav.scenario",
+            "tags.qnav.job_overrides",
+        ]
     )
     plot: bool = True  # a bar chart per metric, with 95% intervals when the runs have them
     tracking_uri: str | None = None
@@ -145,7 +172,93 @@ class ReportConfig:
     threads: int = 1
 
 
-def register() -> None:
+@dataclass
+class ParamRange:
+    """One dimension of a search space: `float` / `int` (low, high, log, step) or `categorical` (choices)."""
+
+    type: str = "float"
+    low: float | None = None
+    high: float | None = None
+    log: bool = False
+    step: float | None = None
+    choices: list[Any] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.type not in ("float", "int", "categorical"):
+            raise ConfigError(f"type: must be float, int or categorical, got {self.type!r}")
+        if self.type == "categorical":
+            if not self.choices:
+                raise ConfigError("choices: a categorical parameter needs at least one choice")
+        elif self.low is None or self.high is None or not self.low < self.high:
+            raise ConfigError(f"low, high: need low < high, got {self.low}, {self.high}")
+        elif self.log and self.low <= 0:
+            raise ConfigError(f"low: a log range needs low > 0, got {self.low}")
+
+
+@dataclass
+class Objective:
+    """The value a study optimises, from an evaluation's figures: `metric - sum(weight * penalty metric)`."""
+
+    metric: str = "targets_per_1k"
+    penalties: dict[str, float] = field(default_factory=dict)  # e.g. {contacts_per_1k: 2.0}
+
+    def value(self, figures: dict[str, float]) -> float:
+        missing = [m for m in (self.metric, *self.penalties) if m not in figures]
+        if missing:
+            raise ConfigError(f"objective: no figure named {missing} (have {sorted(figures)})")
+        return figures[self.metric] - sum(w * figures[m] for m, w in self.penalties.items())
+
+
+@dataclass
+class SearchSpace:
+    """A study: `sweeps/tune/<name>.yaml`."""
+
+    study: str = MISSING  # the Optuna study (and MLflow parent run) name; reruns resume it
+    direction: Goal = Goal.maximize
+    objective: Objective = field(default_factory=Objective)
+    overrides: list[str] = field(default_factory=list)  # `qnav train` overrides every trial shares
+    params: dict[str, ParamRange] = field(default_factory=dict)  # override key -> its range
+
+
+@dataclass
+class PrunerConfig:
+    kind: str = "median"  # median (Optuna's MedianPruner) or none
+    n_startup_trials: int = 3  # trials that are never pruned
+    n_warmup_steps: int = 0  # interim evaluations of a trial before it may be pruned
+
+
+@dataclass
+class TuneConfig:
+    space: SearchSpace = MISSING
+    n_trials: int = 20  # finished trials (complete or pruned) the study should hold; a rerun adds what is missing
+    train: list[str] = field(default_factory=list)  # more `qnav train` overrides for every trial
+    interim_every: int = 250_000  # frames between the interim evaluations the pruner judges
+    pruner: PrunerConfig = field(default_factory=PrunerConfig)
+    storage: str | None = None  # null: sqlite:///outputs/optuna.db
+    seed: int = 0  # the sampler's
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+
+    def __post_init__(self) -> None:
+        if self.n_trials < 1:
+            raise ConfigError(f"n_trials: must be >= 1, got {self.n_trials}")
+        if self.pruner.kind not in ("median", "none"):
+            raise ConfigError(f"pruner.kind: must be median or none, got {self.pruner.kind!r}")
+
+
+@dataclass
+class UIConfig:
+    experiment: str | None = None  # its runs table is the URL printed; null: the qnav experiment updated last
+    host: str = "127.0.0.1"
+    port: int = 5000
+    tracking_uri: str | None = None  # null: $MLFLOW_TRACKING_URI, else sqlite:///outputs/mlflow.db
+    startup_timeout: float = 60.0  # seconds to wait for the server to answer
+
+
+SWEEP_COMMANDS = ("train", "evaluate")  # the commands that take `-m +sweep=<name>`
+
+
+def register(command: str = "train") -> None:
+    """Put the schemas (and, for the sweepable commands, the sweeps) into Hydra's ConfigStore."""
     cs = ConfigStore.instance()
     cs.store(group="scenario", name="schema", node=ScenarioConfig)
     cs.store(group="reward", name="schema", node=RewardConfig, package="scenario.reward")
@@ -155,6 +268,8 @@ def register() -> None:
     cs.store(name="evaluate_schema", node=EvaluateConfig)
     cs.store(name="compare_schema", node=CompareConfig)
     cs.store(name="report_schema", node=ReportConfig)
+    cs.store(name="tune_schema", node=TuneConfig)
+    cs.store(name="ui_schema", node=UIConfig)
     for group, node in [
         ("network", NetworkConfig),
         ("epsilon", EpsilonConfig),
@@ -163,3 +278,18 @@ def register() -> None:
         ("tracking", TrackingConfig),
     ]:
         cs.store(group=group, name="schema", node=node)
+    if command in SWEEP_COMMANDS:  # sweeps live outside conf/ (the design card's sweeps/)
+        for path in sorted(SWEEPS_DIR.glob("*.yaml")):
+            cs.store(group="sweep", name=path.stem, node=OmegaConf.load(path), package=package_of(path))
+    else:  # elsewhere `sweep` is a plain field (`qnav compare sweep=<id>`), not this group
+        cs.repo.pop("sweep", None)
+    for path in sorted((SWEEPS_DIR / "tune").glob("*.yaml")):
+        cs.store(group="space", name=path.stem, node=OmegaConf.load(path))
+
+
+def package_of(path: Path) -> str | None:
+    """The `# @package <name>` header of a config file (ConfigStore entries do not read it themselves)."""
+    for line in path.read_text().splitlines():
+        if line.startswith("# @package"):
+            return line.removeprefix("# @package").strip()
+    return None

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import mlflow
@@ -26,12 +27,15 @@ from qnav.baselines.tabular import train_tabular
 from qnav.cli.app import hydra_app, log, run_dir
 from qnav.cli.evaluate import log_evaluation
 from qnav.cli.schema import TrainConfig
+from qnav.cli.sweep import open_experiment
 from qnav.envs.torchrl_env import NavigationEnv
 from qnav.eval import evaluate, random_policy
 from qnav.eval.plots import learning_curves
 from qnav.sim import make_scenario
+from qnav.tracking.sweeps import job_name
 
 CHECKPOINT = "checkpoint.pt"
+EvalHook = Callable[[int, dict], None]  # (frames so far, interim evaluation figures)
 STORED_KEYS = (
     "observation",
     "action",
@@ -54,8 +58,11 @@ def save_checkpoint(path: Path, state: dict) -> None:
     os.replace(tmp, path)
 
 
-def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict:
-    """Train for `cfg.algo.total_frames` (resuming from `out_dir`'s checkpoint if any); return figures and the net."""
+def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: EvalHook | None = None) -> dict:
+    """Train for `cfg.algo.total_frames` (resuming from `out_dir`'s checkpoint if any); return figures and the net.
+
+    Every `cfg.eval.interim_every` frames the greedy net is evaluated briefly (metrics `interim.*`), and
+    `on_eval(frames, figures)` is called: a tuner's pruner raises there to stop a hopeless run."""
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     algo, device = cfg.algo, torch.device(cfg.collector.device)
@@ -124,6 +131,9 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict:
         desc="train",
     )
     next_checkpoint = frames + cfg.tracking.checkpoint_every
+    interim_every = cfg.eval.interim_every
+    network = actor.module[0].module  # QValueActor = (TensorDictModule(QNetwork), QValueModule)
+    next_interim = frames + interim_every
     started, start_frames = time.perf_counter(), frames
     for batches, batch in enumerate(collector if remaining > 0 else [], start=1):
         n = batch.numel()
@@ -149,7 +159,7 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict:
             if losses:
                 row["loss"] = torch.stack(losses).mean().item()
             history.append({"frames": frames, **row})
-            mlflow.log_metrics(row, step=frames, synchronous=False)
+            mlflow.log_metrics({f"train.{k}": v for k, v in row.items()}, step=frames, synchronous=False)
             bar.set_postfix(
                 r=f"{row['reward_per_step']:+.4f}",
                 tgt=f"{row['targets_per_1k']:.1f}",
@@ -158,6 +168,20 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict:
                 refresh=False,
             )
         bar.update(n)
+        if interim_every and frames >= next_interim:
+            next_interim += interim_every
+            ev = cfg.eval
+            figures = evaluate(
+                cfg.scenario,
+                lambda obs: network(obs).argmax(-1),
+                ev.interim_envs,
+                ev.interim_steps,
+                tuple(ev.seeds[:1]),
+                cfg.collector.device,
+            ).figures
+            mlflow.log_metrics({f"interim.{k}": v for k, v in figures.items() if v == v}, step=frames)
+            if on_eval is not None:
+                on_eval(frames, figures)
         if frames >= next_checkpoint:
             checkpoint()
             next_checkpoint += cfg.tracking.checkpoint_every
@@ -167,7 +191,6 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None) -> dict:
     elapsed = time.perf_counter() - started
     log.info("trained %d frames, %d updates in %.0f s", frames, updates, elapsed)
 
-    network = actor.module[0].module  # QValueActor = (TensorDictModule(QNetwork), QValueModule)
     brain_dir = save_brain(out_dir / "brain", network, cfg.scenario, {"frames": frames, "mlflow_run_id": run_id})
     return {
         "frames": frames,
@@ -199,9 +222,7 @@ def resolve_resume(resume: str) -> Path:
 
 @hydra_app("train")
 def main(cfg: TrainConfig) -> None:
-    experiment_id = tracking.setup_experiment(
-        cfg.tracking.tracking_uri, cfg.tracking.experiment or f"qnav-{cfg.scenario.name}"
-    )
+    experiment_id, sweep_tags = open_experiment(cfg.tracking, cfg.scenario.name)
     out_dir, run_id = run_dir(), None
     if cfg.resume:
         out_dir = resolve_resume(cfg.resume)
@@ -209,9 +230,23 @@ def main(cfg: TrainConfig) -> None:
         cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved))
         run_id = torch.load(out_dir / CHECKPOINT, weights_only=True)["mlflow_run_id"]
         experiment_id = mlflow.get_run(run_id).info.experiment_id
-    else:
-        OmegaConf.save(OmegaConf.structured(cfg), out_dir / "config.yaml")
+    run_training(cfg, out_dir, experiment_id, sweep_tags, run_id)
 
+
+def run_training(
+    cfg: TrainConfig,
+    out_dir: Path,
+    experiment_id: str,
+    extra_tags: dict[str, str] | None = None,
+    run_id: str | None = None,
+    on_eval: EvalHook | None = None,
+) -> dict:
+    """One training run in MLflow (a new one, or `run_id` resumed): train, save, evaluate; returns the brain's
+    final figures (`figures`) and the run id (`run_id`). `on_eval` sees each interim evaluation."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if run_id is None:
+        OmegaConf.save(OmegaConf.structured(cfg), out_dir / "config.yaml")
+    extra_tags = extra_tags or {}
     tags = {
         "qnav.scenario": cfg.scenario.name,
         "qnav.network": cfg.network.name if cfg.algo.kind == "dqn" else cfg.algo.kind,
@@ -220,11 +255,12 @@ def main(cfg: TrainConfig) -> None:
         "mlflow.source.git.commit": tracking.git_commit(),
         "qnav.run_dir": str(out_dir.resolve()),
         "qnav.command": "train",
+        **extra_tags,
     }
     with mlflow.start_run(
         run_id=run_id,
         experiment_id=experiment_id,
-        run_name=None if run_id else run_name(cfg),
+        run_name=None if run_id else job_name(run_name(cfg), extra_tags),
         tags=None if run_id else tags,
     ) as run:
         if run_id is None:
@@ -254,7 +290,7 @@ def main(cfg: TrainConfig) -> None:
                 "frames_per_s": cfg.algo.total_frames / elapsed,
             }
         else:
-            result = train(cfg, out_dir, run.info.run_id)
+            result = train(cfg, out_dir, run.info.run_id, on_eval)
             mlflow.log_artifacts(str(result["brain_dir"]), artifact_path="brain")
             brain = result["network"].eval()
             greedy, policy_name = (lambda obs: brain(obs).argmax(-1)), "brain"
@@ -284,10 +320,10 @@ def main(cfg: TrainConfig) -> None:
             figures[cfg.algo.kind] = evaluate(cfg.scenario, greedy, ev.num_envs, ev.steps, seeds, device).figures
         coin = random_policy(torch.Generator().manual_seed(0))
         figures["random"] = evaluate(cfg.scenario, coin, ev.num_envs, ev.steps, seeds, device).figures
-        mlflow.log_metrics(
-            {f"eval.{policy}.{k}": v for policy, f in figures.items() for k, v in f.items() if v == v},
-            step=result["frames"],
-        )
+        # The brain's figures under metrics.md's own names (as an evaluate run has them), the baseline prefixed
+        own = {k: v for k, v in figures[cfg.algo.kind].items() if v == v}
+        own |= {f"random.{k}": v for k, v in figures["random"].items() if v == v}
+        mlflow.log_metrics(own, step=result["frames"])
         mlflow.log_metric("train.frames_per_s", result["frames_per_s"], step=result["frames"])
         print(
             f"run {run.info.run_id} ({run_name(cfg)}): {result['frames']:,} frames in {result['seconds']:.0f} s "
@@ -300,3 +336,4 @@ def main(cfg: TrainConfig) -> None:
                 f"{f['contacts_per_1k']:.2f} ± {f['contacts_per_1k_ci95']:.2f} | "
                 f"{f['reward_per_step']:+.4f} ± {f['reward_per_step_ci95']:.4f} |"
             )
+    return {"run_id": run.info.run_id, "figures": figures[cfg.algo.kind], "frames": result["frames"]}

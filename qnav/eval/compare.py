@@ -21,8 +21,8 @@ def search(
 
     clauses = [filter_string] if filter_string else []
     clauses += [f"tags.`{key}` = '{value}'" for key, value in (tags or {}).items()]
-    if sweep:
-        clauses.append(f"tags.`qnav.sweep_id` = '{sweep}'")
+    if sweep:  # its jobs, not the parent run that sums them up
+        clauses += [f"tags.`qnav.sweep_id` = '{sweep}'", "tags.`qnav.command` != 'sweep'"]
     names = experiments or [e.name for e in mlflow.search_experiments() if e.name.startswith("qnav")]
     if not names:
         return pd.DataFrame()
@@ -47,8 +47,9 @@ def table(runs: pd.DataFrame, metrics: list[str], columns: list[str]) -> pd.Data
 def bar_chart(frame: pd.DataFrame, metrics: list[str], path: str | Path, label: str = "mlflow.runName") -> Path:
     """One panel per metric, a bar per run, 95% intervals as error bars."""
     present = [m for m in metrics if m in frame.columns]
-    fig, axes = plt.subplots(1, max(len(present), 1), figsize=(4 * max(len(present), 1), 3.8), squeeze=False)
     names = frame[label].fillna(frame["run_id"].str[:8]) if label in frame.columns else frame["run_id"].str[:8]
+    height = 3 + 0.055 * min(max(names.astype(str).str.len(), default=0), 80)  # room for the rotated labels
+    fig, axes = plt.subplots(1, max(len(present), 1), figsize=(4 * max(len(present), 1), height), squeeze=False)
     for ax, metric in zip(axes[0], present, strict=False):
         errors = frame[f"{metric}_ci95"] if f"{metric}_ci95" in frame.columns else None
         ax.bar(range(len(frame)), frame[metric], yerr=errors, capsize=3, color="tab:blue", alpha=0.8)

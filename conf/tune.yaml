@@ -1,0 +1,14 @@
+# `qnav tune`: an Optuna study (TPE sampler, median pruner on interim evaluations) over a search space of
+# sweeps/tune/<space>.yaml. Each trial is a `qnav train` run, a child of the study's MLflow parent run; the study
+# lives in sqlite:///outputs/optuna.db, so rerunning the same command adds the trials still missing.
+defaults:
+  - tune_schema
+  - space: dqn_dynamic
+  - tracking: default
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/tune/${space.study}/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

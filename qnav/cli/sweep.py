@@ -1,0 +1,134 @@
+"""Hydra multirun -> MLflow: a parent run per sweep, one child run per job, a summary when the sweep ends.
+
+`SweepCallback` is a Hydra callback (in `hydra.callbacks` of train.yaml and evaluate.yaml). It runs in the
+process that launches the jobs: before any job starts it creates the MLflow store, the experiment and the
+parent run (so parallel jobs never race on a fresh SQLite store) and exports the sweep to the environment that
+every launcher (basic, joblib, submitit local or SLURM) hands to its jobs; when the sweep ends it writes the
+summary into the parent run. Jobs call `job_tags()` to attach themselves.
+"""
+
+from __future__ import annotations
+
+import atexit
+import logging
+import os
+import secrets
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import mlflow
+from hydra import compose
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import HydraException
+from hydra.experimental.callback import Callback
+from hydra.types import RunMode
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from qnav import tracking
+from qnav.sim import ConfigError
+from qnav.tracking.sweeps import ENV, Sweep, finish_parent, start_parent
+
+log = logging.getLogger("qnav")
+
+
+def experiment_name(tracking_cfg: Any, scenario_name: str) -> str:
+    return tracking_cfg.experiment or f"qnav-{scenario_name}"
+
+
+def _overrides(config: DictConfig) -> list[str]:
+    """What the basic sweeper expands: `hydra.sweeper.params` first, then the command line's overrides."""
+    params = [f"{k}={v}" for k, v in (config.hydra.sweeper.get("params") or {}).items()]
+    return params + [str(o) for o in config.hydra.overrides.task]
+
+
+def sweep_definition(config: DictConfig) -> tuple[dict[str, str], tuple[str, ...]]:
+    """The sweep's overrides as params (the command line's win) and the keys it varies."""
+    params, swept, texts = {}, set(), _overrides(config)
+    for text, override in zip(texts, OverridesParser.create().parse_overrides(texts), strict=True):
+        key = override.get_key_element().lstrip("+~")
+        params[f"sweep.{key}"] = text.partition("=")[2]
+        if override.is_sweep_override():
+            swept.add(key)
+    return params, tuple(sorted(swept))
+
+
+def check_jobs(config: DictConfig, config_name: str) -> int:
+    """Compose and validate every job's config before any job runs: a bad value in job 7 stops the sweep before
+    job 0 has spent anything. Returns the number of jobs."""
+    if config.hydra.sweeper._target_ != "hydra._internal.core_plugins.basic_sweeper.BasicSweeper":
+        return -1  # another sweeper expands its jobs its own way
+    parsed = OverridesParser.create().parse_overrides(_overrides(config))
+    jobs = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+    for number, job in enumerate(jobs):
+        try:
+            OmegaConf.to_object(compose(config_name, overrides=job))
+        except (ConfigError, HydraException, OmegaConfBaseException) as error:
+            print(f"qnav: sweep job #{number} ({' '.join(job)}) is invalid: {error}", file=sys.stderr)
+            raise SystemExit(2) from None
+    return len(jobs)
+
+
+class SweepCallback(Callback):
+    def __init__(self, command: str) -> None:
+        self.command = command
+        self.sweep: Sweep | None = None
+
+    def on_multirun_start(self, config: DictConfig, config_name: str | None = None, **kwargs: Any) -> None:
+        try:
+            jobs = check_jobs(config, config_name or self.command)
+            self._start(config, jobs)
+        except Exception as error:  # Hydra would only warn and run the jobs without their parent run
+            print(f"qnav: cannot start the sweep's MLflow parent run: {type(error).__name__}: {error}", file=sys.stderr)
+            raise SystemExit(1) from error
+
+    def _start(self, config: DictConfig, jobs: int) -> None:
+        uri = config.tracking.tracking_uri or tracking.default_tracking_uri()
+        experiment_id = tracking.setup_experiment(uri, experiment_name(config.tracking, config.scenario.name))
+        name = config.hydra.runtime.choices.get("sweep") or "multirun"
+        sweep_id = f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(2)}"
+        sweep_dir = str(Path(str(config.hydra.sweep.dir)).resolve())
+        tags = {"qnav.sweep_command": self.command, "qnav.sweep_dir": sweep_dir}
+        params, swept = sweep_definition(config)
+        self.sweep = start_parent(uri, experiment_id, sweep_id, sweep_id, params, tags, swept)
+        self.sweep.export()
+        count = f"{jobs} jobs" if jobs >= 0 else "jobs"
+        print(f"qnav: sweep {sweep_id}: parent run {self.sweep.parent_run_id}, {count} in {sweep_dir}")
+        # A failed job ends a multirun before on_multirun_end: the parent run is then ended at exit, as FAILED.
+        atexit.register(self._finish, config, True)
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        self._finish(config, failed=False)
+
+    def _finish(self, config: DictConfig, failed: bool) -> None:
+        if self.sweep is None:
+            return
+        sweep, self.sweep = self.sweep, None
+        os.environ.pop(ENV, None)
+        metric, goal = config.tracking.sweep_metric, str(config.tracking.sweep_goal)
+        plotted = list(dict.fromkeys([metric, "targets_per_1k", "contacts_per_1k", "ci_mean"]))
+        frame = finish_parent(sweep, Path(str(config.hydra.sweep.dir)), metric, goal, plotted, failed)
+        shown = [c for c in ("job", "status", metric) if c in frame.columns]
+        print(f"qnav: sweep {sweep.sweep_id} done, {len(frame)} jobs:")
+        if len(frame):
+            print(frame[shown].to_markdown(index=False, floatfmt=".4g"))
+        print(f"qnav compare sweep={sweep.sweep_id}   # the whole table; the parent run holds the summary")
+
+
+def open_experiment(tracking_cfg: Any, scenario_name: str) -> tuple[str, dict[str, str]]:
+    """The experiment of this job's run, and the tags that make the run a child of its sweep (none outside one).
+
+    A multirun job goes into its sweep's experiment, whatever scenario it runs, so the jobs fold under the parent.
+    """
+    sweep = Sweep.current()
+    hydra_cfg = HydraConfig.get()
+    if sweep is None or hydra_cfg.mode != RunMode.MULTIRUN:
+        uri = tracking_cfg.tracking_uri
+        return tracking.setup_experiment(uri, experiment_name(tracking_cfg, scenario_name)), {}
+    mlflow.set_tracking_uri(sweep.tracking_uri)
+    overrides = list(OmegaConf.to_container(hydra_cfg.overrides.task))
+    return sweep.experiment_id, sweep.child_tags(overrides, hydra_cfg.job.get("num"))

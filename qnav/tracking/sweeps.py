@@ -1,0 +1,188 @@
+"""Parent and child runs of a sweep or a study, and the summary its parent run gets at the end.
+
+A sweep is one parent run (tag `qnav.sweep_id`, the sweep's overrides as params) and one child run per job
+(tag `mlflow.parentRunId`), so MLflow's runs table folds the jobs under their sweep. Plain arguments only: the
+Hydra side lives in `qnav.cli.sweep`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import pandas as pd
+from mlflow.entities import Metric
+
+ENV = "QNAV_SWEEP"  # how a sweep's jobs, in whatever process a launcher starts, find their parent run
+SUMMARY_COLUMNS = ("run_id", "tags.mlflow.runName", "tags.qnav.job_overrides", "status")
+
+
+@dataclass(frozen=True)
+class Sweep:
+    sweep_id: str
+    parent_run_id: str
+    experiment_id: str
+    tracking_uri: str
+
+    swept: tuple[str, ...] = ()  # the keys the sweep varies
+
+    def child_tags(self, overrides: list[str], job: int | str | None = None) -> dict[str, str]:
+        """Parent link, the job's overrides (all, and the swept ones that tell it apart), its number."""
+        varied = [o for o in overrides if o.partition("=")[0].lstrip("+~") in self.swept]
+        tags = {
+            "mlflow.parentRunId": self.parent_run_id,
+            "qnav.sweep_id": self.sweep_id,
+            "qnav.overrides": " ".join(overrides),
+            "qnav.job_overrides": " ".join(varied),
+        }
+        if job is not None:
+            tags["qnav.job"] = str(job)
+        return tags
+
+    def export(self) -> None:
+        """Put the sweep where jobs see it: the environment launchers pass on (joblib, submitit, SLURM)."""
+        os.environ[ENV] = json.dumps(asdict(self))
+
+    @staticmethod
+    def current() -> Sweep | None:
+        raw = os.environ.get(ENV)
+        if not raw:
+            return None
+        fields = json.loads(raw)
+        return Sweep(**{**fields, "swept": tuple(fields.get("swept", ()))})
+
+
+def job_name(name: str, tags: dict[str, str]) -> str:
+    """A job's run name tells it apart from its siblings: `<name> [<its swept overrides>]`."""
+    return f"{name} [{tags['qnav.job_overrides']}]" if tags.get("qnav.job_overrides") else name
+
+
+def start_parent(
+    tracking_uri: str,
+    experiment_id: str,
+    sweep_id: str,
+    name: str,
+    params: dict,
+    tags: dict[str, str],
+    swept: tuple[str, ...] = (),
+) -> Sweep:
+    """Create (not activate) the parent run; jobs attach to it as children."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient(tracking_uri)
+    run = client.create_run(
+        experiment_id, run_name=name, tags={"qnav.sweep_id": sweep_id, "qnav.command": "sweep", **tags}
+    )
+    for key, value in params.items():
+        client.log_param(run.info.run_id, key, str(value)[:6000])
+    return Sweep(sweep_id, run.info.run_id, experiment_id, tracking_uri, tuple(swept))
+
+
+def children(tracking_uri: str, sweep: Sweep) -> pd.DataFrame:
+    """The sweep's job runs as MLflow's `search_runs` frame (one row each, oldest first)."""
+    import mlflow
+
+    mlflow.set_tracking_uri(tracking_uri)
+    runs = mlflow.search_runs(
+        experiment_ids=[sweep.experiment_id],
+        filter_string=f"tags.`mlflow.parentRunId` = '{sweep.parent_run_id}'",
+        output_format="pandas",
+        order_by=["attributes.start_time ASC"],
+    )
+    return runs.reset_index(drop=True)
+
+
+def summary_table(runs: pd.DataFrame, metrics: list[str] | None = None) -> pd.DataFrame:
+    """Jobs x their final metrics (every logged metric unless `metrics` names some), as plain column names."""
+    if runs.empty:
+        return pd.DataFrame(columns=["run_id"])
+    metric_columns = [c for c in runs.columns if c.startswith("metrics.")]
+    if metrics:
+        wanted = {f"metrics.{m}" for m in metrics} | {f"metrics.{m}_ci95" for m in metrics}
+        metric_columns = [c for c in metric_columns if c in wanted]
+    keep = [c for c in SUMMARY_COLUMNS if c in runs.columns] + sorted(metric_columns)
+    frame = runs[keep].copy()
+    frame.columns = [_label(c) for c in keep]
+    names = frame["runName"] if "runName" in frame.columns else frame["run_id"].str[:8]
+    if "qnav.job_overrides" in frame.columns:  # the swept values, short: "n_obstacles=10 object_speed=2.5"
+        short = frame["qnav.job_overrides"].fillna("").map(_short)
+        names = short.where(short != "", names)
+    frame.insert(1, "job", names)
+    return frame
+
+
+def _short(overrides: str) -> str:
+    """ "algo.gamma=0.90701863 network=mlp" -> "gamma=0.907 network=mlp": what a chart's axis can hold."""
+    return " ".join(f"{k.rsplit('.', 1)[-1]}={_number(v)}" for k, _, v in (o.partition("=") for o in overrides.split()))
+
+
+def _number(value: str) -> str:
+    try:
+        return f"{float(value):.4g}" if "." in value or "e" in value.lower() else value
+    except ValueError:
+        return value
+
+
+def _label(column: str) -> str:
+    return column.removeprefix("metrics.").removeprefix("tags.").removeprefix("mlflow.")
+
+
+def best_row(frame: pd.DataFrame, metric: str, goal: str = "maximize") -> pd.Series | None:
+    if metric not in frame.columns or frame[metric].isna().all():
+        return None
+    index = frame[metric].idxmax() if goal == "maximize" else frame[metric].idxmin()
+    return frame.loc[index]
+
+
+def finish_parent(
+    sweep: Sweep,
+    out_dir: str | Path,
+    metric: str,
+    goal: str = "maximize",
+    plot_metrics: list[str] | None = None,
+    failed: bool = False,
+) -> pd.DataFrame:
+    """Summarise the jobs into the parent run (CSV, Markdown, a PNG, the best job's metrics) and end it:
+    FAILED when `failed` or any job failed, else FINISHED (the parent is ended whatever goes wrong here)."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient(sweep.tracking_uri)
+    frame = pd.DataFrame()
+    try:
+        frame = _summarise(client, sweep, Path(out_dir), metric, goal, plot_metrics or [metric])
+        failed = failed or frame.empty or ("status" in frame.columns and (frame["status"] == "FAILED").any())
+    finally:
+        client.set_terminated(sweep.parent_run_id, "FAILED" if failed else "FINISHED")
+    return frame
+
+
+def _summarise(client, sweep: Sweep, out_dir: Path, metric: str, goal: str, plot_metrics: list[str]) -> pd.DataFrame:
+    from qnav.eval.compare import bar_chart
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frame = summary_table(children(sweep.tracking_uri, sweep))
+    frame.to_csv(out_dir / "sweep_summary.csv", index=False)
+    markdown = frame.to_markdown(index=False, floatfmt=".4g") if len(frame) else "(no jobs logged)"
+    (out_dir / "sweep_summary.md").write_text(f"# sweep {sweep.sweep_id}\n\n{markdown}\n")
+    files = [out_dir / "sweep_summary.csv", out_dir / "sweep_summary.md"]
+    shown = [m for m in plot_metrics if m in frame.columns]
+    if shown:
+        files.append(bar_chart(frame, shown, out_dir / "sweep_summary.png", label="job"))
+    for path in files:
+        client.log_artifact(sweep.parent_run_id, str(path))
+    client.log_metric(sweep.parent_run_id, "jobs", len(frame))
+    best = best_row(frame, metric, goal)
+    if best is not None:
+        client.set_tag(sweep.parent_run_id, "qnav.best_run_id", best["run_id"])
+        client.set_tag(sweep.parent_run_id, "qnav.best_overrides", str(best.get("qnav.job_overrides", "")))
+        labels = {"job", *(_label(c) for c in SUMMARY_COLUMNS)}
+        metrics = {f"best.{k}": float(v) for k, v in best.items() if k not in labels and pd.notna(v)}
+        client.log_batch(sweep.parent_run_id, metrics=[Metric(k, v, _now_ms(), 0) for k, v in metrics.items()])
+    return frame
+
+
+def _now_ms() -> int:
+    return int(time.time() * 1000)

@@ -1,0 +1,291 @@
+"""Sweeps: sweeps/ definitions, launchers (joblib, submitit_local), parent and child runs, `qnav tune`,
+`qnav compare sweep=`, and MLflow over HTTP (a real `mlflow server`, the REST API the UI reads)."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import mlflow
+import pandas as pd
+import pytest
+from hydra import compose, initialize_config_dir
+from test_train import TINY
+
+from qnav.cli import schema
+from qnav.cli.sweep import check_jobs
+
+SWEEPS = sorted(p.stem for p in schema.SWEEPS_DIR.glob("*.yaml"))
+EVAL_TINY = ["policy=random", "steps=40", "num_envs=4", "seeds=[0,1]", "record_steps=20", "gif_every=10"]
+
+
+def qnav(tmp_path, *args, env=None, timeout=600):
+    """The installed command, run outside the repository (as a user would)."""
+    full_env = {**os.environ, "MLFLOW_TRACKING_URI": "", **(env or {})}
+    return subprocess.run(
+        [sys.executable, "-m", "qnav.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=tmp_path,
+        env=full_env,
+    )
+
+
+def store(tmp_path):
+    return f"sqlite:///{tmp_path / 'mlflow.db'}"
+
+
+def all_runs(uri):
+    mlflow.set_tracking_uri(uri)
+    return mlflow.search_runs(search_all_experiments=True, output_format="list")
+
+
+def split(runs):
+    (parent,) = [r for r in runs if r.data.tags.get("qnav.command") == "sweep"]
+    children = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == parent.info.run_id]
+    return parent, children
+
+
+@pytest.mark.parametrize("name", SWEEPS)
+def test_every_sweep_composes_and_expands_to_valid_jobs(name):
+    command = "evaluate" if name == "brain_robustness" else "train"
+    schema.register(command)
+    with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
+        cfg = compose(command, overrides=[f"+sweep={name}"], return_hydra_config=True)
+        assert cfg.hydra.sweeper.params, "a sweep file sets hydra.sweeper.params"
+        jobs = check_jobs(cfg, command)
+    expected = 1
+    for values in cfg.hydra.sweeper.params.values():
+        expected *= len(str(values).split(","))
+    assert jobs == expected >= 4
+    first_line = (schema.SWEEPS_DIR / f"{name}.yaml").read_text().splitlines()[:2]
+    assert first_line[0] == "# @package _global_" and first_line[1].startswith("# ") and "?" in first_line[1]
+
+
+def test_a_bad_job_stops_the_sweep_before_anything_runs(tmp_path):
+    result = qnav(
+        tmp_path, "evaluate", "-m", *EVAL_TINY, "scenario.n_obstacles=10,-3", f"tracking.tracking_uri={store(tmp_path)}"
+    )
+    assert result.returncode == 2
+    assert "sweep job #1" in result.stderr and "n_obstacles: must be >= 0, got -3" in result.stderr
+    assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "outputs" / "multirun").exists()
+
+
+def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path):
+    result = qnav(
+        tmp_path,
+        "train",
+        "-m",
+        *TINY,
+        "algo.gamma=0.9,0.99",
+        "seed=0,1",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+        f"tracking.tracking_uri={store(tmp_path)}",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    runs = all_runs(store(tmp_path))
+    parent, children = split(runs)
+    sweep_id = parent.data.tags["qnav.sweep_id"]
+    assert len(children) == 4 and parent.info.status == "FINISHED"
+    assert {c.data.tags["qnav.sweep_id"] for c in children} == {sweep_id}
+    assert {c.info.experiment_id for c in children} == {parent.info.experiment_id}
+    assert sorted(c.data.tags["qnav.job_overrides"] for c in children) == [
+        "algo.gamma=0.9 seed=0",
+        "algo.gamma=0.9 seed=1",
+        "algo.gamma=0.99 seed=0",
+        "algo.gamma=0.99 seed=1",
+    ]
+    assert sorted(c.data.params["algo.gamma"] for c in children) == ["0.9", "0.9", "0.99", "0.99"]
+    assert all(c.info.status == "FINISHED" and "targets_per_1k" in c.data.metrics for c in children)
+    assert parent.data.params["sweep.algo.gamma"] == "0.9,0.99" and parent.data.params["sweep.seed"] == "0,1"
+    # the summary: a table of the jobs, a chart, the best job's figures
+    summary = pd.read_csv(tmp_path / "sweep" / "sweep_summary.csv")
+    assert len(summary) == 4 and {"reward_per_step", "contacts_per_1k", "job"} <= set(summary.columns)
+    best = summary.loc[summary["reward_per_step"].idxmax()]
+    assert parent.data.tags["qnav.best_run_id"] == best["run_id"]
+    assert parent.data.metrics["best.reward_per_step"] == pytest.approx(best["reward_per_step"])
+    artifacts = {a.path for a in mlflow.MlflowClient().list_artifacts(parent.info.run_id)}
+    assert {"sweep_summary.csv", "sweep_summary.md", "sweep_summary.png"} <= artifacts
+    # the end-of-training evaluations are grandchildren: under their job, not under the sweep
+    grandchildren = [r for r in runs if r.data.tags.get("mlflow.parentRunId") in {c.info.run_id for c in children}]
+    assert len(grandchildren) == 4
+
+    compare = qnav(
+        tmp_path, "compare", f"sweep={sweep_id}", f"tracking_uri={store(tmp_path)}", f"hydra.run.dir={tmp_path / 'cmp'}"
+    )
+    assert compare.returncode == 0, compare.stderr[-2000:]
+    table = pd.read_csv(tmp_path / "cmp" / "comparison.csv")
+    assert sorted(table["run_id"]) == sorted(c.info.run_id for c in children)  # the jobs, not the parent
+    assert "algo.gamma=0.99 seed=1" in compare.stdout
+
+
+def test_submitit_local_sweep_with_a_sweep_file(tmp_path):
+    params = "hydra.sweeper.params={scenario.n_obstacles: '10,25', scenario.object_speed: '0,2.5'}"
+    result = qnav(
+        tmp_path,
+        "evaluate",
+        "-m",
+        "+sweep=brain_robustness",
+        params,
+        *EVAL_TINY,
+        "hydra/launcher=submitit_local",
+        f"tracking.tracking_uri={store(tmp_path)}",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    parent, children = split(all_runs(store(tmp_path)))
+    assert len(children) == 4 and parent.info.status == "FINISHED"
+    assert parent.data.tags["qnav.sweep_id"].startswith("brain_robustness-")
+    assert {c.data.params["scenario.n_obstacles"] for c in children} == {"10", "25"}
+    assert all(c.data.tags["qnav.command"] == "evaluate" and "ci_mean" in c.data.metrics for c in children)
+    # the sweep file ranks jobs by fewest contacts
+    best = min(children, key=lambda c: c.data.metrics["contacts_per_1k"])
+    assert parent.data.metrics["best.contacts_per_1k"] == best.data.metrics["contacts_per_1k"]
+    assert list((tmp_path / "sweep" / ".submitit").iterdir()), "jobs ran through submitit"
+
+
+def test_tune_runs_trials_as_child_runs_prunes_and_resumes(tmp_path):
+    train = ",".join(f"'{o}'" for o in [*TINY, "eval.interim_envs=4", "eval.interim_steps=40"])
+    args = [
+        "tune",
+        "interim_every=1024",
+        "pruner.n_startup_trials=1",
+        f"train=[{train}]",
+        f"storage=sqlite:///{tmp_path / 'optuna.db'}",
+        f"tracking.tracking_uri={store(tmp_path)}",
+    ]
+    result = qnav(tmp_path, *args, "n_trials=3", f"hydra.run.dir={tmp_path / 'tune'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    parent, children = split(all_runs(store(tmp_path)))
+    assert len(children) == 3 and parent.data.tags["qnav.sweep_id"] == "tune-dqn_dynamic"
+    trials = pd.read_csv(tmp_path / "tune" / "trials.csv")
+    assert list(trials["number"]) == [0, 1, 2] and set(trials["state"]) <= {"COMPLETE", "PRUNED"}
+    for child in children:
+        state = child.data.tags["qnav.trial_state"]
+        row = trials[trials["number"] == int(child.data.tags["qnav.trial"])].iloc[0]
+        assert state == row["state"].lower()
+        assert child.data.params["algo.gamma"] == str(row["algo.gamma"])
+        assert "interim.targets_per_1k" in child.data.metrics  # what the pruner judged
+        if state == "complete":
+            figures = child.data.metrics
+            assert figures["objective"] == pytest.approx(figures["targets_per_1k"] - 2 * figures["contacts_per_1k"])
+            assert figures["objective"] == pytest.approx(row["value"])
+        else:
+            assert child.info.status == "KILLED"
+    assert {"trials.csv", "study_history.png", "sweep_summary.csv"} <= {
+        a.path for a in mlflow.MlflowClient().list_artifacts(parent.info.run_id)
+    }
+    # a rerun with more trials resumes the same study and parent run
+    again = qnav(tmp_path, *args, "n_trials=4", f"hydra.run.dir={tmp_path / 'tune2'}")
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "3 trials done, 1 to run" in again.stdout
+    parent2, children2 = split(all_runs(store(tmp_path)))
+    assert parent2.info.run_id == parent.info.run_id and len(children2) == 4
+    assert len(pd.read_csv(tmp_path / "tune2" / "trials.csv")) == 4
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(url, process, timeout=90):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert process.poll() is None, process.stdout.read() if process.stdout else "server exited"
+        try:
+            with urllib.request.urlopen(url, timeout=2) as response:
+                return response.status
+        except OSError:
+            time.sleep(0.5)
+    raise AssertionError(f"{url} did not answer in {timeout} s")
+
+
+def rest(base, endpoint, body=None, query=""):
+    """MLflow's REST API: POST `body` as JSON, or GET with `query`."""
+    url = f"{base}/api/2.0/mlflow/{endpoint}" + (f"?{query}" if query else "")
+    data = json.dumps(body).encode() if body is not None else None
+    request = urllib.request.Request(url, data, {"Content-Type": "application/json"})
+    with urllib.request.urlopen(request, timeout=10) as response:
+        return json.loads(response.read())
+
+
+def test_a_run_reaches_a_real_mlflow_server_and_comes_back_through_its_rest_api(tmp_path):
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    server = subprocess.Popen(
+        [
+            *(str(Path(sys.executable).parent / "mlflow"), "server"),
+            *("--backend-store-uri", store(tmp_path), "--default-artifact-root", (tmp_path / "art").as_uri()),
+            *("--host", "127.0.0.1", "--port", str(port), "--workers", "1"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        assert wait_for(f"{base}/health", server) == 200
+        result = qnav(
+            tmp_path, "evaluate", *EVAL_TINY, f"hydra.run.dir={tmp_path / 'ev'}", env={"MLFLOW_TRACKING_URI": base}
+        )
+        assert result.returncode == 0, result.stderr[-3000:]
+        (experiment,) = rest(base, "experiments/search", {"max_results": 10, "filter": "name = 'qnav-dynamic'"})[
+            "experiments"
+        ]
+        tags = {t["key"]: t["value"] for t in experiment["tags"]}
+        assert tags["mlflow.experimentKind"] == "custom_model_development"
+        (run,) = rest(base, "runs/search", {"experiment_ids": [experiment["experiment_id"]]})["runs"]
+        metrics = {m["key"]: m["value"] for m in run["data"]["metrics"]}
+        assert run["info"]["run_name"] == "eval-random-dynamic" and 0 <= metrics["safety_rate"] <= 1
+        listing = rest(base, "artifacts/list", query=f"run_id={run['info']['run_id']}")
+        assert {"steps.parquet", "fig5_clearance.png"} <= {f["path"] for f in listing["files"]}
+        # `qnav ui` against this server starts nothing and prints the runs table's URL
+        ui = qnav(tmp_path, "ui", env={"MLFLOW_TRACKING_URI": base})
+        assert f"{base}/#/experiments/{experiment['experiment_id']}/runs" in ui.stdout
+    finally:
+        server.terminate()
+        server.wait(timeout=20)
+
+
+def test_qnav_ui_serves_the_projects_store_and_prints_the_runs_url(tmp_path):
+    mlflow.set_tracking_uri(store(tmp_path))
+    from qnav import tracking
+
+    experiment = tracking.setup_experiment(store(tmp_path), "qnav-stationary")
+    port = free_port()
+    ui = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "qnav.cli",
+            "ui",
+            f"port={port}",
+            f"tracking_uri={store(tmp_path)}",
+            f"hydra.run.dir={tmp_path / 'ui'}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        cwd=tmp_path,
+    )
+    try:
+        line = ui.stdout.readline()
+        while line and "MLflow UI:" not in line:
+            line = ui.stdout.readline()
+        assert f"http://127.0.0.1:{port}/#/experiments/{experiment}/runs" in line
+        assert wait_for(f"http://127.0.0.1:{port}/", ui) == 200
+        found = rest(f"http://127.0.0.1:{port}", "experiments/get", query=f"experiment_id={experiment}")
+        assert found["experiment"]["name"] == "qnav-stationary"
+    finally:
+        ui.terminate()
+        ui.wait(timeout=20)
+    with socket.socket() as probe:
+        assert probe.connect_ex(("127.0.0.1", port)) != 0, "the server stops with qnav ui"
