@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from qnav.sim import World, make_scenario
-from qnav.sim.geometry import segment_distance
+from qnav.sim.geometry import Walls, segment_distance, segment_push, segment_push_walls
 
 SETTINGS = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -183,3 +183,25 @@ def test_spawn_is_free_of_walls_and_robot():
     robot_gap = torch.linalg.vector_norm(world.obj_pos - world.robot_pos[:, None], dim=-1)
     assert torch.all(robot_gap >= 20 + world.config.spawn_margin - 1e-4)
     assert math.isclose(world.obj_target.float().mean().item(), 0.5)
+
+
+def test_unrolled_wall_push_matches_the_general_push():
+    """`segment_push_walls` (one segment at a time, axis-aligned segments special-cased) gives `segment_push`'s
+    values bitwise, for the office walls and for slanted custom segments, near walls and across them."""
+    segments = torch.tensor(
+        [
+            *([0, 0, 700, 0], [700, 0, 700, 500], [100, 100, 300, 100], [300, 100, 300, 400], [300, 400, 100, 400]),
+            *([100, 100, 300, 250], [400, 400, 650, 120], [350, 50, 350.5, 200]),
+        ],
+        dtype=torch.float32,
+    )
+    seg_a, seg_e = segments[:, :2].contiguous(), (segments[:, 2:] - segments[:, :2]).contiguous()
+    walls = Walls(seg_a, seg_e)
+    assert walls.kinds == ["h", "v", "h", "v", "h", "g", "g", "g"]
+    gen = torch.Generator().manual_seed(0)
+    pos = torch.rand(20000, 2, generator=gen) * torch.tensor([700.0, 500.0])
+    prev = pos + (torch.rand(20000, 2, generator=gen) - 0.5) * 30  # some cross a wall's line
+    expected = segment_push(pos, prev, 10.0, seg_a, seg_e)
+    got = torch.stack(segment_push_walls(*pos.unbind(-1), *prev.unbind(-1), 10.0, walls), -1)
+    assert (expected != 0).any(-1).sum() > 1000
+    assert torch.equal(got, expected)

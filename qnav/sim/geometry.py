@@ -6,6 +6,8 @@ K rays, N circles, S segments. "No hit" is `inf`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import Tensor
 
@@ -116,6 +118,67 @@ def segment_push(pos: Tensor, prev: Tensor, radius: float, seg_a: Tensor, seg_e:
     push_x = push_x.clamp_min(0).amax(dim=-1) + push_x.clamp_max(0).amin(dim=-1)
     push_y = push_y.clamp_min(0).amax(dim=-1) + push_y.clamp_max(0).amin(dim=-1)
     return torch.stack((push_x, push_y), dim=-1)
+
+
+class Walls:
+    """A fixed set of segments, with the per-segment constants of `segment_push_walls`.
+
+    seg_a (S, 2) start points, seg_e (S, 2) = end - start. Each segment is classed `h` (horizontal, e_y == 0),
+    `v` (vertical, e_x == 0) or `g` (general); the constants are the float32 values `segment_push` computes.
+    """
+
+    def __init__(self, seg_a: Tensor, seg_e: Tensor) -> None:
+        self.seg_a, self.seg_e = seg_a, seg_e
+        seg_len = torch.sqrt(seg_e[:, 0] * seg_e[:, 0] + seg_e[:, 1] * seg_e[:, 1])
+        self.len2 = seg_len * seg_len  # (S,) a tensor: a division by a constant would compile to a reciprocal
+        back_x, back_y = -seg_e[:, 1] / seg_len, seg_e[:, 0] / seg_len
+        rows = torch.stack((seg_a[:, 0], seg_a[:, 1], seg_e[:, 0], seg_e[:, 1], back_x, back_y), -1)
+        self.consts: Sequence[tuple[float, ...]] = [tuple(row) for row in rows.cpu().tolist()]
+        self.kinds: Sequence[str] = ["h" if ey == 0 else "v" if ex == 0 else "g" for _, _, ex, ey, _, _ in self.consts]
+
+
+def segment_push_walls(
+    px: Tensor, py: Tensor, qx: Tensor, qy: Tensor, radius: float, walls: Walls
+) -> tuple[Tensor, Tensor]:
+    """`segment_push` against `walls` for circles at (px, py) that came from (qx, qy), as (push_x, push_y).
+
+    One segment at a time with its constants inlined (no (..., S) tensors nor reductions: one pointwise loop
+    under `torch.compile`), leaving out the terms that vanish on axis-aligned segments (their zero products),
+    so the layouts' walls cost about half a general segment. Every nonzero term is the same float32
+    operation as in `segment_push`, so the pushes are the same values.
+    """
+    hi_x = lo_x = hi_y = lo_y = None
+    for s, ((ax, ay, ex, ey, back_x, back_y), kind) in enumerate(zip(walls.consts, walls.kinds, strict=True)):
+        len2 = walls.len2[s]
+        rx, ry = px - ax, py - ay
+        if kind == "h":
+            t = (rx * ex / len2).clamp(0, 1)
+            dx, dy = rx - t * ex, ry
+            side_before, side_now = ex * (qy - ay), ex * ry
+        elif kind == "v":
+            t = (ry * ey / len2).clamp(0, 1)
+            dx, dy = rx, ry - t * ey
+            side_before, side_now = -(ey * (qx - ax)), -(ey * rx)
+        else:
+            t = ((rx * ex + ry * ey) / len2).clamp(0, 1)
+            dx, dy = rx - t * ex, ry - t * ey
+            side_before, side_now = ex * (qy - ay) - ey * (qx - ax), ex * ry - ey * rx
+        dist = torch.sqrt(dx * dx + dy * dy)
+        crossed = (side_now * side_before < 0) & (t > 0) & (t < 1)
+        sign = torch.sign(side_before)
+        use_back = crossed | (dist < 1e-12)
+        inv = 1.0 / dist.clamp_min(1e-12)
+        depth = torch.where(crossed, radius + dist, radius - dist).clamp_min(0)
+        push_x = torch.where(use_back, 0.0 if kind == "h" else back_x * sign, dx * inv) * depth
+        push_y = torch.where(use_back, 0.0 if kind == "v" else back_y * sign, dy * inv) * depth
+        if hi_x is None:
+            hi_x, lo_x, hi_y, lo_y = push_x.clamp_min(0), push_x.clamp_max(0), push_y.clamp_min(0), push_y.clamp_max(0)
+        else:
+            hi_x, lo_x = torch.maximum(hi_x, push_x), torch.minimum(lo_x, push_x)
+            hi_y, lo_y = torch.maximum(hi_y, push_y), torch.minimum(lo_y, push_y)
+    if hi_x is None:
+        return torch.zeros_like(px), torch.zeros_like(py)
+    return hi_x + lo_x, hi_y + lo_y
 
 
 def segment_distance(points: Tensor, seg_a: Tensor, seg_e: Tensor) -> Tensor:

@@ -49,6 +49,16 @@ class StepOutput:
     clearance: Tensor  # (B,) float32 smallest robot-obstacle surface distance when events were checked
 
 
+def _mask(flags: Tensor) -> Tensor:
+    """A bool mask from a uint8 (or bool) one, by way of float: inductor's CPU code vectorises that."""
+    return flags.float() > 0.5
+
+
+def _flag(mask: Tensor) -> Tensor:
+    """A uint8 0/1 tensor from a bool mask, by way of float (see `_mask`); `.view(torch.bool)` reads it back."""
+    return torch.where(mask, 1.0, 0.0).to(torch.uint8)
+
+
 STATE_FIELDS = ("robot_pos", "robot_vel", "obj_pos", "obj_vel", "obj_target", "obj_alive", "obj_age", "steps", "clock")
 
 
@@ -85,6 +95,7 @@ class World:
 
         segments = torch.tensor(wall_segments(c), dtype=torch.float32, device=self.device)
         self.seg_a, self.seg_e = segments[:, :2].contiguous(), (segments[:, 2:] - segments[:, :2]).contiguous()
+        self.walls = geometry.Walls(self.seg_a, self.seg_e)
         self.ray_dirs = self.ray_directions(c).to(self.device)
         self.action_deltas = torch.tensor(ACTION_DELTAS, device=self.device) * c.accel
         # Sub-steps keep each robot move below its radius, so it cannot tunnel through a wall.
@@ -110,9 +121,12 @@ class World:
             torch._dynamo.config.accumulated_recompile_limit = max(
                 torch._dynamo.config.accumulated_recompile_limit, 4096
             )
-        maybe_compile = (lambda fn: torch.compile(fn, dynamic=False)) if compile else (lambda fn: fn)
-        self._move_robot = maybe_compile(self._robot_impl)
-        self._physics = maybe_compile(self._physics_impl)
+        # The robot and object graphs read the (B, N, 2) state on x and y apart (stride 2): inductor's tiling
+        # heuristic would leave such loops scalar; without it they vectorise (gathered loads), 3-7x faster.
+        strided = {"cpp.enable_tiling_heuristics": False}
+        maybe_compile = (lambda fn, **kw: torch.compile(fn, dynamic=False, **kw)) if compile else (lambda fn, **kw: fn)
+        self._move_robot = maybe_compile(self._robot_impl, options=strided)
+        self._physics = maybe_compile(self._physics_impl, options=strided)
         self._sense_all = maybe_compile(self._sense)
         self.reset()
 
@@ -215,12 +229,26 @@ class World:
         rand = self._uniform(self.num_worlds, 1 + self.num_objects) if self.waterworld_respawn else None
         action = action.to(self.device).long().reshape(-1)
         robot = self._move_robot(self.robot_pos, self.robot_vel, action)
-        state, need, events = self._physics(*robot, *self.state()[2:], rand)
-        self._set_state(state)
+        state, need, events = self._physics(*robot, *self._graph_state(), rand)
+        self._set_state(state[:4] + tuple(flags.view(torch.bool) for flags in state[4:6]) + state[6:])
+        need = need.view(torch.bool)
         if self.num_objects and bool(need.any()):  # respawns are few per tick: placed eagerly, exactly
             self._respawn(need)
-        self.obs = self._sense_all(*self.state()[:6])
+        self.obs = self._sense_all(*self.state()[:4], *self._graph_state()[2:4])
         return StepOutput(self.obs, *events)
+
+    def _graph_state(self) -> tuple[Tensor, ...]:
+        """The object state as the graphs take it: the (B, N) masks as uint8 views (no copies), since inductor's
+        CPU code loads and stores bool tensors element by element; the graphs hand masks back as uint8."""
+        return (
+            self.obj_pos,
+            self.obj_vel,
+            self.obj_target.view(torch.uint8),
+            self.obj_alive.view(torch.uint8),
+            self.obj_age,
+            self.steps,
+            self.clock,
+        )
 
     def _respawn(self, need: Tensor) -> None:
         """New objects in the slots of `need` (B, N) at free positions, with fresh velocity and age."""
@@ -250,7 +278,9 @@ class World:
         for _ in range(self.substeps):
             prev = robot_pos
             robot_pos = robot_pos + robot_vel / self.substeps
-            push = geometry.segment_push(robot_pos, prev, c.robot_radius, self.seg_a, self.seg_e)
+            push = torch.stack(
+                geometry.segment_push_walls(*robot_pos.unbind(-1), *prev.unbind(-1), c.robot_radius, self.walls), -1
+            )
             robot_pos = robot_pos + push
             push_len = torch.linalg.vector_norm(push, dim=-1, keepdim=True)
             touched = push_len > 0
@@ -272,21 +302,23 @@ class World:
         clock = clock + 1
         steps = steps + 1
 
-        # events, checked against the objects where they stand
+        # events, checked against the objects where they stand. The masks are 0/1 floats here (exact: products
+        # and sums of small integers), as inductor's CPU code handles bool tensors element by element.
         obj_age = obj_age + obj_alive.long()
+        target_flags, is_target, alive = obj_target, obj_target.float(), obj_alive.float()
         gap = torch.linalg.vector_norm(obj_pos - robot_pos[:, None, :], dim=-1) - (c.robot_radius + c.object_radius)
-        touching = obj_alive & (gap < 0)
-        caught = (touching & obj_target).sum(-1, dtype=torch.int32)
-        contacts = (touching & ~obj_target).sum(-1, dtype=torch.int32)
-        clearance = torch.where(obj_alive & ~obj_target, gap, geometry.INF).amin(-1) if N else steps * geometry.INF
-        removed = touching & obj_target if c.obstacle_contact is ObstacleContact.terminate else touching
-        obj_alive = obj_alive & ~removed
+        touching = torch.where(gap < 0, alive, 0.0)
+        caught = (touching * is_target).sum(-1).int()
+        contacts = (touching * (1 - is_target)).sum(-1).int()
+        obstacle = alive * (1 - is_target)
+        clearance = torch.where(obstacle > 0.5, gap, geometry.INF).amin(-1) if N else steps * geometry.INF
+        removed = touching * is_target if c.obstacle_contact is ObstacleContact.terminate else touching
+        alive = alive * (1 - removed)
+        obj_alive = alive > 0.5
 
         # the objects move and bounce
         if c.object_speed > 0:
-            moved, bounced = self._move_objects(obj_pos, obj_vel, obj_alive)
-            obj_pos = torch.where(obj_alive[..., None], moved, obj_pos)
-            obj_vel = torch.where(obj_alive[..., None], bounced, obj_vel)
+            obj_pos, obj_vel = self._move_objects(obj_pos, obj_vel, obj_alive)
 
         # removal by age; the slots that respawn this tick
         if self.waterworld_respawn and N:
@@ -296,8 +328,9 @@ class World:
             refill = (obj_alive.sum(-1) < N) & (clock % c.refill_every == 0) & (refill_draw < c.refill_prob)
             first_dead = torch.nn.functional.one_hot((~obj_alive).long().argmax(-1), N).bool()
             need = first_dead & refill[:, None] & ~obj_alive
+            need = _flag(need)
         else:
-            need = ~obj_alive
+            need = (1 - alive).to(torch.uint8)
 
         reward = c.reward.target * caught + c.reward.obstacle * contacts + c.reward.step
         reward = reward + c.reward.wall * wall_contact
@@ -309,27 +342,39 @@ class World:
         terminated = contacts > 0 if c.obstacle_contact is ObstacleContact.terminate else no
         truncated = (steps >= c.max_steps) & ~terminated if c.max_steps is not None else no
 
-        state = (robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, obj_age, steps, clock)
+        alive_flags = _flag(obj_alive)
+        state = (robot_pos, robot_vel, obj_pos, obj_vel, target_flags, alive_flags, obj_age, steps, clock)
         return state, need, (reward.float(), terminated, truncated, caught, contacts, wall_contact, clearance)
 
     def _move_objects(self, pos: Tensor, vel: Tensor, alive: Tensor) -> tuple[Tensor, Tensor]:
+        """The live objects' next positions and velocities (the others stay as they are), (B, N, 2) each.
+
+        Works on x and y apart (no trailing axis of 2) and stacks only the results, so the compiled loop
+        vectorises over the objects.
+        """
         c = self.config
-        moved = pos + vel
+        (px, py), (vx, vy) = pos.unbind(-1), vel.unbind(-1)
+        mx, my = px + vx, py + vy
         if self.clamp:  # the demo: flip the velocity sign outside [1, W-1] x [1, H-1]
-            hi = torch.tensor([c.width - 1.0, c.height - 1.0], device=pos.device)
-            out = (moved < 1.0) | (moved > hi)
-            vel = torch.where(out, -vel, vel)
-            moved = torch.minimum(moved.clamp_min(1.0), hi)
+            out_x, out_y = (mx < 1.0) | (mx > c.width - 1.0), (my < 1.0) | (my > c.height - 1.0)
+            vx, vy = torch.where(out_x, -vx, vx), torch.where(out_y, -vy, vy)
+            mx, my = mx.clamp(1.0, c.width - 1.0), my.clamp(1.0, c.height - 1.0)
         else:
-            push = geometry.segment_push(moved, pos, c.object_radius, self.seg_a, self.seg_e)
-            moved = moved + push
-            push_len = torch.linalg.vector_norm(push, dim=-1, keepdim=True)
-            normal = push / push_len.clamp_min(1e-12)
-            into = (vel * normal).sum(-1, keepdim=True)
-            vel = torch.where((push_len > 0) & (into < 0), vel - 2 * into * normal, vel)
+            push_x, push_y = geometry.segment_push_walls(mx, my, px, py, c.object_radius, self.walls)
+            mx, my = mx + push_x, my + push_y
+            push_len = torch.linalg.vector_norm(torch.stack((push_x, push_y), -1), dim=-1)  # as the original
+            scale = push_len.clamp_min(1e-12)
+            normal_x, normal_y = push_x / scale, push_y / scale
+            into = vx * normal_x + vy * normal_y
+            bounce = (push_len > 0) & (into < 0)
+            vx = torch.where(bounce, vx - 2 * into * normal_x, vx)
+            vy = torch.where(bounce, vy - 2 * into * normal_y, vy)
         if c.object_collisions:
-            moved, vel = self._collide_objects(moved, vel, alive)
-        return moved, vel
+            moved, bounced = self._collide_objects(torch.stack((mx, my), -1), torch.stack((vx, vy), -1), alive)
+            (mx, my), (vx, vy) = moved.unbind(-1), bounced.unbind(-1)
+        mx, my = torch.where(alive, mx, px), torch.where(alive, my, py)
+        vx, vy = torch.where(alive, vx, vel[..., 0]), torch.where(alive, vy, vel[..., 1])
+        return torch.stack((mx, my), dim=-1), torch.stack((vx, vy), dim=-1)
 
     def _collide_objects(self, pos: Tensor, vel: Tensor, alive: Tensor) -> tuple[Tensor, Tensor]:
         """Equal-mass elastic collisions between overlapping, approaching objects (pairwise sums)."""
@@ -364,6 +409,7 @@ class World:
         )
         B, K = wall_t.shape
         if self.num_objects:
+            obj_alive = _mask(obj_alive)  # bool or the graphs' uint8 (see `_graph_state`)
             payload = (obj_target.float(), obj_vel[..., 0] * self.obj_vel_scale, obj_vel[..., 1] * self.obj_vel_scale)
             key, rng, (is_target, sensed_vx, sensed_vy) = geometry.cast_circles(
                 robot_pos,
