@@ -56,22 +56,42 @@ def step_figures(steps: pd.DataFrame, safety_distance: float) -> dict[str, float
         out["episode_return"] = float(finished["return"].mean())
         out["episode_length"] = float(finished["length"].mean())
         out["episodes_without_contact"] = float((finished["contacts"] == 0).mean())
+    if "reached" in steps.columns and len(finished):
+        out |= goal_figures(finished)
     return {k: float(v) for k, v in out.items()}
 
 
+def goal_figures(finished: pd.DataFrame) -> dict[str, float]:
+    """The goal task's figures over finished episodes, as crowd-navigation benchmarks report them: how each
+    ended (success, collision, timeout) and, for successes, steps and path length to the goal."""
+    success = finished["reached"] > 0
+    collision = ~success & (finished["contacts"] > 0)
+    out = {
+        "success_rate": float(success.mean()),
+        "collision_rate": float(collision.mean()),
+        "timeout_rate": float((~success & ~collision).mean()),
+    }
+    if success.any():
+        out["time_to_goal"] = float(finished.loc[success, "length"].mean())
+        out["path_length"] = float(finished.loc[success, "path"].mean())
+    return out
+
+
 def episode_table(steps: pd.DataFrame) -> pd.DataFrame:
-    """One row per episode: return, length, targets, contacts, smallest clearance, whether it ended."""
+    """One row per episode: return, length, targets, contacts, smallest clearance, whether it ended; for the goal
+    task also whether it reached the goal and the robot's path length."""
     grouped = steps.groupby("episode", sort=True)
-    return pd.DataFrame(
-        {
-            "return": grouped["reward"].sum(),
-            "length": grouped.size(),
-            "targets": grouped["caught"].sum(),
-            "contacts": grouped["contacts"].sum(),
-            "min_clearance": grouped["clearance"].min(),
-            "finished": grouped["done"].any(),
-        }
-    ).reset_index()
+    columns = {
+        "return": grouped["reward"].sum(),
+        "length": grouped.size(),
+        "targets": grouped["caught"].sum(),
+        "contacts": grouped["contacts"].sum(),
+        "min_clearance": grouped["clearance"].min(),
+        "finished": grouped["done"].any(),
+    }
+    if "reached" in steps.columns:
+        columns |= {"reached": grouped["reached"].sum(), "path": grouped["moved"].sum()}
+    return pd.DataFrame(columns).reset_index()
 
 
 def with_intervals(per_seed: list[dict[str, float]]) -> dict[str, float]:

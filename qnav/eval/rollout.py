@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -12,8 +13,10 @@ from torch import Tensor
 
 from qnav.eval.metrics import collision_index, step_figures, with_intervals
 from qnav.sim import ScenarioConfig, World
+from qnav.sim.config import Task
 
 Policy = Callable[[Tensor], Tensor]  # observations (B, D) -> actions (B,)
+GuideFactory = Callable[[World], Any]  # world -> a planner with update(world), e.g. qnav.planning.Guide
 EVAL_SEED_OFFSET = 1_000_000  # evaluation worlds are seeded from here on; training seeds stay below
 
 
@@ -55,23 +58,28 @@ def rollout(
     record: int = 0,
     frame_every: int = 0,
     compile: bool = False,
+    guide: GuideFactory | None = None,
 ) -> tuple[pd.DataFrame, Recording | None]:
     """`steps` recorded ticks (after `burn_in` unrecorded ones) in `num_envs` worlds seeded `EVAL_SEED_OFFSET + seed`.
 
     `record` > 0 keeps world 0's first episode (at most `record` ticks) with object positions, and every
     `frame_every`-th tick a rendered frame. A continuing scenario starts with random item ages, so that worlds
-    reset together do not age in step (metrics.md).
+    reset together do not age in step (metrics.md). `guide(world)` builds a planner the world runs before each
+    reading (`World.attach`: the goal task's waypoints).
     """
     if scenario.max_steps is None:
         scenario = replace(scenario, random_initial_age=True)
     world = World(scenario, num_envs, device=device, seed=EVAL_SEED_OFFSET + seed, compile=compile)
+    if guide is not None:
+        world.attach(guide(world))
     for _ in range(burn_in):
         out = world.step(policy(world.obs))
         world.reset(out.terminated | out.truncated)
     episode = torch.zeros(num_envs, dtype=torch.long, device=world.device)  # episodes finished per world
-    columns: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("clearance", "caught", "contacts", "reward", "done", "episode")
-    }
+    keys = ["clearance", "caught", "contacts", "reward", "done", "episode"]
+    goal_task = scenario.task is Task.goal
+    keys += ["reached", "moved"] if goal_task else []
+    columns: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     recording = None
     if record:
         from qnav.envs.render import render_world
@@ -81,16 +89,20 @@ def rollout(
         )
         rows: list[dict] = []
     for t in range(steps):
+        before = world.robot_pos.clone()
         out = world.step(policy(world.obs))
         done = out.terminated | out.truncated
-        for key, value in (
-            ("clearance", out.clearance),
-            ("caught", out.caught),
-            ("contacts", out.contacts),
-            ("reward", out.reward),
-            ("done", done),
-            ("episode", episode),
-        ):
+        values = {
+            "clearance": out.clearance,
+            "caught": out.caught,
+            "contacts": out.contacts,
+            "reward": out.reward,
+            "done": done,
+            "episode": episode,
+        }
+        if goal_task:
+            values |= {"reached": out.reached, "moved": (world.robot_pos - before).norm(dim=-1)}
+        for key, value in values.items():
             columns[key].append(value.cpu().numpy())
         if recording is not None and len(rows) < record and int(episode[0]) == 0:
             clearance = float(out.clearance[0])
@@ -136,6 +148,7 @@ def evaluate(
     record: int = 0,
     frame_every: int = 0,
     compile: bool = False,
+    guide: GuideFactory | None = None,
 ) -> Evaluation:
     """Figures of metrics.md over `seeds` (each an independent batch of worlds) with 95% intervals."""
     from qnav.eval.metrics import episode_table
@@ -143,7 +156,17 @@ def evaluate(
     frames, per_seed, recording = [], [], None
     for i, seed in enumerate(seeds):
         frame, rec = rollout(
-            scenario, policy, num_envs, steps, seed, device, burn_in, record if i == 0 else 0, frame_every
+            scenario,
+            policy,
+            num_envs,
+            steps,
+            seed,
+            device,
+            burn_in,
+            record if i == 0 else 0,
+            frame_every,
+            compile,
+            guide,
         )
         recording = recording or rec
         per_seed.append(step_figures(frame, scenario.safety_distance))

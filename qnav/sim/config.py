@@ -37,6 +37,11 @@ class ObstacleContact(StrEnum):
     terminate = "terminate"  # terminal transition: the paper's "collision sample"
 
 
+class Task(StrEnum):
+    chase = "chase"  # the paper's: catch targets, avoid obstacles (continuing or episodic)
+    goal = "goal"  # reach a goal position (across the office) among obstacles; the episode ends there
+
+
 class Respawn(StrEnum):
     immediate = "immediate"  # a new object of the same type at a random free position at once
     waterworld = "waterworld"  # the demo's trickle refill and ageing
@@ -98,6 +103,8 @@ class RewardConfig:
     safety_penalty: float = 0.0  # k in -k * (1 - c / d_safe) when the clearance c < d_safe
     wall: float = 0.0  # per step in wall contact
     step: float = 0.0  # per step
+    goal: float = 1.0  # task goal: on reaching the goal
+    progress: float = 0.0  # task goal: per unit of distance gained toward the shown target (goal or waypoint)
 
     def __post_init__(self) -> None:
         _check(self.safety_penalty >= 0, "reward.safety_penalty", f"must be >= 0, got {self.safety_penalty}")
@@ -134,6 +141,12 @@ class ScenarioConfig:
     respawn: Respawn = Respawn.immediate
     max_steps: int | None = 1000  # None = continuing task
     safety_distance: float = 15.0
+    # the goal task (task: goal): start and goal at random free positions, the goal out of the start's sight
+    task: Task = Task.chase
+    goal_tolerance: float = 10.0  # reached when the robot's centre is this close to the goal
+    goal_min_distance: float = 250.0  # straight-line distance from the start at least
+    goal_behind_wall: bool = True  # when the layout has inner walls, a wall blocks the start's line to the goal
+    goal_visible: bool = True  # the goal (or the planner's waypoint) shows on the laser as a target
     # WaterWorld rules (respawn: waterworld)
     refill_every: int = 10
     refill_prob: float = 0.25
@@ -151,6 +164,7 @@ class ScenarioConfig:
             ObstacleContact(self.obstacle_contact),
         )
         self.respawn = Respawn(self.respawn)
+        self.task = Task(self.task)
         if isinstance(self.sensor, dict):
             self.sensor = SensorConfig(**self.sensor)
         if isinstance(self.reward, dict):
@@ -175,6 +189,17 @@ class ScenarioConfig:
             _check(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")
         for name in ("refill_prob", "age_removal_prob"):
             _check(0 <= getattr(self, name) <= 1, name, f"must be in [0, 1], got {getattr(self, name)}")
+        if self.task is Task.goal:
+            _check(self.goal_tolerance > 0, "goal_tolerance", f"must be > 0, got {self.goal_tolerance}")
+            _check(self.goal_min_distance >= 0, "goal_min_distance", f"must be >= 0, got {self.goal_min_distance}")
+            _check(self.max_steps is not None, "max_steps", "the goal task needs episodes (a timeout), not null")
+            _check(self.boundary is Boundary.walls, "boundary", "the goal task needs boundary: walls")
+            diagonal = math.hypot(self.width, self.height)
+            _check(
+                self.goal_min_distance < 0.8 * diagonal,
+                "goal_min_distance",
+                f"{self.goal_min_distance} leaves no room in a {self.width} x {self.height} world",
+            )
         if self.robot_start is not None:
             _check(len(self.robot_start) == 2, "robot_start", f"must be [x, y], got {self.robot_start}")
             x, y = self.robot_start
@@ -282,6 +307,30 @@ _preset(
             normalize_velocity=False,
         ),
         reward=RewardConfig(),
+    )
+)
+
+
+_preset(
+    ScenarioConfig(
+        name="office_goal_static",
+        task=Task.goal,
+        n_targets=0,
+        n_obstacles=20,
+        object_speed=0.0,
+        max_steps=500,
+        reward=RewardConfig(safety_penalty=0.1, goal=1.0, progress=0.002),
+    )
+)
+_preset(
+    ScenarioConfig(
+        name="office_goal_dynamic",
+        task=Task.goal,
+        n_targets=0,
+        n_obstacles=20,
+        object_speed=2.5,
+        max_steps=500,
+        reward=RewardConfig(safety_penalty=0.1, goal=1.0, progress=0.002),
     )
 )
 

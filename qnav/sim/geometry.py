@@ -187,3 +187,13 @@ def segment_distance(points: Tensor, seg_a: Tensor, seg_e: Tensor) -> Tensor:
     rel = points[..., None, :] - seg_a
     t = ((rel * seg_e).sum(-1) / seg_len2).clamp(0, 1)
     return torch.linalg.vector_norm(rel - t[..., None] * seg_e, dim=-1).amin(dim=-1)
+
+
+def segments_cross(p: Tensor, q: Tensor, seg_a: Tensor, seg_b: Tensor) -> Tensor:
+    """Whether each segment p-q (..., 2) properly crosses any segment seg_a-seg_b (S, 2): (...,) bool."""
+
+    def side(o, u, v):  # sign of (u - o) x (v - o)
+        return (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0])
+
+    p, q = p[..., None, :], q[..., None, :]
+    return ((side(seg_a, seg_b, p) * side(seg_a, seg_b, q) < 0) & (side(p, q, seg_a) * side(p, q, seg_b) < 0)).any(-1)

@@ -25,6 +25,7 @@ from qnav.sim.config import (
     RayDirection,
     Respawn,
     ScenarioConfig,
+    Task,
     WallContact,
 )
 from qnav.sim.layouts import wall_segments
@@ -47,6 +48,7 @@ class StepOutput:
     contacts: Tensor  # (B,) int32 obstacles touched this tick
     wall_contact: Tensor  # (B,) bool robot touched a wall (or was clamped)
     clearance: Tensor  # (B,) float32 smallest robot-obstacle surface distance when events were checked
+    reached: Tensor  # (B,) bool the goal was reached (task goal; always false in the chase task)
 
 
 def _mask(flags: Tensor) -> Tensor:
@@ -67,7 +69,9 @@ class World:
 
     State tensors (public, read them freely, write through `reset`/`step`): `robot_pos`, `robot_vel` (B, 2);
     `obj_pos`, `obj_vel` (B, N, 2); `obj_target`, `obj_alive` (B, N) bool; `obj_age` (B, N); `steps` (B,)
-    ticks since the episode began; `clock` (B,) ticks since reset (the demo's clock).
+    ticks since the episode began; `clock` (B,) ticks since reset (the demo's clock). The goal task adds `goal`
+    (B, 2) and `beacon` (B, 2), the point the laser shows as the target to reach: the goal itself, or the
+    waypoint an attached planner (`attach`) puts there before each reading.
     """
 
     def __init__(
@@ -115,6 +119,12 @@ class World:
         self.obs = zeros(B, self.obs_dim)
         self.steps = zeros(B, dtype=torch.int64)
         self.clock = zeros(B, dtype=torch.int64)
+        self.goal_task = c.task is Task.goal
+        self.goal, self.beacon = zeros(B, 2), zeros(B, 2)
+        self.show_beacon = self.goal_task and c.goal_visible
+        self.planner = None  # e.g. qnav.planning.Guide: `update(world)` moves the beacon before each reading
+        inner = segments[4:]  # the border box comes first
+        self.inner_a, self.inner_b = inner[:, :2].contiguous(), inner[:, 2:].contiguous()
         self.compiled = compile
         if compile:  # each World (scenario, B) is a specialisation of the same code: allow many in one process
             torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 256)
@@ -178,17 +188,52 @@ class World:
             age = torch.zeros(n, N, dtype=torch.int64, device=self.device)
         self.robot_pos[index] = robot
         self.robot_vel[index] = 0.0
-        self.obj_pos[index] = self._sample_free(n, N, self.spawn_reach, robot)
+        keep_out = robot
+        if self.goal_task:
+            goal = self._sample_goal(robot)
+            self.goal[index], self.beacon[index] = goal, goal
+            keep_out = torch.stack((robot, goal), 1)
+        self.obj_pos[index] = self._sample_free(n, N, self.spawn_reach, keep_out)
         self.obj_vel[index] = (self._uniform(n, N, 2) * 2 - 1) * c.object_speed
         self.obj_target[index] = target
         self.obj_alive[index] = True
         self.obj_age[index] = age
         self.steps[index] = 0
         self.clock[index] = 0
+        if self.planner is not None:
+            self.planner.update(self)
         obs = self.obs.clone()  # a fresh tensor: earlier readings handed out stay as they were
         obs[index] = self.sense(index)
         self.obs = obs
         return obs
+
+    def attach(self, planner) -> None:
+        """Let `planner.update(world)` place the beacon (the waypoint shown as the target) before every reading."""
+        if not self.goal_task:
+            raise ConfigError("task: a planner guides the robot to a goal; this scenario's task is chase")
+        self.planner = planner
+        planner.update(self)
+        self.obs = self.sense()
+
+    def _sample_goal(self, robot: Tensor, tries: int = 16) -> Tensor:
+        """A goal per start (n, 2): free, `goal_min_distance` away and, when `goal_behind_wall` and the layout
+        has inner walls, out of the start's line of sight (so the way leads around a wall, through a doorway)."""
+        c = self.config
+        n = robot.shape[0]
+        out, todo = robot.clone(), torch.ones(n, dtype=torch.bool, device=self.device)
+        for _ in range(250):
+            cand = self._box_positions(self._uniform(n, tries, 2), self.robot_reach)
+            ok = self._is_free(cand, self.robot_reach, None)
+            ok &= torch.linalg.vector_norm(cand - robot[:, None], dim=-1) >= c.goal_min_distance
+            if c.goal_behind_wall and len(self.inner_a):
+                ok &= geometry.segments_cross(robot[:, None].expand_as(cand), cand, self.inner_a, self.inner_b)
+            first = ok.to(torch.uint8).argmax(-1)
+            found = ok.any(-1) & todo
+            out = torch.where(found[:, None], cand[torch.arange(n, device=self.device), first], out)
+            todo &= ~found
+            if not todo.any():
+                return out
+        raise ConfigError("goal_min_distance: no goal found that far from the start in 4000 tries")
 
     def _sample_free(self, n: int, count: int, reach: float, robot: Tensor | None, tries: int = 4) -> Tensor:
         """`count` free positions in each of `n` worlds: `tries` candidates per position at once, the first free
@@ -213,12 +258,15 @@ class World:
         return lo + unit * (hi - lo)
 
     def _is_free(self, points: Tensor, reach: float, robot: Tensor | None) -> Tensor:
-        """Free space: `reach` away from every wall and clear of the robot (walls rule only; the demo checks none)."""
+        """Free space: `reach` away from every wall and clear of the robot (walls rule only; the demo checks none).
+
+        `robot` is (n, 2), or (n, P, 2) robot-sized places to keep clear (the goal task adds the goal)."""
         if self.clamp:
             return torch.ones(points.shape[:-1], dtype=torch.bool, device=self.device)
         ok = geometry.segment_distance(points, self.seg_a, self.seg_e) >= reach
         if robot is not None:
-            gap = torch.linalg.vector_norm(points - robot[:, None, :], dim=-1)
+            places = robot if robot.dim() == 3 else robot[:, None, :]
+            gap = torch.linalg.vector_norm(points[:, :, None, :] - places[:, None], dim=-1).amin(-1)
             ok &= gap >= self.config.robot_radius + reach
         return ok
 
@@ -228,14 +276,45 @@ class World:
         # the waterworld rule's draws of this tick: the refill, then one age draw per slot
         rand = self._uniform(self.num_worlds, 1 + self.num_objects) if self.waterworld_respawn else None
         action = action.to(self.device).long().reshape(-1)
+        before = self.robot_pos
         robot = self._move_robot(self.robot_pos, self.robot_vel, action)
         state, need, events = self._physics(*robot, *self._graph_state(), rand)
         self._set_state(state[:4] + tuple(flags.view(torch.bool) for flags in state[4:6]) + state[6:])
         need = need.view(torch.bool)
         if self.num_objects and bool(need.any()):  # respawns are few per tick: placed eagerly, exactly
             self._respawn(need)
-        self.obs = self._sense_all(*self.state()[:4], *self._graph_state()[2:4])
-        return StepOutput(self.obs, *events)
+        reached = self._goal_events(before, events) if self.goal_task else torch.zeros_like(events[1])
+        if self.planner is not None:
+            self.planner.update(self)
+        self.obs = self._sense_all(*self._sensed_objects())
+        return StepOutput(self.obs, *events, reached)
+
+    def _goal_events(self, before: Tensor, events: tuple[Tensor, ...]) -> Tensor:
+        """The goal task's part of a tick (eager, a few (B,) ops): reaching the goal ends the episode with
+        `reward.goal`; `reward.progress` pays the distance gained toward the beacon shown during the tick."""
+        c, reward, terminated, truncated = self.config, events[0], events[1], events[2]
+        reached = torch.linalg.vector_norm(self.robot_pos - self.goal, dim=-1) < c.goal_tolerance
+        gained = torch.linalg.vector_norm(self.beacon - before, dim=-1) - torch.linalg.vector_norm(
+            self.beacon - self.robot_pos, dim=-1
+        )
+        reward.add_(c.reward.goal * reached + c.reward.progress * gained)
+        terminated |= reached
+        truncated &= ~terminated
+        return reached
+
+    def _sensed_objects(self, index: Tensor | None = None) -> tuple[Tensor, ...]:
+        """What the laser sees: the objects, and in the goal task the beacon as one more (still) target."""
+        state = (self.robot_pos, self.robot_vel, *self._graph_state()[:4])
+        if index is not None:
+            state = tuple(x[index] for x in state)
+        if not self.show_beacon:
+            return state
+        robot_pos, robot_vel, pos, vel, target, alive = state
+        b = robot_pos.shape[0]
+        beacon = self.beacon if index is None else self.beacon[index]
+        one = torch.ones(b, 1, dtype=torch.uint8, device=self.device)
+        pos, vel = torch.cat((pos, beacon[:, None]), 1), torch.cat((vel, vel.new_zeros(b, 1, 2)), 1)
+        return robot_pos, robot_vel, pos, vel, torch.cat((target, one), 1), torch.cat((alive, one), 1)
 
     def _graph_state(self) -> tuple[Tensor, ...]:
         """The object state as the graphs take it: the (B, N) masks as uint8 views (no copies), since inductor's
@@ -397,10 +476,7 @@ class World:
 
         `World.obs` holds the reading of the last step or reset; call this after changing the state by hand.
         """
-        state = [self.robot_pos, self.robot_vel, self.obj_pos, self.obj_vel, self.obj_target, self.obj_alive]
-        if index is not None:
-            state = [x[index] for x in state]
-        return self._sense(*state, unroll=False)
+        return self._sense(*self._sensed_objects(index), unroll=False)
 
     def _sense(self, robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, unroll: bool = True) -> Tensor:
         c, max_range = self.config, self.config.sensor.max_range
@@ -408,7 +484,7 @@ class World:
             robot_pos, self.ray_dirs, max_range, self.seg_a, self.seg_e, self.waterworld_sensor
         )
         B, K = wall_t.shape
-        if self.num_objects:
+        if obj_pos.shape[1]:
             obj_alive = _mask(obj_alive)  # bool or the graphs' uint8 (see `_graph_state`)
             payload = (obj_target.float(), obj_vel[..., 0] * self.obj_vel_scale, obj_vel[..., 1] * self.obj_vel_scale)
             key, rng, (is_target, sensed_vx, sensed_vy) = geometry.cast_circles(

@@ -1,0 +1,78 @@
+"""The planner in the loop: for each world, the next waypoint on the shortest path from the robot to its goal.
+
+`Guide.update(world)` is called after every step and reset: worlds whose goal changed get a new distance field,
+then each robot's waypoint is the cell within `lookahead` of it, in its line of sight, that is geodesically
+nearest the goal (the goal itself once it is that close and visible). With `beacon` on, the waypoint is what the
+world's laser shows as the target to reach (combination mode `waypoint`); `direction` is the unit vector to it
+(modes `arbitration` and `follow`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from qnav.planning.grid import occupancy_grid
+from qnav.planning.planner import DistanceFields
+from qnav.sim.geometry import segments_cross
+from qnav.sim.layouts import wall_segments
+
+
+class Guide:
+    def __init__(self, world, resolution: float = 10.0, lookahead: float = 40.0, beacon: bool = True) -> None:
+        scenario = world.config
+        if not hasattr(world, "goal"):
+            raise ValueError("a planner guides the robot to a goal: use a goal scenario (task: goal)")
+        self.grid = occupancy_grid(scenario, resolution, device=world.device)
+        self.fields = DistanceFields(self.grid)
+        self.lookahead, self.beacon = lookahead, beacon
+        walls = torch.tensor(wall_segments(scenario), dtype=torch.float32, device=world.device)
+        self.wall_a, self.wall_b = walls[:, :2], walls[:, 2:]
+        reach = math.ceil(lookahead / resolution)
+        offsets = torch.stack(
+            torch.meshgrid(torch.arange(-reach, reach + 1), torch.arange(-reach, reach + 1), indexing="ij"), -1
+        ).reshape(-1, 2)
+        self.offsets = offsets[(offsets.float() * resolution).norm(dim=-1) <= lookahead].to(world.device)
+        b = world.num_worlds
+        self.goal = torch.full((b, 2), float("nan"), device=world.device)
+        self.field = torch.full((b, self.grid.free.numel()), float("inf"), device=world.device)
+        self.waypoint = torch.zeros(b, 2, device=world.device)
+        self.direction = torch.zeros(b, 2, device=world.device)
+        self.velocity = torch.zeros(b, 2, device=world.device)
+
+    def path_distance(self, points: Tensor) -> Tensor:
+        """Geodesic distance to the goal from (B, 2) points, one per world."""
+        cells = self.grid.nearest_free(self.grid.cell(points))
+        flat = cells[:, 0] * self.grid.shape[1] + cells[:, 1]
+        return self.field.gather(1, flat[:, None])[:, 0]
+
+    def update(self, world) -> None:
+        changed = ~(world.goal == self.goal).all(-1)
+        if bool(changed.any()):
+            goal_cells = self.grid.nearest_free(self.grid.cell(world.goal[changed]))
+            self.field[changed] = self.fields(goal_cells)
+            self.goal[changed] = world.goal[changed]
+        pos = world.robot_pos
+        rows, cols = self.grid.shape
+        here = self.grid.nearest_free(self.grid.cell(pos))
+        cand = here[:, None, :] + self.offsets[None]  # (B, M, 2)
+        inside = (cand[..., 0] >= 0) & (cand[..., 0] < rows) & (cand[..., 1] >= 0) & (cand[..., 1] < cols)
+        cand = torch.stack([cand[..., 0].clamp(0, rows - 1), cand[..., 1].clamp(0, cols - 1)], -1)
+        flat = cand[..., 0] * cols + cand[..., 1]
+        score = self.field.gather(1, flat)
+        centres = self.grid.point(cand)
+        visible = inside & torch.isfinite(score) & ~segments_cross(pos[:, None, :], centres, self.wall_a, self.wall_b)
+        best = torch.where(visible, score, torch.full_like(score, float("inf"))).argmin(-1)
+        waypoint = centres.gather(1, best[:, None, None].expand(-1, 1, 2))[:, 0]
+        none_visible = ~visible.any(-1)
+        waypoint = torch.where(none_visible[:, None], self.grid.point(here), waypoint)
+        near_goal = (world.goal - pos).norm(dim=-1) <= self.lookahead
+        goal_visible = near_goal & ~segments_cross(pos, world.goal, self.wall_a, self.wall_b)
+        self.waypoint = torch.where(goal_visible[:, None], world.goal, waypoint)
+        offset = self.waypoint - pos
+        self.direction = offset / offset.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        self.velocity = world.robot_vel.clone()
+        if self.beacon:
+            world.beacon = self.waypoint

@@ -1,0 +1,69 @@
+"""The paper's Fig. 1 scheme: a global path combined with the action chosen locally.
+
+A `Navigator` is both the planner factory a rollout (or env) calls per batch of worlds and the policy. Modes:
+- `waypoint`: the next waypoint is shown to the local policy as the target to reach (a brain trained in the goal
+  task with waypoints, or any laser policy such as the potential field, which then follows the path);
+- `arbitration`: argmax_a Q(s, a) + weight * (e_a . path direction), e_a the action's push, with a brain
+  trained in the chase task (no waypoint shown);
+- `follow`: path following alone, no learned part: the action whose velocity after damping is nearest the
+  terminal speed along the path direction.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from enum import StrEnum
+
+import torch
+from torch import Tensor
+
+from qnav.planning.guide import Guide
+
+ACTIONS = torch.tensor([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])  # world.md: left, right, up, down
+
+
+class Mode(StrEnum):
+    waypoint = "waypoint"
+    arbitration = "arbitration"
+    follow = "follow"
+
+
+class Navigator:
+    def __init__(
+        self,
+        mode: Mode | str,
+        policy: Callable[[Tensor], Tensor] | None = None,
+        q_values: Callable[[Tensor], Tensor] | None = None,
+        weight: float = 1.0,
+        resolution: float = 10.0,
+        lookahead: float = 40.0,
+    ) -> None:
+        self.mode = Mode(mode)
+        if self.mode is Mode.waypoint and policy is None:
+            raise ValueError("mode waypoint needs the local policy that chases the waypoint")
+        if self.mode is Mode.arbitration and q_values is None:
+            raise ValueError("mode arbitration needs a brain's Q-values")
+        self.policy, self.q_values, self.weight = policy, q_values, weight
+        self.resolution, self.lookahead = resolution, lookahead
+        self.guide: Guide | None = None
+
+    def __call__(self, world) -> Guide:
+        """The planner for a new batch of worlds (what `rollout(guide=...)` and the env call)."""
+        beacon = self.mode is Mode.waypoint
+        self.guide = Guide(world, self.resolution, self.lookahead, beacon=beacon)
+        self.accel, self.damping = world.config.accel, world.config.damping
+        return self.guide
+
+    def act(self, observation: Tensor) -> Tensor:
+        if self.guide is None:
+            raise RuntimeError("the navigator has no worlds yet: pass it as the rollout's guide")
+        if self.mode is Mode.waypoint:
+            return self.policy(observation)
+        pushes = ACTIONS.to(observation.device)
+        if self.mode is Mode.arbitration:
+            alignment = self.guide.direction @ pushes.T  # (B, 4)
+            return (self.q_values(observation) + self.weight * alignment).argmax(-1)
+        terminal = self.accel * self.damping / (1 - self.damping)
+        wanted = terminal * self.guide.direction  # (B, 2)
+        after = (self.guide.velocity[:, None, :] + self.accel * pushes[None]) * self.damping
+        return (after - wanted[:, None, :]).norm(dim=-1).argmin(-1)
