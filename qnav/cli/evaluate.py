@@ -19,6 +19,7 @@ from qnav.cli.schema import EvaluateConfig
 from qnav.cli.sweep import open_experiment
 from qnav.eval import evaluate, random_policy
 from qnav.eval.plots import episode_pictures
+from qnav.planning import Mode, Navigator, PlannerConfig
 from qnav.tracking.sweeps import job_name
 
 STEADY_STATE_TICKS = 500_000  # the least a continuing scenario is measured over (metrics.md)
@@ -97,10 +98,28 @@ def log_evaluation(result, scenario, policy: str, name: str, out_dir: Path) -> s
     return table
 
 
+def with_planner(cfg: PlannerConfig, policy, brain) -> tuple:
+    """(policy, navigator or None): the local policy combined with the global path as `planner.mode` says."""
+    if cfg.mode is Mode.none:
+        return policy, None
+    q_values = brain.network if brain is not None else None
+    navigator = Navigator.from_config(cfg, policy, q_values)
+    return navigator.act, navigator
+
+
+def method_name(policy: str, mode: Mode) -> str:
+    """How a run names its method: the policy, `+waypoint` / `+arbitration` with a planner, or path_follow."""
+    if mode is Mode.follow:
+        return "path_follow"
+    return policy if mode is Mode.none else f"{policy}+{mode}"
+
+
 @hydra_app("evaluate")
 def main(cfg: EvaluateConfig) -> None:
     torch.set_num_threads(cfg.threads)
-    policy, brain = make_policy(cfg)
+    mode = cfg.planner.mode
+    policy, brain = make_policy(cfg) if mode is not Mode.follow else (None, None)
+    policy, navigator = with_planner(cfg.planner, policy, brain)
     scenario = cfg.scenario
     trained_by = brain.spec.get("mlflow_run_id") if brain is not None else None
     experiment_id, sweep_tags = open_experiment(cfg.tracking, scenario.name)
@@ -115,10 +134,12 @@ def main(cfg: EvaluateConfig) -> None:
     if scenario.max_steps is None and cfg.num_envs * steps * len(cfg.seeds) < STEADY_STATE_TICKS:
         steps = -(-STEADY_STATE_TICKS // (cfg.num_envs * len(cfg.seeds)))  # metrics.md: >= 500k robot-ticks
         log.info("continuing scenario: %d steps per world to reach %d robot-ticks", steps, STEADY_STATE_TICKS)
-    name = job_name(cfg.tracking.run_name or f"eval-{cfg.policy}-{scenario.name}", sweep_tags)
+    label = method_name(cfg.policy, mode)
+    name = job_name(cfg.tracking.run_name or f"eval-{label}-{scenario.name}", sweep_tags)
     tags = {
         "qnav.command": "evaluate",
-        "qnav.policy": cfg.policy,
+        "qnav.policy": label,
+        "qnav.planner": str(mode),
         "qnav.scenario": scenario.name,
         "qnav.version": qnav.__version__,
         "mlflow.source.git.commit": tracking.git_commit(),
@@ -153,6 +174,7 @@ def main(cfg: EvaluateConfig) -> None:
             cfg.record_steps,
             cfg.gif_every,
             cfg.compile_sim,
+            navigator,
         )
-        table = log_evaluation(result, scenario, cfg.policy, name, out_dir)
+        table = log_evaluation(result, scenario, label, name, out_dir)
         print(f"run {run.info.run_id} ({name}), artifacts in {out_dir}\n{table}")

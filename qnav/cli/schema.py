@@ -16,6 +16,7 @@ from omegaconf import MISSING, OmegaConf
 
 from qnav.agents.config import DQNConfig, EpsilonConfig, NetworkConfig
 from qnav.baselines import PotentialFieldConfig
+from qnav.planning import Mode, PlannerConfig
 from qnav.sim.config import ConfigError, RewardConfig, ScenarioConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -109,12 +110,19 @@ class TrainConfig:
     threads: int = 1  # torch threads (more stall on a shared 2-core machine)
     resume: str | None = None  # a run dir or MLflow run id to continue
     progress: bool = True
+    planner: PlannerConfig = field(default_factory=PlannerConfig)  # mode waypoint: train the goal task on waypoints
+
+    def __post_init__(self) -> None:
+        if self.planner.mode not in (Mode.none, Mode.waypoint):
+            raise ConfigError(f"planner.mode: training takes none or waypoint, got {self.planner.mode}")
+        if self.planner.mode is not Mode.none and self.scenario.task != "goal":
+            raise ConfigError(f"planner.mode: a planner needs a goal scenario, {self.scenario.name!r} is a chase task")
 
 
 @dataclass
 class EvaluateConfig:
     scenario: ScenarioConfig = MISSING
-    policy: str = "brain"  # brain, tabular_q, random, greedy, potential_field
+    policy: str = "brain"  # brain, tabular_q, random, greedy, potential_field (unused with planner.mode=follow)
     brain: str | None = None  # a brain folder or runs:/<run id>/brain (policy=brain); the Q-table folder (tabular_q)
     epsilon: float = 0.0  # exploration while evaluating a brain (0: greedy)
     num_envs: int = 64  # worlds per seed, stepped together
@@ -128,6 +136,13 @@ class EvaluateConfig:
     compile_sim: bool = False  # torch.compile the evaluation worlds (worth it for long continuing runs)
     device: str = "cpu"
     threads: int = 1
+    planner: PlannerConfig = field(default_factory=PlannerConfig)  # goal scenarios: waypoint, arbitration, follow
+
+    def __post_init__(self) -> None:
+        if self.planner.mode is not Mode.none and self.scenario.task != "goal":
+            raise ConfigError(f"planner: path planning needs a goal scenario, {self.scenario.name!r} is a chase task")
+        if self.planner.mode is Mode.arbitration and self.policy != "brain":
+            raise ConfigError("planner.mode: arbitration weighs a brain's Q-values: it needs policy=brain")
 
 
 @dataclass

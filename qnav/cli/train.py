@@ -25,13 +25,15 @@ from qnav.agents.brain import save_brain
 from qnav.agents.dqn import make_actor, make_exploration, make_loss, make_optimizer, update
 from qnav.baselines.tabular import train_tabular
 from qnav.cli.app import hydra_app, log, run_dir
-from qnav.cli.evaluate import log_evaluation
+from qnav.cli.evaluate import log_evaluation, with_planner
 from qnav.cli.schema import TrainConfig
 from qnav.cli.sweep import open_experiment
 from qnav.envs.torchrl_env import NavigationEnv
 from qnav.eval import evaluate, random_policy
 from qnav.eval.plots import learning_curves
+from qnav.planning import Guide, Mode, PlannerConfig
 from qnav.sim import make_scenario
+from qnav.sim.config import Task
 from qnav.tracking.sweeps import job_name
 
 CHECKPOINT = "checkpoint.pt"
@@ -69,6 +71,8 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
     env = NavigationEnv(
         cfg.scenario, cfg.collector.num_envs, device=device, seed=cfg.seed, compile_sim=cfg.collector.compile_sim
     )
+    if cfg.planner.mode is Mode.waypoint:  # the goal task on the planner's waypoints (combination mode a)
+        env.world.attach(Guide(env.world, cfg.planner.resolution, cfg.planner.lookahead))
     actor = make_actor(env, cfg.network)
     policy, egreedy = make_exploration(actor, env, cfg.epsilon)
     loss, updater = make_loss(actor, algo)
@@ -171,13 +175,15 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
         if interim_every and frames >= next_interim:
             next_interim += interim_every
             ev = cfg.eval
+            act, navigator = with_planner(cfg.planner, lambda obs: network(obs).argmax(-1), None)
             figures = evaluate(
                 cfg.scenario,
-                lambda obs: network(obs).argmax(-1),
+                act,
                 ev.interim_envs,
                 ev.interim_steps,
                 tuple(ev.seeds[:1]),
                 cfg.collector.device,
+                guide=navigator,
             ).figures
             mlflow.log_metrics({f"interim.{k}": v for k, v in figures.items() if v == v}, step=frames)
             if on_eval is not None:
@@ -191,7 +197,8 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
     elapsed = time.perf_counter() - started
     log.info("trained %d frames, %d updates in %.0f s", frames, updates, elapsed)
 
-    brain_dir = save_brain(out_dir / "brain", network, cfg.scenario, {"frames": frames, "mlflow_run_id": run_id})
+    extra = {"frames": frames, "mlflow_run_id": run_id, "planner": str(cfg.planner.mode)}
+    brain_dir = save_brain(out_dir / "brain", network, cfg.scenario, extra)
     return {
         "frames": frames,
         "updates": updates,
@@ -307,8 +314,10 @@ def run_training(
             scenario = cfg.scenario if name == cfg.scenario.name else make_scenario(name)
             child_dir = out_dir / f"eval_{name}"
             child_dir.mkdir(exist_ok=True)
+            planner = cfg.planner if scenario.task is Task.goal else PlannerConfig()
+            act, navigator = with_planner(planner, greedy, None)
             evaluation = evaluate(
-                scenario, greedy, ev.num_envs, ev.steps, seeds, device, record=ev.steps, frame_every=4
+                scenario, act, ev.num_envs, ev.steps, seeds, device, record=ev.steps, frame_every=4, guide=navigator
             )
             tags = {"qnav.command": "evaluate", "qnav.policy": policy_name, "qnav.scenario": name}
             label = f"eval-{policy_name}-{name}"
@@ -317,7 +326,10 @@ def run_training(
             if scenario is cfg.scenario:
                 figures[cfg.algo.kind] = evaluation.figures
         if cfg.algo.kind not in figures:
-            figures[cfg.algo.kind] = evaluate(cfg.scenario, greedy, ev.num_envs, ev.steps, seeds, device).figures
+            act, navigator = with_planner(cfg.planner, greedy, None)
+            figures[cfg.algo.kind] = evaluate(
+                cfg.scenario, act, ev.num_envs, ev.steps, seeds, device, guide=navigator
+            ).figures
         coin = random_policy(torch.Generator().manual_seed(0))
         figures["random"] = evaluate(cfg.scenario, coin, ev.num_envs, ev.steps, seeds, device).figures
         # The brain's figures under metrics.md's own names (as an evaluate run has them), the baseline prefixed

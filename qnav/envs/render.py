@@ -1,4 +1,5 @@
-"""Top-down RGB pictures of one world: walls, red obstacles, blue targets, the robot and its rays."""
+"""Top-down RGB pictures of one world: walls, red obstacles, blue targets, the robot and its rays (and in the goal
+task the goal and the planner's waypoint)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from qnav.sim import World
 
 BACKGROUND, WALL, RAY = (255, 255, 255), (40, 40, 40), (190, 190, 190)
 TARGET, OBSTACLE, ROBOT = (40, 90, 230), (220, 40, 40), (30, 160, 60)
+GOAL, WAYPOINT = (250, 170, 0), (120, 200, 250)
 
 
 def _disc(image: np.ndarray, x: float, y: float, radius: float, colour: tuple[int, int, int]) -> None:
@@ -52,5 +54,10 @@ def render_world(world: World, index: int = 0, rays: bool = True) -> np.ndarray:
     for (x, y), is_target, live in zip(pos, target, alive, strict=True):
         if live:
             _disc(image, x, y, c.object_radius, TARGET if is_target else OBSTACLE)
+    if world.goal_task:  # the goal (amber) and, when a planner moves it, the waypoint shown as the target
+        goal, beacon = world.goal[index].cpu().numpy(), world.beacon[index].cpu().numpy()
+        if world.planner is not None and not np.allclose(goal, beacon):
+            _disc(image, beacon[0], beacon[1], 4, WAYPOINT)
+        _disc(image, goal[0], goal[1], c.goal_tolerance, GOAL)
     _disc(image, robot[0], robot[1], c.robot_radius, ROBOT)
     return image

@@ -100,5 +100,6 @@ def with_intervals(per_seed: list[dict[str, float]]) -> dict[str, float]:
     for key in per_seed[0]:
         values = [figures[key] for figures in per_seed if key in figures]
         out[key] = statistics.fmean(values)
-        out[f"{key}_ci95"] = 1.96 * statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else math.nan
+        spread = len(values) > 1 and all(math.isfinite(v) for v in values)  # no obstacle: clearance inf
+        out[f"{key}_ci95"] = 1.96 * statistics.stdev(values) / math.sqrt(len(values)) if spread else math.nan
     return out

@@ -80,6 +80,8 @@ def trajectory(recording, width: float, height: float, radius: float, path: str 
     ax.plot(steps["robot_x"], steps["robot_y"], color="tab:green", linewidth=1.2, label="robot path")
     if len(steps):
         ax.scatter(steps["robot_x"].iloc[:1], steps["robot_y"].iloc[:1], color="tab:green", marker="s", label="start")
+    if recording.goal is not None:
+        ax.scatter(*recording.goal, color="orange", marker="*", s=250, edgecolors="k", zorder=4, label="goal")
     ax.set_xlim(0, width)
     ax.set_ylim(height, 0)  # y down, as on screen
     ax.set_aspect("equal")

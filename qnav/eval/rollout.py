@@ -35,6 +35,7 @@ class Recording:
     walls: np.ndarray  # (S, 4)
     objects: list[np.ndarray] = field(default_factory=list)  # per step (N, 4): x, y, is_target, alive
     frames: list[np.ndarray] = field(default_factory=list)  # rendered RGB frames for the GIF
+    goal: tuple[float, float] | None = None  # the goal task's goal in that episode
 
 
 @dataclass
@@ -87,6 +88,8 @@ def rollout(
         recording = Recording(
             steps=pd.DataFrame(), walls=torch.cat([world.seg_a, world.seg_a + world.seg_e], -1).cpu().numpy()
         )
+        if goal_task:
+            recording.goal = tuple(world.goal[0].tolist())
         rows: list[dict] = []
     for t in range(steps):
         before = world.robot_pos.clone()

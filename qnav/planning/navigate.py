@@ -12,6 +12,7 @@ A `Navigator` is both the planner factory a rollout (or env) calls per batch of 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from enum import StrEnum
 
 import torch
@@ -23,9 +24,31 @@ ACTIONS = torch.tensor([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])  # wo
 
 
 class Mode(StrEnum):
+    none = "none"  # no planner
     waypoint = "waypoint"
     arbitration = "arbitration"
     follow = "follow"
+
+
+@dataclass
+class PlannerConfig:
+    """How `qnav train` / `qnav evaluate` combine the global path with the local action (`planner.*`)."""
+
+    mode: Mode = Mode.none  # none, waypoint (a), arbitration (b), follow (c: the path alone, no policy)
+    weight: float = 1.0  # arbitration: weight of the path alignment against Q
+    resolution: float = 10.0  # grid cell size (world units)
+    lookahead: float = 40.0  # how far ahead on the path the waypoint is
+
+    def __post_init__(self) -> None:
+        from qnav.sim import ConfigError
+
+        self.mode = Mode(self.mode)
+        if self.weight < 0:
+            raise ConfigError(f"planner.weight: must be >= 0, got {self.weight}")
+        if self.resolution <= 0:
+            raise ConfigError(f"planner.resolution: must be > 0, got {self.resolution}")
+        if self.lookahead < self.resolution:
+            raise ConfigError(f"planner.lookahead: must be >= planner.resolution, got {self.lookahead}")
 
 
 class Navigator:
@@ -39,6 +62,8 @@ class Navigator:
         lookahead: float = 40.0,
     ) -> None:
         self.mode = Mode(mode)
+        if self.mode is Mode.none:
+            raise ValueError("a navigator needs a mode: waypoint, arbitration or follow")
         if self.mode is Mode.waypoint and policy is None:
             raise ValueError("mode waypoint needs the local policy that chases the waypoint")
         if self.mode is Mode.arbitration and q_values is None:
@@ -46,6 +71,10 @@ class Navigator:
         self.policy, self.q_values, self.weight = policy, q_values, weight
         self.resolution, self.lookahead = resolution, lookahead
         self.guide: Guide | None = None
+
+    @classmethod
+    def from_config(cls, cfg: PlannerConfig, policy=None, q_values=None) -> Navigator:
+        return cls(cfg.mode, policy, q_values, cfg.weight, cfg.resolution, cfg.lookahead)
 
     def __call__(self, world) -> Guide:
         """The planner for a new batch of worlds (what `rollout(guide=...)` and the env call)."""

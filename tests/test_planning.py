@@ -1,0 +1,179 @@
+"""The goal task and global planning: grid, A*, distance fields, waypoints, combination modes end to end."""
+
+import subprocess
+import sys
+
+import mlflow
+import pandas as pd
+import pytest
+import torch
+from test_train import TINY
+
+from qnav.agents.brain import save_brain
+from qnav.agents.config import NetworkConfig
+from qnav.agents.networks import QNetwork
+from qnav.eval import evaluate
+from qnav.eval.metrics import episode_table, goal_figures
+from qnav.planning import DistanceFields, Guide, Navigator, astar, occupancy_grid, path_length
+from qnav.sim import ConfigError, World, make_scenario
+from qnav.sim.geometry import segment_distance, segments_cross
+from qnav.sim.layouts import wall_segments
+
+OFFICE = make_scenario("office_goal_static")
+WALLS = torch.tensor(wall_segments(OFFICE))
+
+
+def clearance_to_walls(points):
+    return segment_distance(points, WALLS[:, :2], WALLS[:, 2:] - WALLS[:, :2])
+
+
+def densify(path, step=1.0):
+    """Points every `step` along a polyline."""
+    out = [path[:1]]
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        n = max(int((b - a).norm() / step), 1)
+        out.append(a + (b - a) * torch.linspace(0, 1, n + 1)[1:, None])
+    return torch.cat(out)
+
+
+def test_astar_goes_from_room_to_room_through_the_doorways_and_never_through_a_wall():
+    grid = occupancy_grid(OFFICE, resolution=5.0)
+    start, goal = torch.tensor([200.0, 250.0]), torch.tensor([500.0, 250.0])  # inside room A, inside room B
+    path = astar(grid, start, goal)
+    assert path is not None and torch.equal(path[0], start) and torch.equal(path[-1], goal)
+    assert not segments_cross(path[:-1], path[1:], WALLS[:, :2], WALLS[:, 2:]).any()
+    assert (path[:, 0] < 100).any(), "leaves room A by its doorway (its open left side)"
+    assert ((path[:, 1] < 100) | (path[:, 1] > 400)).any(), "goes round a room's wall to room B's doorway"
+    assert path_length(path) > 1.5 * (goal - start).norm()
+    # the grid's inflation keeps the whole path (between cells too) a robot radius from every wall
+    assert clearance_to_walls(densify(path)).min() >= OFFICE.robot_radius
+    free = grid.centres()[grid.free]
+    assert clearance_to_walls(free).min() > grid.inflation
+
+
+def test_no_path_into_a_closed_room():
+    closed = make_scenario(
+        "office_goal_static",
+        layout="custom",
+        walls=[[300, 150, 500, 150], [500, 150, 500, 350], [500, 350, 300, 350], [300, 350, 300, 150]],
+    )
+    grid = occupancy_grid(closed)
+    assert astar(grid, torch.tensor([100.0, 100.0]), torch.tensor([400.0, 250.0])) is None
+    inside = grid.cell(torch.tensor([[400.0, 250.0]]))
+    field = DistanceFields(grid)(inside)[0].reshape(grid.shape)
+    outside = grid.cell(torch.tensor([100.0, 100.0]))
+    assert torch.isinf(field[outside[0], outside[1]]) and field[inside[0, 0], inside[0, 1]] == 0
+
+
+def test_distance_field_agrees_with_astar():
+    grid = occupancy_grid(OFFICE, resolution=10.0)
+    start, goal = torch.tensor([650.0, 450.0]), torch.tensor([250.0, 200.0])
+    cells = grid.nearest_free(grid.cell(torch.stack([start, goal])))
+    field = DistanceFields(grid)(cells[1:])[0].reshape(grid.shape)
+    cell_path = astar(grid, grid.point(cells[0]), grid.point(cells[1]))
+    assert float(field[cells[0, 0], cells[0, 1]]) == pytest.approx(path_length(cell_path), rel=1e-5)
+
+
+def test_goal_task_episodes_start_out_of_sight_and_end_at_the_goal():
+    world = World(OFFICE, 64, seed=0)
+    gap = (world.goal - world.robot_pos).norm(dim=-1)
+    assert (gap >= OFFICE.goal_min_distance).all()
+    inner = WALLS[4:]
+    assert segments_cross(world.robot_pos, world.goal, inner[:, :2], inner[:, 2:]).all()
+    assert torch.equal(world.beacon, world.goal)
+    # put robot 0 next to its goal: the next tick reaches it, pays reward.goal and ends the episode
+    world.robot_pos[0] = world.goal[0] + torch.tensor([3.0, 0.0])
+    world.robot_vel[0] = 0.0
+    out = world.step(torch.zeros(64, dtype=torch.long))
+    assert out.reached[0] and out.terminated[0] and not out.truncated[0]
+    assert out.reward[0] >= OFFICE.reward.goal - 0.2
+    with pytest.raises(ConfigError, match="max_steps"):
+        make_scenario("office_goal_static", max_steps=None)
+    with pytest.raises(ConfigError, match="chase"):
+        World(make_scenario("dynamic"), 2).attach(object())
+
+
+def test_guide_waypoints_lead_along_the_path_and_show_as_the_target():
+    world = World(OFFICE, 32, seed=1)
+    guide = Guide(world)
+    world.attach(guide)
+    offset = guide.waypoint - world.robot_pos
+    half_cell = guide.grid.resolution * 2**0.5 / 2  # candidates are cells around the robot's cell
+    assert (offset.norm(dim=-1) <= guide.lookahead + half_cell).all()
+    assert torch.equal(world.beacon, guide.waypoint)
+    walls = torch.tensor(wall_segments(OFFICE))
+    assert not segments_cross(world.robot_pos, guide.waypoint, walls[:, :2], walls[:, 2:]).any()
+    # moving to the waypoint shortens the way to the goal
+    assert (guide.path_distance(guide.waypoint) < guide.path_distance(world.robot_pos)).all()
+    targets = world.obs[:, 1:150:5]  # the target-range slot of each ray
+    assert (targets < 1).any(-1).float().mean() > 0.9, "the waypoint is within laser range and sight"
+
+
+def test_goal_metrics_on_a_scripted_run():
+    rows = []
+    for episode, (length, outcome) in enumerate([(5, "success"), (3, "collision"), (4, "timeout"), (7, "success")]):
+        for t in range(length):
+            last = t == length - 1
+            rows.append(
+                {
+                    "episode": episode,
+                    "reward": 0.0,
+                    "caught": 0,
+                    "clearance": 20.0,
+                    "contacts": int(last and outcome == "collision"),
+                    "reached": int(last and outcome == "success"),
+                    "moved": 10.0,
+                    "done": last,
+                }
+            )
+    figures = goal_figures(episode_table(pd.DataFrame(rows)))
+    assert figures == {
+        "success_rate": 0.5,
+        "collision_rate": 0.25,
+        "timeout_rate": 0.25,
+        "time_to_goal": 6.0,
+        "path_length": 60.0,
+    }
+
+
+def test_path_following_reaches_goals_in_an_empty_office():
+    empty = make_scenario("office_goal_static", n_obstacles=0)
+    navigator = Navigator("follow")
+    figures = evaluate(empty, navigator.act, 16, 400, (0, 1), guide=navigator).figures
+    assert figures["success_rate"] > 0.9 and figures["collision_rate"] == 0
+    assert figures["path_length"] >= empty.goal_min_distance
+
+
+def test_every_combination_mode_runs_end_to_end(tmp_path):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    trained = subprocess.run(
+        [
+            *(sys.executable, "-m", "qnav.cli", "train", *TINY),
+            *("scenario=office_goal_dynamic", "planner.mode=waypoint"),
+            *(f"tracking.tracking_uri={uri}", f"hydra.run.dir={tmp_path / 'train'}"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert trained.returncode == 0, trained.stderr[-3000:]
+    save_brain(tmp_path / "chase", QNetwork(NetworkConfig(), 152), make_scenario("dynamic"))
+    from qnav.cli import main
+
+    tiny = ["num_envs=4", "steps=80", "seeds=[0,1]", "record_steps=80", "gif_every=20", f"tracking.tracking_uri={uri}"]
+    methods = {
+        "brain+waypoint": ["policy=brain", f"brain={tmp_path / 'train' / 'brain'}", "planner.mode=waypoint"],
+        "brain+arbitration": ["policy=brain", f"brain={tmp_path / 'chase'}", "planner.mode=arbitration"],
+        "path_follow": ["planner.mode=follow"],
+        "potential_field+waypoint": ["policy=potential_field", "planner.mode=waypoint"],
+    }
+    for label, overrides in methods.items():
+        main(["evaluate", "scenario=office_goal_dynamic", *tiny, *overrides, f"hydra.run.dir={tmp_path / label}"])
+        assert (tmp_path / label / "episode.gif").exists()
+    mlflow.set_tracking_uri(uri)
+    runs = mlflow.search_runs(experiment_names=["qnav-office_goal_dynamic"], output_format="list")
+    evaluations = {r.data.tags["qnav.policy"]: r for r in runs if r.data.tags.get("qnav.command") == "evaluate"}
+    assert set(methods) <= set(evaluations)
+    for label in methods:
+        metrics = evaluations[label].data.metrics
+        assert {"success_rate", "collision_rate", "timeout_rate", "ci_mean"} <= set(metrics), label
