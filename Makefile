@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train demo bench paper paper-report test test-slow lint clean
+.PHONY: setup train demo bench paper paper-report goal goal-report test test-slow lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -36,6 +36,40 @@ paper: $(STAMP)
 paper-report: $(STAMP)
 	$(BIN)/qnav report +brains.paper_stationary=outputs/paper/paper_stationary/brain \
 		+brains.paper_dynamic=outputs/paper/paper_dynamic/brain +tables.tabular_q=outputs/paper/tabular_q/tabular_q $(ARGS)
+
+# The goal task: a chase brain (the default run) and a goal brain trained on waypoints, then every way of
+# combining the path with the action, on both goal presets, into docs/results/goal.md (+ a GIF per method).
+GOAL := outputs/goal
+CHASE_BRAIN ?= $(GOAL)/chase/brain
+GOAL_BRAIN ?= $(GOAL)/dqn_waypoint/brain
+GOAL_EVAL := num_envs=64 steps=1000 seeds=[0,1,2,3,4] tracking.experiment=qnav-goal-methods
+goal: $(STAMP)
+	$(BIN)/qnav train hydra.run.dir=$(GOAL)/chase
+	$(BIN)/qnav train scenario=office_goal_dynamic planner.mode=waypoint algo.total_frames=2000000 \
+		tracking.experiment=qnav-goal hydra.run.dir=$(GOAL)/dqn_waypoint
+	$(MAKE) goal-report
+
+goal-report: $(STAMP)
+	for scenario in office_goal_static office_goal_dynamic; do \
+		$(BIN)/qnav evaluate scenario=$$scenario planner.mode=follow $(GOAL_EVAL) \
+			hydra.run.dir=$(GOAL)/$$scenario/path_follow && \
+		$(BIN)/qnav evaluate scenario=$$scenario policy=potential_field planner.mode=waypoint $(GOAL_EVAL) \
+			hydra.run.dir=$(GOAL)/$$scenario/potential_field+waypoint && \
+		$(BIN)/qnav evaluate scenario=$$scenario brain=$(GOAL_BRAIN) planner.mode=waypoint $(GOAL_EVAL) \
+			hydra.run.dir=$(GOAL)/$$scenario/brain+waypoint && \
+		$(BIN)/qnav evaluate scenario=$$scenario brain=$(CHASE_BRAIN) planner.mode=arbitration $(GOAL_EVAL) \
+			"tracking.run_name=eval-chase_brain+arbitration-$$scenario" hydra.run.dir=$(GOAL)/$$scenario/brain+arbitration && \
+		$(BIN)/qnav evaluate scenario=$$scenario brain=$(CHASE_BRAIN) planner.mode=waypoint $(GOAL_EVAL) \
+			"tracking.run_name=eval-chase_brain+waypoint-$$scenario" hydra.run.dir=$(GOAL)/$$scenario/chase_brain+waypoint \
+			|| exit 1; \
+	done
+	$(BIN)/qnav compare experiments=[qnav-goal-methods] "+tags={qnav.command: evaluate}" output=goal \
+		metrics=[success_rate,collision_rate,timeout_rate,time_to_goal,path_length,ci_mean,safety_rate] \
+		columns=[tags.mlflow.runName,tags.qnav.scenario] hydra.run.dir=$(GOAL)/compare
+	mkdir -p docs/results/goal
+	cp $(GOAL)/compare/goal.md docs/results/goal.md
+	cp $(GOAL)/compare/goal.csv $(GOAL)/compare/goal.png docs/results/goal/
+	for run in $(GOAL)/office_goal_dynamic/*/; do cp $$run/episode.gif docs/results/goal/$$(basename $$run).gif; done
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(ARGS)

@@ -124,7 +124,8 @@ def main(cfg: EvaluateConfig) -> None:
     trained_by = brain.spec.get("mlflow_run_id") if brain is not None else None
     experiment_id, sweep_tags = open_experiment(cfg.tracking, scenario.name)
     parent = None
-    if trained_by and not sweep_tags:  # outside a sweep, evaluations fold under their training run
+    # an evaluation folds under its brain's training run, unless it belongs to a sweep or a named experiment
+    if trained_by and not sweep_tags and cfg.tracking.experiment is None:
         try:
             experiment_id, parent = mlflow.get_run(trained_by).info.experiment_id, trained_by
         except mlflow.exceptions.MlflowException:

@@ -341,11 +341,11 @@ def run_training(
             f"run {run.info.run_id} ({run_name(cfg)}): {result['frames']:,} frames in {result['seconds']:.0f} s "
             f"({result['frames_per_s']:,.0f} frames/s); brain at {result['brain_dir']}"
         )
-        print("| policy | targets/1k | contacts/1k | reward/step |\n|---|---:|---:|---:|")
+        shown = ["targets_per_1k", "contacts_per_1k", "reward_per_step"]
+        if cfg.scenario.task is Task.goal:
+            shown = ["success_rate", "collision_rate", "timeout_rate", "reward_per_step"]
+        print(f"| policy | {' | '.join(shown)} |\n|---|" + "---:|" * len(shown))
         for policy, f in figures.items():
-            print(
-                f"| {policy} | {f['targets_per_1k']:.2f} ± {f['targets_per_1k_ci95']:.2f} | "
-                f"{f['contacts_per_1k']:.2f} ± {f['contacts_per_1k_ci95']:.2f} | "
-                f"{f['reward_per_step']:+.4f} ± {f['reward_per_step_ci95']:.4f} |"
-            )
+            cells = [f"{f.get(k, float('nan')):.4g} ± {f.get(k + '_ci95', float('nan')):.2g}" for k in shown]
+            print(f"| {policy} | {' | '.join(cells)} |")
     return {"run_id": run.info.run_id, "figures": figures[cfg.algo.kind], "frames": result["frames"]}

@@ -35,7 +35,7 @@ class PlannerConfig:
     """How `qnav train` / `qnav evaluate` combine the global path with the local action (`planner.*`)."""
 
     mode: Mode = Mode.none  # none, waypoint (a), arbitration (b), follow (c: the path alone, no policy)
-    weight: float = 1.0  # arbitration: weight of the path alignment against Q
+    weight: float = 0.05  # arbitration: weight of the path alignment against Q (about a chase brain's action gap)
     resolution: float = 10.0  # grid cell size (world units)
     lookahead: float = 40.0  # how far ahead on the path the waypoint is
 
@@ -57,7 +57,7 @@ class Navigator:
         mode: Mode | str,
         policy: Callable[[Tensor], Tensor] | None = None,
         q_values: Callable[[Tensor], Tensor] | None = None,
-        weight: float = 1.0,
+        weight: float = 0.05,
         resolution: float = 10.0,
         lookahead: float = 40.0,
     ) -> None:
