@@ -23,7 +23,9 @@ from qnav.cli.schema import UIConfig
 
 
 def runs_url(base: str, experiment_id: str | None) -> str:
-    return f"{base.rstrip('/')}/#/experiments/{experiment_id}/runs" if experiment_id else base
+    """The runs table in the classic (model training) layout, which the sidebar's "Model training" switch opens."""
+    runs = f"{base.rstrip('/')}/#/experiments/{experiment_id}/runs?workflowType=machine_learning"
+    return runs if experiment_id else base
 
 
 def pick_experiment(name: str | None) -> str | None:
