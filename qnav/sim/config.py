@@ -311,28 +311,18 @@ _preset(
 )
 
 
-_preset(
-    ScenarioConfig(
-        name="office_goal_static",
-        task=Task.goal,
-        n_targets=0,
-        n_obstacles=20,
-        object_speed=0.0,
-        max_steps=500,
-        reward=RewardConfig(safety_penalty=0.1, goal=1.0, progress=0.002),
+for _name, _speed in (("office_goal_static", 0.0), ("office_goal_dynamic", 2.5)):  # the goal task (issue 6)
+    _preset(
+        ScenarioConfig(
+            name=_name,
+            task=Task.goal,
+            n_targets=0,
+            n_obstacles=20,
+            object_speed=_speed,
+            max_steps=500,
+            reward=RewardConfig(safety_penalty=0.1, goal=1.0, progress=0.002),
+        )
     )
-)
-_preset(
-    ScenarioConfig(
-        name="office_goal_dynamic",
-        task=Task.goal,
-        n_targets=0,
-        n_obstacles=20,
-        object_speed=2.5,
-        max_steps=500,
-        reward=RewardConfig(safety_penalty=0.1, goal=1.0, progress=0.002),
-    )
-)
 
 
 def make_scenario(scenario: str | ScenarioConfig = "dynamic", **overrides: Any) -> ScenarioConfig:
