@@ -88,9 +88,10 @@ def cast_circles(
         key, rng = _ray_circle(qx[:, n, None], qy[:, n, None], ux, uy, max_range, radius, waterworld)  # (B, K)
         closer = alive[:, n, None] & (key < best)
         best = torch.where(closer, key, best)
-        best_rng = torch.where(closer, rng, best_rng)
+        if waterworld:  # in surface mode the range is the key: `best` itself
+            best_rng = torch.where(closer, rng, best_rng)
         picked = [torch.where(closer, values[:, n, None], old) for values, old in zip(payload, picked, strict=True)]
-    return best, best_rng, picked
+    return best, best_rng if waterworld else best, picked
 
 
 def segment_push(pos: Tensor, prev: Tensor, radius: float, seg_a: Tensor, seg_e: Tensor) -> Tensor:
@@ -187,6 +188,16 @@ def segment_distance(points: Tensor, seg_a: Tensor, seg_e: Tensor) -> Tensor:
     rel = points[..., None, :] - seg_a
     t = ((rel * seg_e).sum(-1) / seg_len2).clamp(0, 1)
     return torch.linalg.vector_norm(rel - t[..., None] * seg_e, dim=-1).amin(dim=-1)
+
+
+def segment_distance_xy(px: Tensor, py: Tensor, seg_a: Tensor, seg_e: Tensor) -> Tensor:
+    """`segment_distance` for points given as x and y (...), the same up to float rounding (a few ulp): it
+    works on x and y apart and takes the square root of the smallest squared distance, about half the ops."""
+    ax, ay, ex, ey = seg_a[:, 0], seg_a[:, 1], seg_e[:, 0], seg_e[:, 1]
+    rx, ry = px[..., None] - ax, py[..., None] - ay  # (..., S)
+    t = ((rx * ex + ry * ey) / (ex * ex + ey * ey)).clamp(0, 1)
+    dx, dy = rx - t * ex, ry - t * ey
+    return (dx * dx + dy * dy).amin(dim=-1).sqrt()
 
 
 def segments_cross(p: Tensor, q: Tensor, seg_a: Tensor, seg_b: Tensor) -> Tensor:

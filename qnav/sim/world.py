@@ -108,6 +108,7 @@ class World:
         self.own_vel_scale = 1.0 / c.terminal_speed if sensor.normalize_velocity else 1.0
         self.spawn_reach = c.object_radius + c.spawn_margin
         self.robot_reach = c.robot_radius + c.spawn_margin
+        self._boxes: dict[float, tuple[Tensor, Tensor]] = {}
 
         B, N = num_worlds, self.num_objects
         zeros = lambda *shape, dtype=torch.float32: torch.zeros(*shape, dtype=dtype, device=self.device)
@@ -186,26 +187,27 @@ class World:
             age = (self._uniform(n, N) * c.max_age).long()
         else:
             age = torch.zeros(n, N, dtype=torch.int64, device=self.device)
-        self.robot_pos[index] = robot
-        self.robot_vel[index] = 0.0
+        # index_copy_/index_fill_ along dim 0 (the rows of `index` are distinct): fewer ops than `x[index] = v`
+        self.robot_pos.index_copy_(0, index, robot)
+        self.robot_vel.index_fill_(0, index, 0.0)
         keep_out = robot
         if self.goal_task:
             goal = self._sample_goal(robot)
-            self.goal[index], self.beacon[index] = goal, goal
+            self.goal.index_copy_(0, index, goal)
+            self.beacon.index_copy_(0, index, goal)
             keep_out = torch.stack((robot, goal), 1)
-        self.obj_pos[index] = self._sample_free(n, N, self.spawn_reach, keep_out)
-        self.obj_vel[index] = (self._uniform(n, N, 2) * 2 - 1) * c.object_speed
-        self.obj_target[index] = target
-        self.obj_alive[index] = True
-        self.obj_age[index] = age
-        self.steps[index] = 0
-        self.clock[index] = 0
+        self.obj_pos.index_copy_(0, index, self._sample_free(n, N, self.spawn_reach, keep_out))
+        self.obj_vel.index_copy_(0, index, (self._uniform(n, N, 2) * 2 - 1) * c.object_speed)
+        self.obj_target.index_copy_(0, index, target)
+        self.obj_alive.index_fill_(0, index, True)
+        self.obj_age.index_copy_(0, index, age)
+        self.steps.index_fill_(0, index, 0)
+        self.clock.index_fill_(0, index, 0)
         if self.planner is not None:
             self.planner.update(self)
-        obs = self.obs.clone()  # a fresh tensor: earlier readings handed out stay as they were
-        obs[index] = self.sense(index)
-        self.obs = obs
-        return obs
+        # a fresh tensor (out-of-place index_copy): earlier readings handed out stay as they were
+        self.obs = self.obs.index_copy(0, index, self.sense(index))
+        return self.obs
 
     def attach(self, planner) -> None:
         """Let `planner.update(world)` place the beacon (the waypoint shown as the target) before every reading."""
@@ -238,24 +240,38 @@ class World:
     def _sample_free(self, n: int, count: int, reach: float, robot: Tensor | None, tries: int = 4) -> Tensor:
         """`count` free positions in each of `n` worlds: `tries` candidates per position at once, the first free
         one taken, the rare remainder drawn again until every position is free (rejection sampling)."""
-        out = torch.empty(n, count, 2, device=self.device)
-        todo = torch.ones(n, count, dtype=torch.bool, device=self.device)
+        out = todo = None
         for _ in range(250):
             cand = self._box_positions(self._uniform(n, count, tries, 2), reach)  # (n, count, tries, 2)
             ok = self._is_free(cand.reshape(n, count * tries, 2), reach, robot).reshape(n, count, tries)
             first = ok.to(torch.uint8).argmax(dim=-1)  # the first free candidate of each position
-            found = ok.any(dim=-1) & todo
+            found = ok.any(dim=-1)
             pick = torch.gather(cand, 2, first[..., None, None].expand(n, count, 1, 2)).squeeze(2)
-            out = torch.where(found[..., None], pick, out)
-            todo &= ~found
+            if out is None:  # the first round: its picks stand where found, the rest are drawn again
+                out, todo = pick, ~found
+            else:
+                found &= todo
+                out = torch.where(found[..., None], pick, out)
+                todo &= ~found
             if not todo.any():
                 return out
         raise ConfigError("spawn: no free position found in 1000 tries; the layout leaves too little free space")
 
     def _box_positions(self, unit: Tensor, reach: float) -> Tensor:
-        lo = torch.tensor([reach, reach], device=self.device)
-        hi = torch.tensor([self.config.width - reach, self.config.height - reach], device=self.device)
-        return lo + unit * (hi - lo)
+        box = self._boxes.get(reach)
+        if box is None:  # (lo, hi - lo), made once per reach
+            lo = torch.tensor([reach, reach], device=self.device)
+            hi = torch.tensor([self.config.width - reach, self.config.height - reach], device=self.device)
+            box = self._boxes[reach] = (lo, hi - lo)
+        return box[0] + unit * box[1]
+
+    @staticmethod
+    def _at_least(fast: Tensor, bound: float, exact) -> Tensor:
+        """`exact() >= bound`, read from `fast` (equal to `exact()` up to float32 rounding, well below 1e-3)
+        unless some value lies within 2e-3 of the bound, where `exact()` decides: the very same answers."""
+        if bool(((fast - bound).abs() < 2e-3).any()):
+            return exact() >= bound
+        return fast >= bound
 
     def _is_free(self, points: Tensor, reach: float, robot: Tensor | None) -> Tensor:
         """Free space: `reach` away from every wall and clear of the robot (walls rule only; the demo checks none).
@@ -263,11 +279,18 @@ class World:
         `robot` is (n, 2), or (n, P, 2) robot-sized places to keep clear (the goal task adds the goal)."""
         if self.clamp:
             return torch.ones(points.shape[:-1], dtype=torch.bool, device=self.device)
-        ok = geometry.segment_distance(points, self.seg_a, self.seg_e) >= reach
+        px, py = points[..., 0], points[..., 1]
+        wall = geometry.segment_distance_xy(px, py, self.seg_a, self.seg_e)
+        ok = self._at_least(wall, reach, lambda: geometry.segment_distance(points, self.seg_a, self.seg_e))
         if robot is not None:
             places = robot if robot.dim() == 3 else robot[:, None, :]
-            gap = torch.linalg.vector_norm(points[:, :, None, :] - places[:, None], dim=-1).amin(-1)
-            ok &= gap >= self.config.robot_radius + reach
+            dx, dy = px[:, :, None] - places[:, None, :, 0], py[:, :, None] - places[:, None, :, 1]
+            gap = (dx * dx + dy * dy).amin(-1).sqrt()
+            ok &= self._at_least(
+                gap,
+                self.config.robot_radius + reach,
+                lambda: torch.linalg.vector_norm(points[:, :, None, :] - places[:, None], dim=-1).amin(-1),
+            )
         return ok
 
     # ------------------------------------------------------------------------------------------------ step
@@ -306,12 +329,12 @@ class World:
         """What the laser sees: the objects, and in the goal task the beacon as one more (still) target."""
         state = (self.robot_pos, self.robot_vel, *self._graph_state()[:4])
         if index is not None:
-            state = tuple(x[index] for x in state)
+            state = tuple(x.index_select(0, index) for x in state)
         if not self.show_beacon:
             return state
         robot_pos, robot_vel, pos, vel, target, alive = state
         b = robot_pos.shape[0]
-        beacon = self.beacon if index is None else self.beacon[index]
+        beacon = self.beacon if index is None else self.beacon.index_select(0, index)
         one = torch.ones(b, 1, dtype=torch.uint8, device=self.device)
         pos, vel = torch.cat((pos, beacon[:, None]), 1), torch.cat((vel, vel.new_zeros(b, 1, 2)), 1)
         return robot_pos, robot_vel, pos, vel, torch.cat((target, one), 1), torch.cat((alive, one), 1)
@@ -334,12 +357,13 @@ class World:
         c = self.config
         world, slot = need.nonzero(as_tuple=True)
         n = world.numel()
-        self.obj_pos[world, slot] = self._sample_free(n, 1, self.spawn_reach, self.robot_pos[world]).squeeze(1)
-        self.obj_vel[world, slot] = (self._uniform(n, 2) * 2 - 1) * c.object_speed
+        where = (world, slot)
+        self.obj_pos.index_put_(where, self._sample_free(n, 1, self.spawn_reach, self.robot_pos[world]).squeeze(1))
+        self.obj_vel.index_put_(where, (self._uniform(n, 2) * 2 - 1) * c.object_speed)
         if c.random_types:
-            self.obj_target[world, slot] = self._uniform(n) < c.target_fraction
-        self.obj_age[world, slot] = 0
-        self.obj_alive[world, slot] = True
+            self.obj_target.index_put_(where, self._uniform(n) < c.target_fraction)
+        self.obj_age.masked_fill_(need, 0)
+        self.obj_alive.masked_fill_(need, True)
 
     # The tick runs as three graphs (robot, events and objects, sensing): fused into one, inductor would
     # recompute the robot's sub-steps per object and the objects' moves per ray.
