@@ -157,7 +157,7 @@ def main(cfg: EvaluateConfig) -> None:
         mlflow.log_params(tracking.flatten(OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)))
         log.info(
             "evaluating %s on %s: %d seeds x %d worlds x %d steps (burn-in %d)",
-            cfg.policy,
+            label,
             scenario.name,
             len(cfg.seeds),
             cfg.num_envs,
