@@ -45,7 +45,8 @@ GOAL_BRAIN ?= $(GOAL)/dqn_waypoint/brain
 GOAL_EVAL := num_envs=64 steps=1000 seeds=[0,1,2,3,4] tracking.experiment=qnav-goal-methods
 goal: $(STAMP)
 	$(BIN)/qnav train hydra.run.dir=$(GOAL)/chase
-	$(BIN)/qnav train scenario=office_goal_dynamic planner.mode=waypoint algo.total_frames=2000000 \
+	$(BIN)/qnav train scenario=office_goal_dynamic planner.mode=waypoint algo.total_frames=3000000 \
+		scenario.reward.progress=0.01 scenario.reward.safety_penalty=0.02 \
 		tracking.experiment=qnav-goal hydra.run.dir=$(GOAL)/dqn_waypoint
 	$(MAKE) goal-report
 
