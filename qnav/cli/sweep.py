@@ -10,7 +10,6 @@ summary into the parent run. Jobs call `job_tags()` to attach themselves.
 from __future__ import annotations
 
 import atexit
-import logging
 import os
 import secrets
 import sys
@@ -32,8 +31,6 @@ from omegaconf.errors import OmegaConfBaseException
 from qnav import tracking
 from qnav.sim import ConfigError
 from qnav.tracking.sweeps import ENV, Sweep, finish_parent, start_parent
-
-log = logging.getLogger("qnav")
 
 
 def experiment_name(tracking_cfg: Any, scenario_name: str) -> str:

@@ -26,7 +26,6 @@ class Sweep:
     parent_run_id: str
     experiment_id: str
     tracking_uri: str
-
     swept: tuple[str, ...] = ()  # the keys the sweep varies
 
     def child_tags(self, overrides: list[str], job: int | str | None = None) -> dict[str, str]:
@@ -95,14 +94,11 @@ def children(tracking_uri: str, sweep: Sweep) -> pd.DataFrame:
     return runs.reset_index(drop=True)
 
 
-def summary_table(runs: pd.DataFrame, metrics: list[str] | None = None) -> pd.DataFrame:
-    """Jobs x their final metrics (every logged metric unless `metrics` names some), as plain column names."""
+def summary_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Jobs x their final metrics, as plain column names, with a short `job` label of the swept values."""
     if runs.empty:
         return pd.DataFrame(columns=["run_id"])
     metric_columns = [c for c in runs.columns if c.startswith("metrics.")]
-    if metrics:
-        wanted = {f"metrics.{m}" for m in metrics} | {f"metrics.{m}_ci95" for m in metrics}
-        metric_columns = [c for c in metric_columns if c in wanted]
     keep = [c for c in SUMMARY_COLUMNS if c in runs.columns] + sorted(metric_columns)
     frame = runs[keep].copy()
     frame.columns = [_label(c) for c in keep]
