@@ -255,6 +255,7 @@ def test_a_run_reaches_a_real_mlflow_server_and_comes_back_through_its_rest_api(
         server.wait(timeout=20)
 
 
+@pytest.mark.slow  # an MLflow server start-up of its own; the REST test above covers `qnav ui` over HTTP
 def test_qnav_ui_serves_the_projects_store_and_prints_the_runs_url(tmp_path):
     mlflow.set_tracking_uri(store(tmp_path))
     from qnav import tracking

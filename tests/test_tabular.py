@@ -38,7 +38,10 @@ def test_update_rule_and_averaging_of_shared_cells():
     assert agent.table[3, 1].item() == pytest.approx(0.5 * 1.4)
 
 
-@pytest.mark.parametrize("preset", ["stationary", "dynamic", "waterworld"])
+@pytest.mark.parametrize(
+    "preset",
+    [pytest.param("stationary", marks=pytest.mark.slow), pytest.param("dynamic", marks=pytest.mark.slow), "waterworld"],
+)
 def test_tabular_q_trains_saves_and_evaluates_on_each_preset(tmp_path, preset):
     scenario = make_scenario(preset)
     agent, history = train_tabular(

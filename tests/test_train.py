@@ -77,6 +77,7 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
     assert torch.equal(brain.act(obs), local.act(obs))
 
 
+@pytest.mark.slow  # 40k frames with a SIGKILL in between: about 80 s
 def test_resume_after_sigkill_continues_frames_and_run(tmp_path):
     run_dir = tmp_path / "run"
     process = train_cli(
