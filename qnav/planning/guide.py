@@ -1,8 +1,8 @@
 """The planner in the loop: for each world, the next waypoint on the shortest path from the robot to its goal.
 
-`Guide.update(world)` is called after every step and reset: worlds whose goal changed get a new distance field,
-then each robot's waypoint is the cell within `lookahead` of it, in its line of sight, that is geodesically
-nearest the goal (the goal itself once it is that close and visible). With `beacon` on, the waypoint is what the
+`Guide.update(world)` runs before each laser reading (the world calls it once attached, `World.attach`): worlds
+whose goal changed get a new distance field, then each robot's waypoint is the cell within `lookahead` of it, in
+its line of sight, that is geodesically nearest the goal (the goal itself once it is that close and visible). With `beacon` on, the waypoint is what the
 world's laser shows as the target to reach (combination mode `waypoint`); `direction` is the unit vector to it
 (modes `arbitration` and `follow`).
 """
@@ -23,7 +23,7 @@ from qnav.sim.layouts import wall_segments
 class Guide:
     def __init__(self, world, resolution: float = 10.0, lookahead: float = 40.0, beacon: bool = True) -> None:
         scenario = world.config
-        if not hasattr(world, "goal"):
+        if not world.goal_task:
             raise ValueError("a planner guides the robot to a goal: use a goal scenario (task: goal)")
         self.grid = occupancy_grid(scenario, resolution, device=world.device)
         self.fields = DistanceFields(self.grid)
