@@ -54,6 +54,7 @@ def test_tabular_q_trains_saves_and_evaluates_on_each_preset(tmp_path, preset):
     assert result.figures["targets_per_1k"] >= 0
 
 
+@pytest.mark.slow  # two CLI processes (train, evaluate): about 40 s
 def test_train_algo_tabular_q_then_evaluate_policy_tabular_q(tmp_path):
     uri = f"sqlite:///{tmp_path / 'db.sqlite'}"
     common = [sys.executable, "-m", "qnav.cli"]

@@ -110,12 +110,12 @@ def test_resume_after_sigkill_continues_frames_and_run(tmp_path):
     ("override", "message"),
     [
         ("algo.lr=-1", "algo.lr: must be > 0"),
-        ("algo.gamma=1.5", "algo.gamma: must be in [0, 1]"),
-        ("epsilon.start=2", "epsilon.start: must be in [0, 1]"),
+        pytest.param("algo.gamma=1.5", "algo.gamma: must be in [0, 1]", marks=pytest.mark.slow),
+        pytest.param("epsilon.start=2", "epsilon.start: must be in [0, 1]", marks=pytest.mark.slow),
         ("scenario.n_obstacles=-4", "n_obstacles: must be >= 0"),
         ("algo.lrr=0.1", "lrr"),
         ("network=papper", "papper"),
-        ("algo.optimizer=rmsprop", "rmsprop"),
+        pytest.param("algo.optimizer=rmsprop", "rmsprop", marks=pytest.mark.slow),
     ],
 )
 def test_bad_overrides_fail_before_any_run(tmp_path, override, message):
