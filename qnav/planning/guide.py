@@ -2,9 +2,9 @@
 
 `Guide.update(world)` runs before each laser reading (the world calls it once attached, `World.attach`): worlds
 whose goal changed get a new distance field, then each robot's waypoint is the cell within `lookahead` of it, in
-its line of sight, that is geodesically nearest the goal (the goal itself once it is that close and visible). With `beacon` on, the waypoint is what the
-world's laser shows as the target to reach (combination mode `waypoint`); `direction` is the unit vector to it
-(modes `arbitration` and `follow`).
+its line of sight, that is geodesically nearest the goal (the goal itself once it is that close and visible).
+With `beacon` on, the waypoint is what the world's laser shows as the target to reach (combination mode
+`waypoint`); `direction` is the unit vector to it (modes `arbitration` and `follow`).
 """
 
 from __future__ import annotations
