@@ -62,15 +62,14 @@ def cast_circles(
     radius: float,
     alive: Tensor,
     waterworld: bool,
-    payload: tuple[Tensor, ...],
     unroll: bool = False,
-) -> tuple[Tensor, Tensor, list[Tensor]]:
-    """Nearest live circle along each ray: (key, range, payload values of that circle), each (B, K).
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Nearest live circle along each ray: (key, range, index of that circle), each (B, K).
 
-    origin (B, 2), dirs (K, 2), centres (B, N, 2), alive (B, N), payload: per-circle values (B, N) to report
-    (type, velocity). Surface mode gives the true ray-circle distance, 0 when the ray starts inside a
-    circle. Ties go to the lower index. `unroll` loops over the circles keeping a running minimum: many
-    more ops in eager mode, but one fused loop without reductions under `torch.compile`.
+    origin (B, 2), dirs (K, 2), centres (B, N, 2), alive (B, N). Surface mode gives the true ray-circle
+    distance, 0 when the ray starts inside a circle. Ties go to the lower index; the index is 0 where no
+    circle is hit (key inf). `unroll` loops over the circles keeping a running minimum: many more ops in
+    eager mode, but one fused, vectorised loop without reductions under `torch.compile`.
     """
     ux, uy = dirs[:, 0], dirs[:, 1]  # (K,)
     qx = centres[..., 0] - origin[:, 0, None]  # (B, N) robot -> centre
@@ -79,19 +78,28 @@ def cast_circles(
         key, rng = _ray_circle(qx[..., None], qy[..., None], ux, uy, max_range, radius, waterworld)  # (B, N, K)
         key = torch.where(alive[..., None], key, INF)
         best, index = key.min(dim=1)
-        rng = torch.gather(rng, 1, index[:, None, :]).squeeze(1)
-        return best, rng, [torch.gather(values, 1, index) for values in payload]
+        return best, torch.gather(rng, 1, index[:, None, :]).squeeze(1), index
+    # Per circle, (B, 1) values hoisted out of the ray loop; a dead circle gets an infinite squared distance,
+    # so no ray hits it. The loop keeps the running minimum and the index of its circle.
+    dist2 = torch.where(alive, qx * qx + qy * qy, INF)
     best = origin.new_full((origin.shape[0], dirs.shape[0]), INF)
-    best_rng = best
-    picked = [torch.zeros_like(best) for _ in payload]
+    best_rng, best_index = best, torch.zeros_like(best)
     for n in range(centres.shape[1]):
-        key, rng = _ray_circle(qx[:, n, None], qy[:, n, None], ux, uy, max_range, radius, waterworld)  # (B, K)
-        closer = alive[:, n, None] & (key < best)
+        cx, cy = qx[:, n, None], qy[:, n, None]
+        if waterworld:
+            key, rng = _ray_circle(cx, cy, ux, uy, max_range, radius, waterworld)  # (B, K)
+            key = torch.where(alive[:, n, None], key, INF)
+        else:  # `_ray_circle`'s surface mode, the same float ops; sqrt of a miss is nan, and nan compares false
+            along = cx * ux + cy * uy
+            half = torch.sqrt(radius * radius - (dist2[:, n, None] - along * along))
+            near = along - half
+            key = torch.where((along + half > 0) & (near <= max_range), near.clamp_min(0), INF)
+        closer = key < best
         best = torch.where(closer, key, best)
         if waterworld:  # in surface mode the range is the key: `best` itself
             best_rng = torch.where(closer, rng, best_rng)
-        picked = [torch.where(closer, values[:, n, None], old) for values, old in zip(payload, picked, strict=True)]
-    return best, best_rng if waterworld else best, picked
+        best_index = torch.where(closer, float(n), best_index)
+    return best, best_rng if waterworld else best, best_index.long()
 
 
 def segment_push(pos: Tensor, prev: Tensor, radius: float, seg_a: Tensor, seg_e: Tensor) -> Tensor:

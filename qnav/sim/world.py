@@ -100,7 +100,8 @@ class World:
         segments = torch.tensor(wall_segments(c), dtype=torch.float32, device=self.device)
         self.seg_a, self.seg_e = segments[:, :2].contiguous(), (segments[:, 2:] - segments[:, :2]).contiguous()
         self.walls = geometry.Walls(self.seg_a, self.seg_e)
-        self.ray_dirs = self.ray_directions(c).to(self.device)
+        # (K, 2) with columns contiguous (a transposed (2, K)): the graphs load ux and uy as plain vectors
+        self.ray_dirs = self.ray_directions(c).T.contiguous().to(self.device).T
         self.action_deltas = torch.tensor(ACTION_DELTAS, device=self.device) * c.accel
         # Sub-steps keep each robot move below its radius, so it cannot tunnel through a wall.
         self.substeps = 1 if self.clamp else max(1, math.ceil(math.sqrt(2) * c.terminal_speed / c.robot_radius))
@@ -138,7 +139,7 @@ class World:
         maybe_compile = (lambda fn, **kw: torch.compile(fn, dynamic=False, **kw)) if compile else (lambda fn, **kw: fn)
         self._move_robot = maybe_compile(self._robot_impl, options=strided)
         self._physics = maybe_compile(self._physics_impl, options=strided)
-        self._sense_all = maybe_compile(self._sense)
+        self._cast_all, self._read_all = maybe_compile(self._cast), maybe_compile(self._reading)
         self.reset()
 
     @staticmethod
@@ -309,7 +310,7 @@ class World:
         reached = self._goal_events(before, events) if self.goal_task else torch.zeros_like(events[1])
         if self.planner is not None:
             self.planner.update(self)
-        self.obs = self._sense_all(*self._sensed_objects())
+        self.obs = self._sense_fused(*self._sensed_objects())
         return StepOutput(self.obs, *events, reached)
 
     def _goal_events(self, before: Tensor, events: tuple[Tensor, ...]) -> Tensor:
@@ -500,30 +501,43 @@ class World:
 
         `World.obs` holds the reading of the last step or reset; call this after changing the state by hand.
         """
-        return self._sense(*self._sensed_objects(index), unroll=False)
+        robot_pos, robot_vel, pos, vel, target, alive = self._sensed_objects(index)
+        return self._reading(robot_vel, vel, target, *self._cast(robot_pos, pos, alive, unroll=False))
 
-    def _sense(self, robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, unroll: bool = True) -> Tensor:
+    def _sense_fused(self, robot_pos, robot_vel, pos, vel, target, alive) -> Tensor:
+        """`sense` of all worlds as two graphs: the casting loop vectorises only without the payload's gathers."""
+        return self._read_all(robot_vel, vel, target, *self._cast_all(robot_pos, pos, alive))
+
+    def _cast(self, robot_pos, obj_pos, obj_alive, unroll: bool = True) -> tuple[Tensor, ...]:
+        """The rays' nearest wall (B, K) and nearest live object: (key, range, index), each (B, K)."""
         c, max_range = self.config, self.config.sensor.max_range
         wall_t = geometry.cast_segments(
             robot_pos, self.ray_dirs, max_range, self.seg_a, self.seg_e, self.waterworld_sensor
         )
+        if not obj_pos.shape[1]:
+            return (wall_t,)
+        alive = _mask(obj_alive)  # bool or the graphs' uint8 (see `_graph_state`)
+        hits = geometry.cast_circles(
+            robot_pos,
+            self.ray_dirs,
+            max_range,
+            obj_pos,
+            c.object_radius,
+            alive,
+            self.waterworld_sensor,
+            unroll and self.compiled,
+        )
+        return (wall_t, *hits)
+
+    def _reading(self, robot_vel, obj_vel, obj_target, wall_t, key=None, rng=None, index=None) -> Tensor:
+        """The (B, 152) observation from the casting's results: 5 values per ray, then the robot's velocity."""
+        max_range = self.config.sensor.max_range
         B, K = wall_t.shape
-        if obj_pos.shape[1]:
-            obj_alive = _mask(obj_alive)  # bool or the graphs' uint8 (see `_graph_state`)
-            payload = (obj_target.float(), obj_vel[..., 0] * self.obj_vel_scale, obj_vel[..., 1] * self.obj_vel_scale)
-            key, rng, (is_target, sensed_vx, sensed_vy) = geometry.cast_circles(
-                robot_pos,
-                self.ray_dirs,
-                max_range,
-                obj_pos,
-                c.object_radius,
-                obj_alive,
-                self.waterworld_sensor,
-                payload,
-                unroll=unroll and self.compiled,
-            )
+        if key is not None:
             item = key < wall_t  # walls win ties (tested first in the demo)
-            is_target = is_target > 0.5
+            is_target = torch.gather(_mask(obj_target), 1, index)
+            sensed_vx = torch.gather(obj_vel[..., 0], 1, index) * self.obj_vel_scale
+            sensed_vy = torch.gather(obj_vel[..., 1], 1, index) * self.obj_vel_scale
         else:
             item = torch.zeros_like(wall_t, dtype=torch.bool)
             is_target, rng, sensed_vx, sensed_vy = item, wall_t, torch.zeros_like(wall_t), torch.zeros_like(wall_t)
