@@ -21,3 +21,18 @@ def test_compiled_world_matches_eager(name):
         done = a.terminated | a.truncated
         eager.reset(done)
         fused.reset(done)
+
+
+@pytest.mark.slow
+def test_compiled_reading_of_crowded_worlds_matches_eager():
+    """More objects in the laser's reach than the compiled loop's slots: those worlds are read again eagerly."""
+    world = World(make_scenario("dynamic"), 8, seed=0, compile=True)
+    world.step(torch.zeros(8, dtype=torch.long))
+    gen = torch.Generator().manual_seed(1)
+    crowd = world.robot_pos[:3, None] + (torch.rand(3, world.num_objects, 2, generator=gen) - 0.5) * 200
+    world.obj_pos[:3] = crowd.clamp(15, 485)  # worlds 0-2: about 40 objects in reach, more than the slots
+    world.obj_alive[:] = True
+    robot_pos, robot_vel, pos, vel, target, alive = world._sensed_objects()
+    overflow = world._cast_all(robot_pos, pos, alive)[0]
+    assert overflow[:3].all() and not overflow[3:].any()
+    assert torch.allclose(world._sense_fused(robot_pos, robot_vel, pos, vel, target, alive), world.sense(), atol=1e-5)

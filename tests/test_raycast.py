@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from qnav.sim import World, make_scenario
+from qnav.sim import World, geometry, make_scenario
 from qnav.sim.layouts import wall_segments
 
 EPS = 1e-3
@@ -138,3 +138,28 @@ def test_ray_k_points_at_k_times_12_degrees():
     hit = (obs[:, 1] < 1).nonzero().squeeze(-1).tolist()
     assert hit == [7]
     assert obs[7, 1].item() == pytest.approx(50 / 120, abs=1e-5)  # surface: 60 - radius 10
+
+
+@pytest.mark.parametrize("slots", [None, 6])
+def test_unrolled_cast_matches_the_batched_cast(slots):
+    """The compiled tick's loop over circles (here run eagerly), with or without its slots, finds what the
+    batched min does; worlds with more circles in reach than slots are flagged, not silently wrong."""
+    gen = torch.Generator().manual_seed(4)
+    B, N, max_range, radius = 64, 30, 120.0, 10.0
+    origin = torch.rand(B, 2, generator=gen) * 400
+    centres = origin[:, None] + (torch.rand(B, N, 2, generator=gen) - 0.5) * torch.linspace(60, 900, B)[:, None, None]
+    alive = torch.rand(B, N, generator=gen) < 0.8
+    dirs = World.ray_directions(make_scenario("dynamic"))
+    key, rng, index, none = geometry.cast_circles(origin, dirs, max_range, centres, radius, alive, False)
+    got, got_rng, got_index, overflow = geometry.cast_circles(
+        origin, dirs, max_range, centres, radius, alive, False, unroll=True, slots=slots
+    )
+    assert none is None and (overflow is None) == (slots is None)
+    in_reach = (alive & (torch.linalg.vector_norm(centres - origin[:, None], dim=-1) <= max_range + radius + 1)).sum(-1)
+    ok = torch.ones(B, dtype=torch.bool) if slots is None else in_reach <= slots
+    if slots is not None:
+        assert torch.equal(overflow, ~ok) and 0 < ok.sum() < B  # both kinds of world are exercised
+    hit = torch.isfinite(key) & ok[:, None]
+    assert hit.sum() > 100
+    assert torch.equal(got[ok], key[ok])
+    assert torch.equal(got_rng[hit], rng[hit]) and torch.equal(got_index[hit], index[hit])

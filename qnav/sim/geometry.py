@@ -63,13 +63,19 @@ def cast_circles(
     alive: Tensor,
     waterworld: bool,
     unroll: bool = False,
-) -> tuple[Tensor, Tensor, Tensor]:
-    """Nearest live circle along each ray: (key, range, index of that circle), each (B, K).
+    slots: int | None = None,
+) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+    """Nearest live circle along each ray: (key, range, index of that circle), each (B, K), and `overflow`.
 
     origin (B, 2), dirs (K, 2), centres (B, N, 2), alive (B, N). Surface mode gives the true ray-circle
     distance, 0 when the ray starts inside a circle. Ties go to the lower index; the index is 0 where no
     circle is hit (key inf). `unroll` loops over the circles keeping a running minimum: many more ops in
     eager mode, but one fused, vectorised loop without reductions under `torch.compile`.
+
+    `slots` (unrolled surface mode only) makes the loop visit only the first `slots` circles, by index,
+    within reach of the rays (centre within max_range + radius + 1; a farther circle cannot be hit), so the
+    results are the same. `overflow` (B,) flags the worlds with more circles in reach, whose results are
+    then incomplete: the caller recomputes those. It is None without `slots`.
     """
     ux, uy = dirs[:, 0], dirs[:, 1]  # (K,)
     qx = centres[..., 0] - origin[:, 0, None]  # (B, N) robot -> centre
@@ -78,20 +84,29 @@ def cast_circles(
         key, rng = _ray_circle(qx[..., None], qy[..., None], ux, uy, max_range, radius, waterworld)  # (B, N, K)
         key = torch.where(alive[..., None], key, INF)
         best, index = key.min(dim=1)
-        return best, torch.gather(rng, 1, index[:, None, :]).squeeze(1), index
+        return best, torch.gather(rng, 1, index[:, None, :]).squeeze(1), index, None
     # Per circle, (B, 1) values hoisted out of the ray loop; a dead circle gets an infinite squared distance,
     # so no ray hits it. The loop keeps the running minimum and the index of its circle.
     dist2 = torch.where(alive, qx * qx + qy * qy, INF)
+    overflow = slot_index = None
+    if slots is not None and not waterworld:
+        reach = dist2 <= (max_range + radius + 1) ** 2
+        n = centres.shape[1]
+        order = torch.where(reach, n - torch.arange(n, device=reach.device), 0)  # in reach by index, then the rest
+        slot_index = torch.topk(order, slots, dim=1).indices
+        overflow = reach.sum(-1) > slots
+        dist2 = torch.where(torch.gather(reach, 1, slot_index), torch.gather(dist2, 1, slot_index), INF)
+        qx, qy = torch.gather(qx, 1, slot_index), torch.gather(qy, 1, slot_index)
     best = origin.new_full((origin.shape[0], dirs.shape[0]), INF)
     best_rng, best_index = best, torch.zeros_like(best)
-    for n in range(centres.shape[1]):
+    for n in range(qx.shape[1]):
         cx, cy = qx[:, n, None], qy[:, n, None]
         if waterworld:
             key, rng = _ray_circle(cx, cy, ux, uy, max_range, radius, waterworld)  # (B, K)
             key = torch.where(alive[:, n, None], key, INF)
         else:  # `_ray_circle`'s surface mode, the same float ops; sqrt of a miss is nan, and nan compares false
             along = cx * ux + cy * uy
-            half = torch.sqrt(radius * radius - (dist2[:, n, None] - along * along))
+            half = torch.sqrt(radius * radius - (dist2[:, n, None] - torch.square(along)))
             near = along - half
             key = torch.where((along + half > 0) & (near <= max_range), near.clamp_min(0), INF)
         closer = key < best
@@ -99,7 +114,10 @@ def cast_circles(
         if waterworld:  # in surface mode the range is the key: `best` itself
             best_rng = torch.where(closer, rng, best_rng)
         best_index = torch.where(closer, float(n), best_index)
-    return best, best_rng if waterworld else best, best_index.long()
+    index = best_index.long()
+    if slot_index is not None:
+        index = torch.gather(slot_index, 1, index)
+    return best, best_rng if waterworld else best, index, overflow
 
 
 def segment_push(pos: Tensor, prev: Tensor, radius: float, seg_a: Tensor, seg_e: Tensor) -> Tensor:

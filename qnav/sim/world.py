@@ -61,6 +61,18 @@ def _flag(mask: Tensor) -> Tensor:
     return torch.where(mask, 1.0, 0.0).to(torch.uint8)
 
 
+def _dynamic_batch(*tensors: Tensor) -> tuple[Tensor, ...]:
+    """Views of `tensors` (n, ...) whose first dimension the compiled graphs take as dynamic (one graph for
+    any n). A mark stays with its tensor, hence views; n == 1 is doubled, as size 1 would be specialised."""
+    if tensors[0].shape[0] == 1:
+        tensors = tuple(torch.cat((x, x)) for x in tensors)
+    else:
+        tensors = tuple(x.view(x.shape) for x in tensors)
+    for x in tensors:
+        torch._dynamo.mark_dynamic(x, 0)
+    return tensors
+
+
 STATE_FIELDS = ("robot_pos", "robot_vel", "obj_pos", "obj_vel", "obj_target", "obj_alive", "obj_age", "steps", "clock")
 
 
@@ -108,6 +120,13 @@ class World:
         self.obj_vel_scale = 1.0 / c.object_speed if sensor.normalize_velocity and c.object_speed > 0 else 1.0
         self.own_vel_scale = 1.0 / c.terminal_speed if sensor.normalize_velocity else 1.0
         self.spawn_reach = c.object_radius + c.spawn_margin
+        # The compiled casting loop visits only so many objects in the laser's reach per world (by its expected
+        # count, twice over plus 8; worlds with more are read again eagerly): see `geometry.cast_circles`.
+        sensed = self.num_objects + (c.task is Task.goal and c.goal_visible)
+        reach = sensor.max_range + c.object_radius + 1
+        expected = sensed * min(1.0, math.pi * reach * reach / (c.width * c.height))
+        slots = 8 * math.ceil((2 * expected + 8) / 8)
+        self.sense_slots = slots if slots < sensed and not self.waterworld_sensor else None
         self.robot_reach = c.robot_radius + c.spawn_margin
         self._boxes: dict[float, tuple[Tensor, Tensor]] = {}
 
@@ -140,6 +159,7 @@ class World:
         self._move_robot = maybe_compile(self._robot_impl, options=strided)
         self._physics = maybe_compile(self._physics_impl, options=strided)
         self._cast_all, self._read_all = maybe_compile(self._cast), maybe_compile(self._reading)
+        self._free_pick_fused = maybe_compile(self._free_pick_impl)
         self.reset()
 
     @staticmethod
@@ -207,7 +227,8 @@ class World:
         if self.planner is not None:
             self.planner.update(self)
         # a fresh tensor (out-of-place index_copy): earlier readings handed out stay as they were
-        self.obs = self.obs.index_copy(0, index, self.sense(index))
+        reading = self._sense_fused(*self._sensed_objects(index)) if self.compiled else self.sense(index)
+        self.obs = self.obs.index_copy(0, index, reading)
         return self.obs
 
     def attach(self, planner) -> None:
@@ -243,11 +264,7 @@ class World:
         one taken, the rare remainder drawn again until every position is free (rejection sampling)."""
         out = todo = None
         for _ in range(250):
-            cand = self._box_positions(self._uniform(n, count, tries, 2), reach)  # (n, count, tries, 2)
-            ok = self._is_free(cand.reshape(n, count * tries, 2), reach, robot).reshape(n, count, tries)
-            first = ok.to(torch.uint8).argmax(dim=-1)  # the first free candidate of each position
-            found = ok.any(dim=-1)
-            pick = torch.gather(cand, 2, first[..., None, None].expand(n, count, 1, 2)).squeeze(2)
+            pick, found = self._free_pick(self._uniform(n, count, tries, 2), *self._box(reach), reach, robot)
             if out is None:  # the first round: its picks stand where found, the rest are drawn again
                 out, todo = pick, ~found
             else:
@@ -258,19 +275,47 @@ class World:
                 return out
         raise ConfigError("spawn: no free position found in 1000 tries; the layout leaves too little free space")
 
-    def _box_positions(self, unit: Tensor, reach: float) -> Tensor:
+    def _free_pick(self, unit: Tensor, lo: Tensor, span: Tensor, reach: float, robot: Tensor | None):
+        """One round of `_sample_free`, compiled when the world is (its batch dimension dynamic: one graph
+        for any number of worlds or respawns)."""
+        if not self.compiled:
+            return self._free_pick_impl(unit, lo, span, reach, robot)
+        n = unit.shape[0]
+        args = _dynamic_batch(unit, *(() if robot is None else (robot,)))
+        pick, found = self._free_pick_fused(args[0], lo, span, reach, args[1] if robot is not None else None)
+        return pick[:n], found[:n]
+
+    def _free_pick_impl(self, unit: Tensor, lo: Tensor, span: Tensor, reach: float, robot: Tensor | None):
+        """Candidates `lo + unit * span` (n, count, tries, 2): each position's first free one (n, count, 2),
+        and whether it has one (n, count)."""
+        n, count, tries = unit.shape[:3]
+        cand = lo + unit * span
+        ok = self._is_free(cand.reshape(n, count * tries, 2), reach, robot).reshape(n, count, tries)
+        first = ok.to(torch.uint8).argmax(dim=-1)  # the first free candidate of each position
+        pick = torch.gather(cand, 2, first[..., None, None].expand(n, count, 1, 2)).squeeze(2)
+        return pick, ok.any(dim=-1)
+
+    def _box(self, reach: float) -> tuple[Tensor, Tensor]:
+        """(lo, hi - lo) of the box of centres `reach` inside the world, made once per reach."""
         box = self._boxes.get(reach)
-        if box is None:  # (lo, hi - lo), made once per reach
+        if box is None:
             lo = torch.tensor([reach, reach], device=self.device)
             hi = torch.tensor([self.config.width - reach, self.config.height - reach], device=self.device)
             box = self._boxes[reach] = (lo, hi - lo)
-        return box[0] + unit * box[1]
+        return box
 
-    @staticmethod
-    def _at_least(fast: Tensor, bound: float, exact) -> Tensor:
+    def _box_positions(self, unit: Tensor, reach: float) -> Tensor:
+        lo, span = self._box(reach)
+        return lo + unit * span
+
+    def _at_least(self, fast: Tensor, bound: float, exact) -> Tensor:
         """`exact() >= bound`, read from `fast` (equal to `exact()` up to float32 rounding, well below 1e-3)
-        unless some value lies within 2e-3 of the bound, where `exact()` decides: the very same answers."""
-        if bool(((fast - bound).abs() < 2e-3).any()):
+        unless a value lies within 2e-3 of the bound, where `exact()` decides: the very same answers. Eagerly
+        `exact()` runs only when some value is that close; compiled, it is one more term of the graph."""
+        close = (fast - bound).abs() < 2e-3
+        if self.compiled:
+            return torch.where(close, exact() >= bound, fast >= bound)
+        if bool(close.any()):
             return exact() >= bound
         return fast >= bound
 
@@ -363,8 +408,8 @@ class World:
         self.obj_vel.index_put_(where, (self._uniform(n, 2) * 2 - 1) * c.object_speed)
         if c.random_types:
             self.obj_target.index_put_(where, self._uniform(n) < c.target_fraction)
-        self.obj_age.masked_fill_(need, 0)
-        self.obj_alive.masked_fill_(need, True)
+        self.obj_age.index_put_(where, self.obj_age.new_zeros(()))  # cheaper than masked_fill_ with a (B, N) mask
+        self.obj_alive.index_put_(where, self.obj_alive.new_ones(()))
 
     # The tick runs as three graphs (robot, events and objects, sensing): fused into one, inductor would
     # recompute the robot's sub-steps per object and the objects' moves per ray.
@@ -501,23 +546,39 @@ class World:
 
         `World.obs` holds the reading of the last step or reset; call this after changing the state by hand.
         """
-        robot_pos, robot_vel, pos, vel, target, alive = self._sensed_objects(index)
-        return self._reading(robot_vel, vel, target, *self._cast(robot_pos, pos, alive, unroll=False))
+        return self._sense_eager(*self._sensed_objects(index))
+
+    def _sense_eager(self, robot_pos, robot_vel, pos, vel, target, alive) -> Tensor:
+        _, *cast = self._cast(robot_pos, pos, alive, unroll=False)
+        return self._reading(robot_vel, vel, target, *cast)
 
     def _sense_fused(self, robot_pos, robot_vel, pos, vel, target, alive) -> Tensor:
-        """`sense` of all worlds as two graphs: the casting loop vectorises only without the payload's gathers."""
-        return self._read_all(robot_vel, vel, target, *self._cast_all(robot_pos, pos, alive))
+        """`sense` as two compiled graphs (the casting loop vectorises only without the payload's gathers), for
+        all worlds after a step or for the few a reset starts (`_dynamic_batch`: one graph for every count).
+        The rare worlds with more objects in reach than the loop's slots are read again eagerly."""
+        n = robot_pos.shape[0]
+        state = (robot_pos, robot_vel, pos, vel, target, alive)
+        if self.num_worlds > 1:  # a single world reads with a static graph
+            robot_pos, robot_vel, pos, vel, target, alive = _dynamic_batch(*state)
+        overflow, *cast = self._cast_all(robot_pos, pos, alive)
+        obs = self._read_all(robot_vel, vel, target, *cast)[:n]
+        if overflow is not None and bool(overflow[:n].any()):
+            redo = overflow[:n].nonzero().squeeze(-1)
+            obs = obs.index_copy(0, redo, self._sense_eager(*(x.index_select(0, redo) for x in state)))
+        return obs
 
-    def _cast(self, robot_pos, obj_pos, obj_alive, unroll: bool = True) -> tuple[Tensor, ...]:
-        """The rays' nearest wall (B, K) and nearest live object: (key, range, index), each (B, K)."""
+    def _cast(self, robot_pos, obj_pos, obj_alive, unroll: bool = True) -> tuple[Tensor | None, ...]:
+        """(overflow, the rays' nearest wall (B, K), and their nearest live object's key, range, index (B, K));
+        `overflow` (B,) or None: see `geometry.cast_circles`'s slots."""
         c, max_range = self.config, self.config.sensor.max_range
         wall_t = geometry.cast_segments(
             robot_pos, self.ray_dirs, max_range, self.seg_a, self.seg_e, self.waterworld_sensor
         )
         if not obj_pos.shape[1]:
-            return (wall_t,)
+            return None, wall_t
         alive = _mask(obj_alive)  # bool or the graphs' uint8 (see `_graph_state`)
-        hits = geometry.cast_circles(
+        unroll = unroll and self.compiled
+        *hits, overflow = geometry.cast_circles(
             robot_pos,
             self.ray_dirs,
             max_range,
@@ -525,9 +586,10 @@ class World:
             c.object_radius,
             alive,
             self.waterworld_sensor,
-            unroll and self.compiled,
+            unroll,
+            self.sense_slots if unroll else None,
         )
-        return (wall_t, *hits)
+        return overflow, wall_t, *hits
 
     def _reading(self, robot_vel, obj_vel, obj_target, wall_t, key=None, rng=None, index=None) -> Tensor:
         """The (B, 152) observation from the casting's results: 5 values per ray, then the robot's velocity."""
