@@ -33,6 +33,6 @@ def test_compiled_reading_of_crowded_worlds_matches_eager():
     world.obj_pos[:3] = crowd.clamp(15, 485)  # worlds 0-2: about 40 objects in reach, more than the slots
     world.obj_alive[:] = True
     robot_pos, robot_vel, pos, vel, target, alive = world._sensed_objects()
-    overflow = world._cast_all(robot_pos, pos, alive)[0]
+    overflow = world._sense_graphs(robot_pos, robot_vel, pos, vel, target, alive)[0]
     assert overflow[:3].all() and not overflow[3:].any()
     assert torch.allclose(world._sense_fused(robot_pos, robot_vel, pos, vel, target, alive), world.sense(), atol=1e-5)

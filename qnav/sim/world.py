@@ -73,6 +73,8 @@ def _dynamic_batch(*tensors: Tensor) -> tuple[Tensor, ...]:
     return tensors
 
 
+FEW_WORLDS = 16  # up to this many worlds per World, the compiled tick is two graphs instead of four
+
 STATE_FIELDS = ("robot_pos", "robot_vel", "obj_pos", "obj_vel", "obj_target", "obj_alive", "obj_age", "steps", "clock")
 
 
@@ -156,9 +158,21 @@ class World:
         # heuristic would leave such loops scalar; without it they vectorise (gathered loads), 3-7x faster.
         strided = {"cpp.enable_tiling_heuristics": False}
         maybe_compile = (lambda fn, **kw: torch.compile(fn, dynamic=False, **kw)) if compile else (lambda fn, **kw: fn)
-        self._move_robot = maybe_compile(self._robot_impl, options=strided)
-        self._physics = maybe_compile(self._physics_impl, options=strided)
-        self._cast_all, self._read_all = maybe_compile(self._cast), maybe_compile(self._reading)
+        if num_worlds <= FEW_WORLDS:  # the tick is overhead-bound: fewer, larger graphs
+            self._advance = maybe_compile(self._advance_impl, options=strided)
+            self._sense_graphs = maybe_compile(self._sense_impl)
+        else:  # compute-bound: graphs that inductor fuses without recomputing (see `_robot_impl`, `_sense_fused`)
+            move, physics = (
+                maybe_compile(self._robot_impl, options=strided),
+                maybe_compile(self._physics_impl, options=strided),
+            )
+            cast, read = maybe_compile(self._cast), maybe_compile(self._reading)
+            self._advance = lambda robot_pos, robot_vel, action, *state: physics(
+                *move(robot_pos, robot_vel, action), *state
+            )
+            self._sense_graphs = lambda robot_pos, robot_vel, pos, vel, target, alive: self._sense_impl(
+                robot_pos, robot_vel, pos, vel, target, alive, cast, read
+            )
         self._free_pick_fused = maybe_compile(self._free_pick_impl)
         self.reset()
 
@@ -247,7 +261,7 @@ class World:
         out, todo = robot.clone(), torch.ones(n, dtype=torch.bool, device=self.device)
         for _ in range(250):
             cand = self._box_positions(self._uniform(n, tries, 2), self.robot_reach)
-            ok = self._is_free(cand, self.robot_reach, None)
+            ok, _ = self._is_free(cand, self.robot_reach, None)
             ok &= torch.linalg.vector_norm(cand - robot[:, None], dim=-1) >= c.goal_min_distance
             if c.goal_behind_wall and len(self.inner_a):
                 ok &= geometry.segments_cross(robot[:, None].expand_as(cand), cand, self.inner_a, self.inner_b)
@@ -276,24 +290,27 @@ class World:
         raise ConfigError("spawn: no free position found in 1000 tries; the layout leaves too little free space")
 
     def _free_pick(self, unit: Tensor, lo: Tensor, span: Tensor, reach: float, robot: Tensor | None):
-        """One round of `_sample_free`, compiled when the world is (its batch dimension dynamic: one graph
-        for any number of worlds or respawns)."""
-        if not self.compiled:
-            return self._free_pick_impl(unit, lo, span, reach, robot)
-        n = unit.shape[0]
-        args = _dynamic_batch(unit, *(() if robot is None else (robot,)))
-        pick, found = self._free_pick_fused(args[0], lo, span, reach, args[1] if robot is not None else None)
-        return pick[:n], found[:n]
+        """One round of `_sample_free`. Compiled worlds run it as a graph on float32 distances (batch dimension
+        dynamic: one graph for any number of worlds or respawns), and again eagerly in the rare round where a
+        distance lies within float32 rounding of its bound, so the answers are always the exact ones."""
+        if self.compiled:
+            n = unit.shape[0]
+            args = _dynamic_batch(unit, *(() if robot is None else (robot,)))
+            pick, found, close = self._free_pick_fused(args[0], lo, span, reach, args[1] if len(args) > 1 else None)
+            if not bool(close):
+                return pick[:n], found[:n]
+        return self._free_pick_impl(unit, lo, span, reach, robot, exact=True)[:2]
 
-    def _free_pick_impl(self, unit: Tensor, lo: Tensor, span: Tensor, reach: float, robot: Tensor | None):
+    def _free_pick_impl(self, unit: Tensor, lo: Tensor, span: Tensor, reach: float, robot: Tensor | None, exact=False):
         """Candidates `lo + unit * span` (n, count, tries, 2): each position's first free one (n, count, 2),
-        and whether it has one (n, count)."""
+        whether it has one (n, count), and `close` (see `_is_free`)."""
         n, count, tries = unit.shape[:3]
         cand = lo + unit * span
-        ok = self._is_free(cand.reshape(n, count * tries, 2), reach, robot).reshape(n, count, tries)
+        ok, close = self._is_free(cand.reshape(n, count * tries, 2), reach, robot, exact)
+        ok = ok.reshape(n, count, tries)
         first = ok.to(torch.uint8).argmax(dim=-1)  # the first free candidate of each position
         pick = torch.gather(cand, 2, first[..., None, None].expand(n, count, 1, 2)).squeeze(2)
-        return pick, ok.any(dim=-1)
+        return pick, ok.any(dim=-1), close
 
     def _box(self, reach: float) -> tuple[Tensor, Tensor]:
         """(lo, hi - lo) of the box of centres `reach` inside the world, made once per reach."""
@@ -308,36 +325,42 @@ class World:
         lo, span = self._box(reach)
         return lo + unit * span
 
-    def _at_least(self, fast: Tensor, bound: float, exact) -> Tensor:
-        """`exact() >= bound`, read from `fast` (equal to `exact()` up to float32 rounding, well below 1e-3)
-        unless a value lies within 2e-3 of the bound, where `exact()` decides: the very same answers. Eagerly
-        `exact()` runs only when some value is that close; compiled, it is one more term of the graph."""
-        close = (fast - bound).abs() < 2e-3
-        if self.compiled:
-            return torch.where(close, exact() >= bound, fast >= bound)
-        if bool(close.any()):
-            return exact() >= bound
-        return fast >= bound
+    @staticmethod
+    def _at_least(fast: Tensor, bound: float, exact) -> tuple[Tensor, Tensor | None]:
+        """`exact() >= bound` read from `fast` (equal to `exact()` up to float32 rounding, well below 1e-3),
+        unless some value lies within 2e-3 of the bound: then `exact()` decides (the very same answers), or,
+        when `exact` is None, the second value (a 0-dim bool, else None) says so."""
+        close = ((fast - bound).abs() < 2e-3).any()
+        if exact is None:
+            return fast >= bound, close
+        return (exact() if bool(close) else fast) >= bound, None
 
-    def _is_free(self, points: Tensor, reach: float, robot: Tensor | None) -> Tensor:
+    def _is_free(
+        self, points: Tensor, reach: float, robot: Tensor | None, exact: bool = True
+    ) -> tuple[Tensor, Tensor | None]:
         """Free space: `reach` away from every wall and clear of the robot (walls rule only; the demo checks none).
 
-        `robot` is (n, 2), or (n, P, 2) robot-sized places to keep clear (the goal task adds the goal)."""
+        `robot` is (n, 2), or (n, P, 2) robot-sized places to keep clear (the goal task adds the goal). Returns
+        (free, close): without `exact`, `close` (0-dim bool) says whether some answer came within float32
+        rounding of its bound (see `_at_least`); with it, the answers are exact and `close` is None."""
         if self.clamp:
-            return torch.ones(points.shape[:-1], dtype=torch.bool, device=self.device)
+            return torch.ones(points.shape[:-1], dtype=torch.bool, device=self.device), points.new_zeros(
+                (), dtype=torch.bool
+            )
         px, py = points[..., 0], points[..., 1]
         wall = geometry.segment_distance_xy(px, py, self.seg_a, self.seg_e)
-        ok = self._at_least(wall, reach, lambda: geometry.segment_distance(points, self.seg_a, self.seg_e))
+        ok, close = self._at_least(
+            wall, reach, (lambda: geometry.segment_distance(points, self.seg_a, self.seg_e)) if exact else None
+        )
         if robot is not None:
             places = robot if robot.dim() == 3 else robot[:, None, :]
             dx, dy = px[:, :, None] - places[:, None, :, 0], py[:, :, None] - places[:, None, :, 1]
             gap = (dx * dx + dy * dy).amin(-1).sqrt()
-            ok &= self._at_least(
-                gap,
-                self.config.robot_radius + reach,
-                lambda: torch.linalg.vector_norm(points[:, :, None, :] - places[:, None], dim=-1).amin(-1),
-            )
-        return ok
+            exact_gap = lambda: torch.linalg.vector_norm(points[:, :, None, :] - places[:, None], dim=-1).amin(-1)
+            clear, near = self._at_least(gap, self.config.robot_radius + reach, exact_gap if exact else None)
+            ok = ok & clear
+            close = None if exact else close | near
+        return ok, close
 
     # ------------------------------------------------------------------------------------------------ step
     def step(self, action: Tensor) -> StepOutput:
@@ -346,8 +369,7 @@ class World:
         rand = self._uniform(self.num_worlds, 1 + self.num_objects) if self.waterworld_respawn else None
         action = action.to(self.device).long().reshape(-1)
         before = self.robot_pos
-        robot = self._move_robot(self.robot_pos, self.robot_vel, action)
-        state, need, events = self._physics(*robot, *self._graph_state(), rand)
+        state, need, events = self._advance(self.robot_pos, self.robot_vel, action, *self._graph_state(), rand)
         self._set_state(state[:4] + tuple(flags.view(torch.bool) for flags in state[4:6]) + state[6:])
         need = need.view(torch.bool)
         if self.num_objects and bool(need.any()):  # respawns are few per tick: placed eagerly, exactly
@@ -411,8 +433,12 @@ class World:
         self.obj_age.index_put_(where, self.obj_age.new_zeros(()))  # cheaper than masked_fill_ with a (B, N) mask
         self.obj_alive.index_put_(where, self.obj_alive.new_ones(()))
 
-    # The tick runs as three graphs (robot, events and objects, sensing): fused into one, inductor would
-    # recompute the robot's sub-steps per object and the objects' moves per ray.
+    # Many worlds tick as four graphs (robot, events and objects, casting, reading): fused into one, inductor
+    # would recompute the robot's sub-steps per object and the objects' moves per ray. A few worlds tick as
+    # two (`_advance_impl`, `_sense_impl`), since there each graph's call costs more than its loops.
+    def _advance_impl(self, robot_pos, robot_vel, action, *state):
+        return self._physics_impl(*self._robot_impl(robot_pos, robot_vel, action), *state)
+
     def _robot_impl(self, robot_pos: Tensor, robot_vel: Tensor, action: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Accelerate, damp, move and resolve the walls: (position, velocity, wall contact)."""
         c = self.config
@@ -560,12 +586,17 @@ class World:
         state = (robot_pos, robot_vel, pos, vel, target, alive)
         if self.num_worlds > 1:  # a single world reads with a static graph
             robot_pos, robot_vel, pos, vel, target, alive = _dynamic_batch(*state)
-        overflow, *cast = self._cast_all(robot_pos, pos, alive)
-        obs = self._read_all(robot_vel, vel, target, *cast)[:n]
+        overflow, obs = self._sense_graphs(robot_pos, robot_vel, pos, vel, target, alive)
+        obs = obs[:n]
         if overflow is not None and bool(overflow[:n].any()):
             redo = overflow[:n].nonzero().squeeze(-1)
             obs = obs.index_copy(0, redo, self._sense_eager(*(x.index_select(0, redo) for x in state)))
         return obs
+
+    def _sense_impl(self, robot_pos, robot_vel, pos, vel, target, alive, cast=None, read=None):
+        """(overflow, reading): `_cast`, then `_reading` (or the given compiled forms of each)."""
+        overflow, *hits = (cast or self._cast)(robot_pos, pos, alive)
+        return overflow, (read or self._reading)(robot_vel, vel, target, *hits)
 
     def _cast(self, robot_pos, obj_pos, obj_alive, unroll: bool = True) -> tuple[Tensor | None, ...]:
         """(overflow, the rays' nearest wall (B, K), and their nearest live object's key, range, index (B, K));
