@@ -58,7 +58,7 @@ class NavigationEnv(EnvBase):
         zeros = torch.zeros(B, 1, dtype=torch.int32, device=self.device)
         return TensorDict(
             {
-                "observation": obs.clone(),
+                "observation": obs,  # a fresh tensor per reset and step (see `World.reset`)
                 "caught": zeros,
                 "contacts": zeros.clone(),
                 "clearance": self.world.clearance()[:, None],

@@ -90,12 +90,18 @@ def cast_circles(
     dist2 = torch.where(alive, qx * qx + qy * qy, INF)
     overflow = slot_index = None
     if slots is not None and not waterworld:
+        # the circles in reach, in index order, scattered into the slots (the rest into one spare column)
         reach = dist2 <= (max_range + radius + 1) ** 2
-        n = centres.shape[1]
-        order = torch.where(reach, n - torch.arange(n, device=reach.device), 0)  # in reach by index, then the rest
-        slot_index = torch.topk(order, slots, dim=1).indices
-        overflow = reach.sum(-1) > slots
-        dist2 = torch.where(torch.gather(reach, 1, slot_index), torch.gather(dist2, 1, slot_index), INF)
+        B, n = reach.shape
+        rank = torch.cumsum(reach.to(torch.int32), dim=1) - 1
+        dest = torch.where(reach & (rank < slots), rank, slots).long()
+        every = torch.arange(n, device=reach.device).expand(B, n)
+        slot_index = torch.zeros(B, slots + 1, dtype=torch.long, device=reach.device).scatter(1, dest, every)
+        slot_index = slot_index[:, :slots]
+        count = rank[:, -1] + 1
+        overflow = count > slots
+        used = torch.arange(slots, device=reach.device) < count[:, None]
+        dist2 = torch.where(used, torch.gather(dist2, 1, slot_index), INF)
         qx, qy = torch.gather(qx, 1, slot_index), torch.gather(qy, 1, slot_index)
     best = origin.new_full((origin.shape[0], dirs.shape[0]), INF)
     best_rng, best_index = best, torch.zeros_like(best)

@@ -646,7 +646,7 @@ class World:
     def clearance(self) -> Tensor:
         """Smallest robot-obstacle surface distance now, (B,); inf when no obstacle is present."""
         c = self.config
-        gap = torch.linalg.vector_norm(self.obj_pos - self.robot_pos[:, None, :], dim=-1) - (
-            c.robot_radius + c.object_radius
-        )
-        return torch.where(self.obj_alive & ~self.obj_target, gap, geometry.INF).amin(-1)
+        dx = self.obj_pos[..., 0] - self.robot_pos[:, 0, None]
+        dy = self.obj_pos[..., 1] - self.robot_pos[:, 1, None]
+        nearest = torch.where(self.obj_alive & ~self.obj_target, dx * dx + dy * dy, geometry.INF).amin(-1)
+        return nearest.sqrt() - (c.robot_radius + c.object_radius)
