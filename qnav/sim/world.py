@@ -73,7 +73,7 @@ def _dynamic_batch(*tensors: Tensor) -> tuple[Tensor, ...]:
     return tensors
 
 
-FEW_WORLDS = 16  # up to this many worlds per World, the compiled tick is two graphs instead of four
+FEW_WORLDS = 16  # up to this many worlds per World, the compiled tick is one graph (two after respawns)
 
 STATE_FIELDS = ("robot_pos", "robot_vel", "obj_pos", "obj_vel", "obj_target", "obj_alive", "obj_age", "steps", "clock")
 
@@ -158,9 +158,11 @@ class World:
         # heuristic would leave such loops scalar; without it they vectorise (gathered loads), 3-7x faster.
         strided = {"cpp.enable_tiling_heuristics": False}
         maybe_compile = (lambda fn, **kw: torch.compile(fn, dynamic=False, **kw)) if compile else (lambda fn, **kw: fn)
+        self._tick = None
         if num_worlds <= FEW_WORLDS:  # the tick is overhead-bound: fewer, larger graphs
             self._advance = maybe_compile(self._advance_impl, options=strided)
             self._sense_graphs = maybe_compile(self._sense_impl)
+            self._tick = maybe_compile(self._tick_impl, options=strided) if compile else None
         else:  # compute-bound: graphs that inductor fuses without recomputing (see `_robot_impl`, `_sense_fused`)
             move, physics = (
                 maybe_compile(self._robot_impl, options=strided),
@@ -368,16 +370,23 @@ class World:
         # the waterworld rule's draws of this tick: the refill, then one age draw per slot
         rand = self._uniform(self.num_worlds, 1 + self.num_objects) if self.waterworld_respawn else None
         action = action.to(self.device).long().reshape(-1)
-        before = self.robot_pos
-        state, need, events = self._advance(self.robot_pos, self.robot_vel, action, *self._graph_state(), rand)
+        before, inputs = self.robot_pos, (self.robot_pos, self.robot_vel, action, *self._graph_state(), rand)
+        if self._tick is not None and self.planner is None:  # one graph, read again only after respawns
+            state, need, events, overflow, obs = self._tick(*inputs, self.beacon)
+        else:
+            (state, need, events), obs = self._advance(*inputs), None
         self._set_state(state[:4] + tuple(flags.view(torch.bool) for flags in state[4:6]) + state[6:])
         need = need.view(torch.bool)
         if self.num_objects and bool(need.any()):  # respawns are few per tick: placed eagerly, exactly
             self._respawn(need)
+            obs = None
         reached = self._goal_events(before, events) if self.goal_task else torch.zeros_like(events[1])
         if self.planner is not None:
             self.planner.update(self)
-        self.obs = self._sense_fused(*self._sensed_objects())
+        if obs is None:
+            self.obs = self._sense_fused(*self._sensed_objects())
+        else:
+            self.obs = self._read_again_if_crowded(overflow, obs, self._sensed_objects)
         return StepOutput(self.obs, *events, reached)
 
     def _goal_events(self, before: Tensor, events: tuple[Tensor, ...]) -> Tensor:
@@ -400,10 +409,12 @@ class World:
             state = tuple(x.index_select(0, index) for x in state)
         if not self.show_beacon:
             return state
-        robot_pos, robot_vel, pos, vel, target, alive = state
+        return self._with_beacon(*state, self.beacon if index is None else self.beacon.index_select(0, index))
+
+    @staticmethod
+    def _with_beacon(robot_pos, robot_vel, pos, vel, target, alive, beacon) -> tuple[Tensor, ...]:
         b = robot_pos.shape[0]
-        beacon = self.beacon if index is None else self.beacon.index_select(0, index)
-        one = torch.ones(b, 1, dtype=torch.uint8, device=self.device)
+        one = torch.ones(b, 1, dtype=torch.uint8, device=robot_pos.device)
         pos, vel = torch.cat((pos, beacon[:, None]), 1), torch.cat((vel, vel.new_zeros(b, 1, 2)), 1)
         return robot_pos, robot_vel, pos, vel, torch.cat((target, one), 1), torch.cat((alive, one), 1)
 
@@ -435,9 +446,17 @@ class World:
 
     # Many worlds tick as four graphs (robot, events and objects, casting, reading): fused into one, inductor
     # would recompute the robot's sub-steps per object and the objects' moves per ray. A few worlds tick as
-    # two (`_advance_impl`, `_sense_impl`), since there each graph's call costs more than its loops.
+    # one (`_tick_impl`; `_advance_impl` and `_sense_impl` after respawns or with a planner), since there each
+    # graph's call costs more than its loops.
     def _advance_impl(self, robot_pos, robot_vel, action, *state):
         return self._physics_impl(*self._robot_impl(robot_pos, robot_vel, action), *state)
+
+    def _tick_impl(self, robot_pos, robot_vel, action, *state_and_beacon):
+        """`_advance_impl`, then the reading of the new state (before any respawn): a few worlds' whole tick."""
+        *state, beacon = state_and_beacon
+        state, need, events = self._advance_impl(robot_pos, robot_vel, action, *state)
+        sensed = state[:6] if not self.show_beacon else self._with_beacon(*state[:6], beacon)
+        return state, need, events, *self._sense_impl(*sensed)
 
     def _robot_impl(self, robot_pos: Tensor, robot_vel: Tensor, action: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Accelerate, damp, move and resolve the walls: (position, velocity, wall contact)."""
@@ -587,11 +606,14 @@ class World:
         if self.num_worlds > 1:  # a single world reads with a static graph
             robot_pos, robot_vel, pos, vel, target, alive = _dynamic_batch(*state)
         overflow, obs = self._sense_graphs(robot_pos, robot_vel, pos, vel, target, alive)
-        obs = obs[:n]
-        if overflow is not None and bool(overflow[:n].any()):
-            redo = overflow[:n].nonzero().squeeze(-1)
-            obs = obs.index_copy(0, redo, self._sense_eager(*(x.index_select(0, redo) for x in state)))
-        return obs
+        return self._read_again_if_crowded(None if overflow is None else overflow[:n], obs[:n], lambda: state)
+
+    def _read_again_if_crowded(self, overflow: Tensor | None, obs: Tensor, state) -> Tensor:
+        """`obs` with the worlds flagged in `overflow` read again eagerly from `state()`."""
+        if overflow is None or not bool(overflow.any()):
+            return obs
+        redo = overflow.nonzero().squeeze(-1)
+        return obs.index_copy(0, redo, self._sense_eager(*(x.index_select(0, redo) for x in state())))
 
     def _sense_impl(self, robot_pos, robot_vel, pos, vel, target, alive, cast=None, read=None):
         """(overflow, reading): `_cast`, then `_reading` (or the given compiled forms of each)."""
