@@ -122,12 +122,14 @@ class World:
         self.obj_vel_scale = 1.0 / c.object_speed if sensor.normalize_velocity and c.object_speed > 0 else 1.0
         self.own_vel_scale = 1.0 / c.terminal_speed if sensor.normalize_velocity else 1.0
         self.spawn_reach = c.object_radius + c.spawn_margin
-        # The compiled casting loop visits only so many objects in the laser's reach per world (by its expected
-        # count, twice over plus 8; worlds with more are read again eagerly): see `geometry.cast_circles`.
+        # The compiled casting loop visits only so many objects in the laser's reach per world: the expected
+        # count plus four standard deviations (Poisson) plus 4, a multiple of 4; worlds with more are read again
+        # eagerly (see `geometry.cast_circles`). Dynamic: 24 of 50, stationary: 28 of 60 (in 300k readings of
+        # random walks at most 21 and 20 were in reach).
         sensed = self.num_objects + (c.task is Task.goal and c.goal_visible)
         reach = sensor.max_range + c.object_radius + 1
         expected = sensed * min(1.0, math.pi * reach * reach / (c.width * c.height))
-        slots = 8 * math.ceil((2 * expected + 8) / 8)
+        slots = 4 * math.ceil((expected + 4 * math.sqrt(expected) + 4) / 4)
         self.sense_slots = slots if slots < sensed and not self.waterworld_sensor else None
         self.robot_reach = c.robot_radius + c.spawn_margin
         self._boxes: dict[float, tuple[Tensor, Tensor]] = {}
@@ -346,9 +348,8 @@ class World:
         (free, close): without `exact`, `close` (0-dim bool) says whether some answer came within float32
         rounding of its bound (see `_at_least`); with it, the answers are exact and `close` is None."""
         if self.clamp:
-            return torch.ones(points.shape[:-1], dtype=torch.bool, device=self.device), points.new_zeros(
-                (), dtype=torch.bool
-            )
+            free = torch.ones(points.shape[:-1], dtype=torch.bool, device=self.device)
+            return free, None if exact else points.new_zeros((), dtype=torch.bool)
         px, py = points[..., 0], points[..., 1]
         wall = geometry.segment_distance_xy(px, py, self.seg_a, self.seg_e)
         ok, close = self._at_least(
@@ -598,9 +599,10 @@ class World:
         return self._reading(robot_vel, vel, target, *cast)
 
     def _sense_fused(self, robot_pos, robot_vel, pos, vel, target, alive) -> Tensor:
-        """`sense` as two compiled graphs (the casting loop vectorises only without the payload's gathers), for
-        all worlds after a step or for the few a reset starts (`_dynamic_batch`: one graph for every count).
-        The rare worlds with more objects in reach than the loop's slots are read again eagerly."""
+        """`sense` by the compiled graphs (`_sense_graphs`; for many worlds, casting and reading apart, as the
+        casting loop vectorises only without the payload's gathers), for all worlds after a step or for the few
+        a reset starts (`_dynamic_batch`: one graph for every count). The rare worlds with more objects in reach
+        than the loop's slots are read again eagerly."""
         n = robot_pos.shape[0]
         state = (robot_pos, robot_vel, pos, vel, target, alive)
         if self.num_worlds > 1:  # a single world reads with a static graph
