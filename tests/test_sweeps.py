@@ -126,6 +126,7 @@ def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path):
     assert "algo.gamma=0.99 seed=1" in compare.stdout
 
 
+@pytest.mark.slow  # submitit subprocesses; the joblib sweep above covers the launcher path by default
 def test_submitit_local_sweep_with_a_sweep_file(tmp_path):
     params = "hydra.sweeper.params={scenario.n_obstacles: '10,25', scenario.object_speed: '0,2.5'}"
     result = qnav(
