@@ -263,8 +263,9 @@ class World:
         c = self.config
         n = robot.shape[0]
         out, todo = robot.clone(), torch.ones(n, dtype=torch.bool, device=self.device)
+        lo, span = self._box(self.robot_reach)
         for _ in range(250):
-            cand = self._box_positions(self._uniform(n, tries, 2), self.robot_reach)
+            cand = lo + self._uniform(n, tries, 2) * span
             ok, _ = self._is_free(cand, self.robot_reach, None)
             ok &= torch.linalg.vector_norm(cand - robot[:, None], dim=-1) >= c.goal_min_distance
             if c.goal_behind_wall and len(self.inner_a):
@@ -324,10 +325,6 @@ class World:
             hi = torch.tensor([self.config.width - reach, self.config.height - reach], device=self.device)
             box = self._boxes[reach] = (lo, hi - lo)
         return box
-
-    def _box_positions(self, unit: Tensor, reach: float) -> Tensor:
-        lo, span = self._box(reach)
-        return lo + unit * span
 
     @staticmethod
     def _at_least(fast: Tensor, bound: float, exact) -> tuple[Tensor, Tensor | None]:
