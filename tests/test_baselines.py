@@ -12,8 +12,10 @@ from qnav.sim import World, make_scenario
 @pytest.mark.parametrize("preset", ["stationary", "dynamic", "waterworld"])
 def test_baseline_runs_on_preset(name, preset):
     scenario = make_scenario(preset)
-    result = evaluate(scenario, make_baseline(name, scenario), num_envs=4, steps=60, seeds=(0, 1))
-    assert result.figures["targets_per_1k"] >= 0 and 0 <= result.figures["ci_mean"] <= 1
+    window = {"burn_in": 20, "min_ticks": 400} if scenario.max_steps is None else {}  # a short steady state
+    result = evaluate(scenario, make_baseline(name, scenario), num_envs=4, steps=60, seeds=(0, 1), **window)
+    assert result.figures["targets_per_1k"] >= 0 and 0 <= result.figures["collision_index_mean"] <= 1
+    assert result.figures["robot_ticks"] == 2 * 4 * 60 and result.figures["burn_in"] == window.get("burn_in", 0)
 
 
 def test_greedy_turns_towards_a_seen_target():

@@ -1,7 +1,10 @@
 """`qnav compare` builds its table from MLflow's search_runs, filtered by tags, sweep or run ids."""
 
 import mlflow
+import numpy as np
 import pandas as pd
+import pytest
+import scipy.stats
 
 from qnav import tracking
 from qnav.cli import main
@@ -13,7 +16,7 @@ def make_runs(uri):
     for policy, targets in [("greedy", 30.0), ("random", 7.0), ("brain", 16.0)]:
         tags = {"qnav.policy": policy, "qnav.command": "evaluate", "qnav.sweep_id": "s1" if policy != "brain" else "s2"}
         with mlflow.start_run(experiment_id=experiment, run_name=f"eval-{policy}", tags=tags) as run:
-            mlflow.log_metrics({"targets_per_1k": targets, "targets_per_1k_ci95": 1.0, "ci_mean": 0.05})
+            mlflow.log_metrics({"targets_per_1k": targets, "targets_per_1k_ci95": 1.0, "collision_index_mean": 0.05})
             ids[policy] = run.info.run_id
     return ids
 
@@ -36,3 +39,23 @@ def test_compare_filters_and_writes_table_and_chart(tmp_path, capsys):
     capsys.readouterr()
     main(["compare", f"tracking_uri={uri}", "sweep=none", f"hydra.run.dir={tmp_path / 'd'}"])
     assert "no runs match" in capsys.readouterr().out
+
+
+def test_compare_pools_runs_that_differ_only_in_their_training_seed(tmp_path):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    experiment = tracking.setup_experiment(uri, "qnav-dynamic")
+    rewards = {("0.9", "0"): 0.010, ("0.9", "1"): 0.014, ("0.99", "0"): 0.020, ("0.99", "1"): 0.021}
+    for (gamma, seed), reward in rewards.items():
+        with mlflow.start_run(experiment_id=experiment, run_name=f"g{gamma}-s{seed}"):
+            mlflow.log_params({"algo.gamma": gamma, "seed": seed, "scenario.name": "dynamic"})
+            mlflow.log_metrics({"reward_per_step": reward, "targets_per_1k": 10 * float(gamma)})
+    main(["compare", f"tracking_uri={uri}", "metrics=[reward_per_step]", f"hydra.run.dir={tmp_path / 'p'}"])
+    assert len(pd.read_csv(tmp_path / "p" / "comparison.csv")) == 4  # the runs, one by one
+    pooled = pd.read_csv(tmp_path / "p" / "comparison_pooled.csv").set_index("recipe")
+    assert sorted(pooled.index) == ["algo.gamma=0.9", "algo.gamma=0.99"]
+    row = pooled.loc["algo.gamma=0.9"]
+    assert row["runs"] == 2 and row["reward_per_step_n"] == 2 and str(row["seeds"]) == "0 1"
+    assert row["reward_per_step"] == pytest.approx(0.012)
+    half = scipy.stats.t.ppf(0.975, 1) * np.std([0.010, 0.014], ddof=1) / np.sqrt(2)
+    assert row["reward_per_step_ci95"] == pytest.approx(half)
+    assert "Pooled over training seeds" in (tmp_path / "p" / "comparison_pooled.md").read_text()

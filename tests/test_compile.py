@@ -36,3 +36,34 @@ def test_compiled_reading_of_crowded_worlds_matches_eager():
     overflow = world._sense_graphs(robot_pos, robot_vel, pos, vel, target, alive)[0]
     assert overflow[:3].all() and not overflow[3:].any()
     assert torch.allclose(world._sense_fused(robot_pos, robot_vel, pos, vel, target, alive), world.sense(), atol=1e-5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["dynamic", "stationary"])
+def test_compiled_world_matches_eager_at_the_training_batch(name):
+    """Training's default path: 128 worlds (separate graphs, the slotted casting loop), a few hundred ticks,
+    with some worlds crowded past the slots every 50 ticks (read again eagerly)."""
+    batch = 128
+    eager = World(make_scenario(name), batch, seed=3)
+    fused = World(make_scenario(name), batch, seed=3, compile=True)
+    gen = torch.Generator().manual_seed(0)
+    crowded = 0
+    for t in range(300):
+        if t % 50 == 25:  # crowd four worlds: about 40 objects within reach of the robot
+            rows = torch.arange(4) + (t // 50) * 8
+            crowd = eager.robot_pos[rows, None] + (torch.rand(4, eager.num_objects, 2, generator=gen) - 0.5) * 200
+            for world in (eager, fused):
+                world.obj_pos[rows] = crowd.clamp(15, 485)
+            overflow = fused._sense_graphs(*fused._sensed_objects())[0]
+            crowded += int(overflow[rows].sum())  # more in reach than the slots: these are read again eagerly
+        action = torch.randint(0, 4, (batch,), generator=gen)
+        a, b = eager.step(action), fused.step(action)
+        assert torch.allclose(a.obs, b.obs, atol=1e-4), t
+        for key in ("caught", "contacts", "terminated", "truncated"):
+            assert torch.equal(getattr(a, key), getattr(b, key)), (t, key)
+        assert torch.allclose(a.reward, b.reward, atol=1e-5) and torch.allclose(a.clearance, b.clearance, atol=1e-3)
+        assert torch.allclose(eager.obj_pos, fused.obj_pos, atol=1e-3) and torch.equal(eager.obj_alive, fused.obj_alive)
+        done = a.terminated | a.truncated
+        eager.reset(done)
+        fused.reset(done)
+    assert crowded >= 12  # most crowded worlds overflowed the slots (objects that died or left can spare one)

@@ -11,7 +11,7 @@ from qnav.agents.config import NetworkConfig
 from qnav.agents.networks import QNetwork
 from qnav.sim import make_scenario
 
-TINY = ["num_envs=4", "steps=120", "seeds=[0,1]", "record_steps=120", "gif_every=20"]
+TINY = ["num_envs=4", "steps=120", "seeds=[0,1]", "record_steps=120", "gif_every=20", "scenario.max_steps=150"]
 
 
 def evaluate_cli(tmp_path, *overrides):
@@ -33,25 +33,29 @@ def test_evaluate_a_brain_logs_figures_tables_and_pictures(tmp_path):
     save_brain(tmp_path / "brain", QNetwork(NetworkConfig(), 152), make_scenario("dynamic"))
     result, uri = evaluate_cli(tmp_path, f"brain={tmp_path / 'brain'}", "scenario=stationary")
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "| ci_mean |" in result.stdout
+    assert "| collision_index_mean |" in result.stdout
     mlflow.set_tracking_uri(uri)
     (run,) = mlflow.search_runs(experiment_names=["qnav-stationary"], output_format="list")
     for key in (
         "targets_per_1k",
         "contacts_per_1k",
-        "ci_mean",
-        "ci_p95",
-        "ci_violation_rate",
+        "collision_index_mean",
+        "collision_index_p95",
+        "collision_index_violation_rate",
         "safety_rate",
         "min_clearance",
         "targets_per_1k_ci95",
+        "targets_per_1k_n",
+        "robot_ticks",
     ):
         assert key in run.data.metrics, key
+    assert "min_clearance_ci95" not in run.data.metrics  # an extreme: the smallest seen, no interval
     assert run.data.tags["qnav.policy"] == "brain"
     names = {a.path for a in mlflow.MlflowClient().list_artifacts(run.info.run_id)}
     assert {
         "steps.parquet",
         "episodes.csv",
+        "seeds.csv",
         "summary.md",
         "fig5_clearance.png",
         "trajectory.png",

@@ -21,6 +21,7 @@ from qnav.cli.sweep import check_jobs
 
 SWEEPS = sorted(p.stem for p in schema.SWEEPS_DIR.glob("*.yaml"))
 EVAL_TINY = ["policy=random", "steps=40", "num_envs=4", "seeds=[0,1]", "record_steps=20", "gif_every=10"]
+EVAL_TINY.append("scenario.max_steps=100")  # whole episodes: the run-on past the window is short
 
 
 def qnav(tmp_path, *args, env=None, timeout=600):
@@ -105,14 +106,20 @@ def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path):
     assert sorted(c.data.params["algo.gamma"] for c in children) == ["0.9", "0.9", "0.99", "0.99"]
     assert all(c.info.status == "FINISHED" and "targets_per_1k" in c.data.metrics for c in children)
     assert parent.data.params["sweep.algo.gamma"] == "0.9,0.99" and parent.data.params["sweep.seed"] == "0,1"
-    # the summary: a table of the jobs, a chart, the best job's figures
+    # the summary: a table of the jobs, the recipes pooled over seeds, charts, the best recipe's figures
     summary = pd.read_csv(tmp_path / "sweep" / "sweep_summary.csv")
     assert len(summary) == 4 and {"reward_per_step", "contacts_per_1k", "job"} <= set(summary.columns)
-    best = summary.loc[summary["reward_per_step"].idxmax()]
-    assert parent.data.tags["qnav.best_run_id"] == best["run_id"]
-    assert parent.data.metrics["best.reward_per_step"] == pytest.approx(best["reward_per_step"])
+    recipes = pd.read_csv(tmp_path / "sweep" / "sweep_recipes.csv")
+    assert sorted(recipes["recipe"]) == ["gamma=0.9", "gamma=0.99"] and (recipes["runs"] == 2).all()
+    means = summary.assign(g=summary["qnav.job_overrides"].str.split().str[0]).groupby("g")["reward_per_step"]
+    best = means.mean().idxmax()
+    assert parent.data.tags["qnav.best_recipe"] == best.removeprefix("algo.")
+    assert parent.data.metrics["best.reward_per_step"] == pytest.approx(means.mean()[best])
+    assert parent.data.metrics["best.reward_per_step_n"] == 2
+    sd = means.std()[best]
+    assert parent.data.metrics["best.reward_per_step_ci95"] == pytest.approx(12.706 * sd / 2**0.5, rel=1e-3)
     artifacts = {a.path for a in mlflow.MlflowClient().list_artifacts(parent.info.run_id)}
-    assert {"sweep_summary.csv", "sweep_summary.md", "sweep_summary.png"} <= artifacts
+    assert {"sweep_summary.csv", "sweep_summary.md", "sweep_summary.png", "sweep_recipes.md"} <= artifacts
     # the end-of-training evaluations are grandchildren: under their job, not under the sweep
     grandchildren = [r for r in runs if r.data.tags.get("mlflow.parentRunId") in {c.info.run_id for c in children}]
     assert len(grandchildren) == 4
@@ -124,6 +131,8 @@ def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path):
     table = pd.read_csv(tmp_path / "cmp" / "comparison.csv")
     assert sorted(table["run_id"]) == sorted(c.info.run_id for c in children)  # the jobs, not the parent
     assert "algo.gamma=0.99 seed=1" in compare.stdout
+    pooled = pd.read_csv(tmp_path / "cmp" / "comparison_pooled.csv")  # compare pools the same jobs by params
+    assert sorted(pooled["recipe"]) == ["algo.gamma=0.9", "algo.gamma=0.99"] and (pooled["runs"] == 2).all()
 
 
 @pytest.mark.slow  # submitit subprocesses; the joblib sweep above covers the launcher path by default
@@ -145,7 +154,7 @@ def test_submitit_local_sweep_with_a_sweep_file(tmp_path):
     assert len(children) == 4 and parent.info.status == "FINISHED"
     assert parent.data.tags["qnav.sweep_id"].startswith("brain_robustness-")
     assert {c.data.params["scenario.n_obstacles"] for c in children} == {"10", "25"}
-    assert all(c.data.tags["qnav.command"] == "evaluate" and "ci_mean" in c.data.metrics for c in children)
+    assert all(c.data.tags["qnav.command"] == "evaluate" and "collision_index_mean" in c.data.metrics for c in children)
     # the sweep file ranks jobs by fewest contacts
     best = min(children, key=lambda c: c.data.metrics["contacts_per_1k"])
     assert parent.data.metrics["best.contacts_per_1k"] == best.data.metrics["contacts_per_1k"]
@@ -173,6 +182,7 @@ def test_tune_runs_trials_as_child_runs_prunes_and_resumes(tmp_path):
         row = trials[trials["number"] == int(child.data.tags["qnav.trial"])].iloc[0]
         assert state == row["state"].lower()
         assert child.data.params["algo.gamma"] == str(row["algo.gamma"])
+        assert child.data.params["eval.seeds"] == "[100, 101, 102]"  # scored on seeds no report uses
         assert "interim.targets_per_1k" in child.data.metrics  # what the pruner judged
         if state == "complete":
             figures = child.data.metrics

@@ -50,7 +50,8 @@ def test_tabular_q_trains_saves_and_evaluates_on_each_preset(tmp_path, preset):
     assert history and agent.table.abs().sum() > 0
     loaded = TabularQ.load(agent.save(tmp_path), scenario)
     assert torch.equal(loaded.table, agent.table)
-    result = evaluate(scenario, loaded.act, num_envs=4, steps=50, seeds=(0, 1))
+    window = {"burn_in": 20, "min_ticks": 400} if scenario.max_steps is None else {}  # a short steady state
+    result = evaluate(scenario, loaded.act, num_envs=4, steps=50, seeds=(0, 1), **window)
     assert result.figures["targets_per_1k"] >= 0
 
 

@@ -23,6 +23,7 @@ TINY = [
     "eval.steps=50",
     "eval.num_envs=4",
     "eval.seeds=[0,1]",
+    "scenario.max_steps=100",  # whole episodes: the evaluation runs on past its window for at most 100 ticks
     "progress=false",
 ]
 
@@ -52,7 +53,7 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
     assert run.info.status == "FINISHED" and run.info.run_name == "dynamic-paper_linear-linear-s0"
     (child,) = children  # the end-of-training evaluation on the listed scenarios (default: its own)
     assert child.data.tags["mlflow.parentRunId"] == run.info.run_id and child.info.run_name == "eval-brain-dynamic"
-    assert "ci_mean" in child.data.metrics and "safety_rate" in child.data.metrics
+    assert "collision_index_mean" in child.data.metrics and "safety_rate" in child.data.metrics
     child_files = {a.path for a in mlflow.MlflowClient().list_artifacts(child.info.run_id)}
     assert {"fig5_clearance.png", "trajectory.png", "episode.gif", "steps.parquet"} <= child_files
     assert run.data.params["algo.gamma"] == "0.9" and run.data.params["scenario.n_obstacles"] == "25"
@@ -60,7 +61,7 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
         assert f"train.{key}" in run.data.metrics, key
     # the brain's final figures under metrics.md's names (as in an evaluate run), the random baseline's prefixed
     assert run.data.metrics["targets_per_1k"] == child.data.metrics["targets_per_1k"]
-    assert "ci_mean_ci95" in run.data.metrics and "random.contacts_per_1k" in run.data.metrics
+    assert "collision_index_mean_ci95" in run.data.metrics and "random.contacts_per_1k" in run.data.metrics
     assert run.data.tags["qnav.scenario"] == "dynamic" and run.data.tags["qnav.network"] == "paper_linear"
     client = mlflow.MlflowClient()
     names = {a.path for a in client.list_artifacts(run.info.run_id)}
@@ -75,6 +76,20 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
     local = load_brain(tmp_path / "run" / "brain")
     obs = torch.randn(32, 152)
     assert torch.equal(brain.act(obs), local.act(obs))
+
+
+def test_the_final_evaluation_of_a_continuing_scenario_is_at_steady_state(tmp_path):
+    window = ["eval.burn_in=300", "eval.min_ticks=4000"]  # 2 seeds x 4 worlds: 500 ticks each after 300
+    continuing = ["experiment=waterworld", "scenario.max_steps=null"]
+    result = train_cli(tmp_path, *continuing, *window, f"hydra.run.dir={tmp_path / 'run'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    (run,) = [r for r in runs(tmp_path, "qnav-waterworld") if "mlflow.parentRunId" not in r.data.tags]
+    metrics = run.data.metrics
+    assert metrics["burn_in"] == 300 and metrics["robot_ticks"] == 4000  # eval.steps=50 raised to 500
+    assert metrics["random.burn_in"] == 300 and metrics["reward_per_step_n"] == 2
+    seeds = (tmp_path / "run" / "eval_waterworld" / "seeds.csv").read_text().splitlines()
+    assert seeds[0].startswith("seed,") and len(seeds) == 3  # the per-seed figures behind the intervals
+    assert "burn-in 300 ticks, 4,000 robot-ticks" in (tmp_path / "run" / "eval_waterworld" / "summary.md").read_text()
 
 
 @pytest.mark.slow  # 40k frames with a SIGKILL in between: about 80 s

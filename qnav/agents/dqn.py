@@ -1,9 +1,15 @@
-"""DQN from TorchRL parts: QValueActor, scheduled epsilon-greedy, DQNLoss, target updater, optimizer."""
+"""DQN from TorchRL parts: the env, QValueActor, scheduled epsilon-greedy, DQNLoss, target updater, optimizer,
+replay memory and collector, each built by one function (as TorchRL's sota-implementations do)."""
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+
 import torch
-from tensordict.nn import TensorDictSequential
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torchrl.collectors import Collector, MultiAsyncCollector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
@@ -11,8 +17,48 @@ from qnav.agents.config import DQNConfig, EpsilonConfig, NetworkConfig, Optimize
 from qnav.agents.exploration import ScheduledEGreedy
 from qnav.agents.networks import QNetwork
 from qnav.envs.torchrl_env import NavigationEnv
+from qnav.sim import ScenarioConfig
+
+# What a transition keeps in the replay memory
+STORED_KEYS = (
+    "observation",
+    "action",
+    ("next", "observation"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
 
 
+# ---- environment ----
+def make_env(
+    scenario: ScenarioConfig,
+    num_envs: int,
+    device: str = "cpu",
+    seed: int | None = None,
+    compile_sim: bool = False,
+    waypoints: tuple[float, float] | None = None,
+    threads: int | None = None,
+) -> NavigationEnv:
+    """The batched TorchRL env; `waypoints=(resolution, lookahead)` attaches the goal task's planner (the
+    robot chases its waypoints). Module-level and picklable through `functools.partial`, so a collector
+    process can build its own copy; `threads` sets that process's torch threads."""
+    if threads is not None:
+        torch.set_num_threads(threads)
+    env = NavigationEnv(scenario, num_envs, device=device, seed=seed, compile_sim=compile_sim)
+    if waypoints is not None:
+        from qnav.planning import Guide
+
+        env.world.attach(Guide(env.world, *waypoints))
+    return env
+
+
+def env_factories(workers: int, *args, seed: int = 0, **kwargs) -> list[Callable[[], NavigationEnv]]:
+    """`make_env(*args, seed=seed + i, **kwargs)` for each collector process i, picklable."""
+    return [functools.partial(make_env, *args, seed=seed + i, **kwargs) for i in range(workers)]
+
+
+# ---- model ----
 def make_actor(env: NavigationEnv, spec: NetworkConfig) -> QValueActor:
     """Greedy Q-value actor: observation -> action_value -> action (categorical)."""
     network = QNetwork(spec, env.world.obs_dim, env.action_spec_unbatched.n).to(env.device)
@@ -25,6 +71,7 @@ def make_exploration(actor: QValueActor, env: NavigationEnv, schedule: EpsilonCo
     return TensorDictSequential(actor, egreedy), egreedy
 
 
+# ---- loss, optimizer, replay memory ----
 def make_loss(actor: QValueActor, algo: DQNConfig):
     """DQNLoss with a delayed (target) network and its updater; terminal transitions bootstrap nothing."""
     loss = DQNLoss(
@@ -45,6 +92,39 @@ def make_optimizer(loss: DQNLoss, algo: DQNConfig) -> torch.optim.Optimizer:
     return torch.optim.Adam(params, lr=algo.lr)
 
 
+def make_replay(algo: DQNConfig, device: str | torch.device = "cpu") -> TensorDictReplayBuffer:
+    """The replay memory D: `replay_capacity` transitions, uniform minibatches of `batch_size`."""
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(algo.replay_capacity, device=device), batch_size=algo.batch_size
+    )
+
+
+# ---- collector ----
+def make_collector(
+    env: NavigationEnv | list[Callable[[], NavigationEnv]],
+    policy: TensorDictModuleBase,
+    frames_per_batch: int,
+    total_frames: int,
+    device: str | torch.device = "cpu",
+):
+    """Batches of `frames_per_batch` frames. Given an env: a `Collector` stepping it in this process, between
+    updates. Given env factories (`functools.partial(make_env, ...)`, one per worker): a `MultiAsyncCollector`
+    whose processes each build their env and collect while this process updates, so collection and learning
+    use separate cores; its batches come from weights at most a batch old: call
+    `collector.update_policy_weights_()` after each round of updates."""
+    common = dict(
+        frames_per_batch=frames_per_batch,
+        total_frames=total_frames,
+        device=device,
+        auto_register_policy_transforms=False,
+        split_trajs=False,
+    )
+    if isinstance(env, NavigationEnv):
+        return Collector(env, policy, trust_policy=True, **common)
+    return MultiAsyncCollector(list(env), policy, **common)
+
+
+# ---- update ----
 def update(loss: DQNLoss, optimizer: torch.optim.Optimizer, updater, sample, grad_clip: float | None) -> torch.Tensor:
     """One gradient step on a replay sample, then the target network's update; returns the detached loss."""
     loss_value = loss(sample)["loss"]

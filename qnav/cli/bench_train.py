@@ -10,47 +10,56 @@ from datetime import date
 
 import torch
 import torch.nn.functional as F
-from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-from qnav.agents.dqn import make_actor, make_exploration, make_loss, make_optimizer, update
+from qnav.agents.dqn import (
+    STORED_KEYS,
+    env_factories,
+    make_actor,
+    make_collector,
+    make_env,
+    make_exploration,
+    make_loss,
+    make_optimizer,
+    make_replay,
+    update,
+)
 from qnav.agents.networks import QNetwork
 from qnav.cli.app import hydra_app, run_dir
 from qnav.cli.schema import TrainConfig
-from qnav.cli.train import STORED_KEYS
-from qnav.envs.torchrl_env import NavigationEnv
 from qnav.sim import World
 
 
-def torchrl_pipeline(cfg: TrainConfig, batches: int) -> float:
-    """Frames/s of the training loop of `qnav train` (collector, replay, DQNLoss, updater), after warm-up."""
-    algo = cfg.algo
-    env = NavigationEnv(cfg.scenario, cfg.collector.num_envs, seed=cfg.seed, compile_sim=cfg.collector.compile_sim)
+def torchrl_pipeline(cfg: TrainConfig, batches: int) -> tuple[float, float]:
+    """(frames/s, updates/s) of the training loop of `qnav train` (collector, replay, DQNLoss, updater) after
+    warm-up, with `collector.workers` collector processes (0: collection and updates take turns)."""
+    algo, workers = cfg.algo, cfg.collector.workers
+    compile_sim = cfg.collector.compile_sim
+    env = make_env(cfg.scenario, cfg.collector.num_envs, seed=cfg.seed, compile_sim=compile_sim and not workers)
     actor = make_actor(env, cfg.network)
     policy, egreedy = make_exploration(actor, env, cfg.epsilon)
     loss, updater = make_loss(actor, algo)
     optimizer = make_optimizer(loss, algo)
-    replay = TensorDictReplayBuffer(storage=LazyTensorStorage(algo.replay_capacity), batch_size=algo.batch_size)
+    replay = make_replay(algo)
     fpb = cfg.collector.frames_per_batch
-    collector = Collector(
-        env,
-        policy,
-        frames_per_batch=fpb,
-        total_frames=fpb * (batches + 3),
-        auto_register_policy_transforms=False,
-        split_trajs=False,
-        trust_policy=True,
-    )
-    start = None
+    if workers:
+        env = env_factories(
+            workers, cfg.scenario, cfg.collector.num_envs, seed=cfg.seed, compile_sim=compile_sim, threads=1
+        )
+    collector = make_collector(env, policy, fpb, fpb * (batches + 3))
+    start, updates = None, 0
     for i, batch in enumerate(collector):
         if i == 3:  # after compilation and the first replay fill
-            start = time.perf_counter()
+            start, updates = time.perf_counter(), 0
         egreedy.step(batch.numel())
         replay.extend(batch.reshape(-1).select(*STORED_KEYS))
         for _ in range(algo.updates_per_batch):
             update(loss, optimizer, updater, replay.sample(), algo.grad_clip)
+            updates += 1
+        if workers:
+            collector.update_policy_weights_()
+    elapsed = time.perf_counter() - start
     collector.shutdown()
-    return fpb * batches / (time.perf_counter() - start)
+    return fpb * batches / elapsed, updates / elapsed
 
 
 def pure_loop(cfg: TrainConfig, batches: int) -> float:
@@ -106,20 +115,24 @@ def pure_loop(cfg: TrainConfig, batches: int) -> float:
 def main(cfg: TrainConfig) -> None:
     torch.set_num_threads(cfg.threads)
     batches, repeats = 30, 3
-    torchrl_rates = [torchrl_pipeline(cfg, batches) for _ in range(repeats)]
+    torchrl_runs = [torchrl_pipeline(cfg, batches) for _ in range(repeats)]
     pure_rates = [pure_loop(cfg, batches) for _ in range(repeats)]
-    rl, pure = statistics.median(torchrl_rates), statistics.median(pure_rates)
+    rl = statistics.median(rate for rate, _ in torchrl_runs)
+    rl_updates = statistics.median(u for _, u in torchrl_runs)
+    pure = statistics.median(pure_rates)
+    workers, per_frame = cfg.collector.workers, cfg.algo.updates_per_batch / cfg.collector.frames_per_batch
+    where = f"{workers} collector process(es) beside the learner" if workers else "collection and updates in turn"
     lines = [
-        f"Measured {date.today()}, {cfg.threads} thread(s), scenario {cfg.scenario.name}, "
+        f"Measured {date.today()}, {cfg.threads} thread(s) per process, scenario {cfg.scenario.name}, "
         f"{cfg.collector.num_envs} envs, "
         f"{cfg.collector.frames_per_batch} frames and {cfg.algo.updates_per_batch} updates of {cfg.algo.batch_size} "
         f"per batch, network {cfg.network.name}; medians of {repeats} x {batches} batches.",
         "",
-        "| pipeline | frames/s (updates included) |",
-        "|---|---:|",
-        f"| TorchRL (Collector, TensorDictReplayBuffer, DQNLoss, HardUpdate) | {rl:,.0f} |",
-        f"| pure torch loop | {pure:,.0f} |",
-        f"| TorchRL / pure | {rl / pure:.2f} |",
+        "| pipeline | frames/s (updates included) | updates/s |",
+        "|---|---:|---:|",
+        f"| TorchRL (Collector, replay, DQNLoss, HardUpdate; {where}) | {rl:,.0f} | {rl_updates:,.0f} |",
+        f"| pure torch loop (one process) | {pure:,.0f} | {pure * per_frame:,.0f} |",
+        f"| TorchRL / pure | {rl / pure:.2f} | |",
     ]
     print("\n".join(lines))
     (run_dir() / "BENCHMARKS.train.md").write_text("\n".join(lines) + "\n")

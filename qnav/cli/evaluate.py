@@ -19,18 +19,19 @@ from qnav.cli.schema import EvaluateConfig
 from qnav.cli.sweep import open_experiment
 from qnav.eval import evaluate, random_policy
 from qnav.eval.plots import episode_pictures
+from qnav.eval.rollout import measurement_window
 from qnav.planning import Mode, Navigator, PlannerConfig
 from qnav.tracking.sweeps import job_name
 
-STEADY_STATE_TICKS = 500_000  # the least a continuing scenario is measured over (metrics.md)
 SUMMARY = (
     "targets_per_1k",
     "contacts_per_1k",
     "reward_per_step",
     "safety_rate",
-    "ci_mean",
-    "ci_p95",
-    "ci_violation_rate",
+    "collision_index_mean",
+    "collision_index_p95",
+    "collision_index_max",
+    "collision_index_violation_rate",
     "min_clearance",
     "episode_return",
     "episodes_without_contact",
@@ -77,10 +78,13 @@ def make_policy(cfg: EvaluateConfig):
 
 
 def summary_table(figures: dict[str, float]) -> str:
-    lines = ["| figure | value | 95% CI (±) |", "|---|---:|---:|"]
+    """Markdown: each summary figure, its 95% t interval over evaluation seeds and n (extremes: no interval)."""
+    lines = ["| figure | value | 95% CI (±) | n |", "|---|---:|---:|---:|"]
     for key in SUMMARY:
         if key in figures:
-            lines.append(f"| {key} | {figures[key]:.4g} | {figures.get(key + '_ci95', float('nan')):.2g} |")
+            interval = figures.get(f"{key}_ci95")
+            shown = "extreme" if interval is None else f"{interval:.2g}"
+            lines.append(f"| {key} | {figures[key]:.4g} | {shown} | {figures.get(f'{key}_n', 0):.0f} |")
     return "\n".join(lines)
 
 
@@ -89,9 +93,11 @@ def log_evaluation(result, scenario, policy: str, name: str, out_dir: Path) -> s
     mlflow.log_metrics({k: v for k, v in result.figures.items() if v == v})
     result.steps.to_parquet(out_dir / "steps.parquet")
     result.episodes.to_csv(out_dir / "episodes.csv", index=False)
+    result.seed_table().to_csv(out_dir / "seeds.csv", index=False)
     table = summary_table(result.figures)
-    (out_dir / "summary.md").write_text(f"# {name}\n\n{table}\n")
-    files = [out_dir / "steps.parquet", out_dir / "episodes.csv", out_dir / "summary.md"]
+    window = f"burn-in {result.figures['burn_in']:.0f} ticks, {result.figures['robot_ticks']:,.0f} robot-ticks"
+    (out_dir / "summary.md").write_text(f"# {name}\n\n{window}; ± is a 95% t interval over seeds\n\n{table}\n")
+    files = [out_dir / f for f in ("steps.parquet", "episodes.csv", "seeds.csv", "summary.md")]
     files += episode_pictures(result.recording, scenario, f"{policy} on {scenario.name}", out_dir)
     for path in files:
         mlflow.log_artifact(str(path))
@@ -130,11 +136,7 @@ def main(cfg: EvaluateConfig) -> None:
             experiment_id, parent = mlflow.get_run(trained_by).info.experiment_id, trained_by
         except mlflow.exceptions.MlflowException:
             trained_by = None
-    burn_in = cfg.burn_in if cfg.burn_in is not None else (10_000 if scenario.max_steps is None else 0)
-    steps = cfg.steps
-    if scenario.max_steps is None and cfg.num_envs * steps * len(cfg.seeds) < STEADY_STATE_TICKS:
-        steps = -(-STEADY_STATE_TICKS // (cfg.num_envs * len(cfg.seeds)))  # metrics.md: >= 500k robot-ticks
-        log.info("continuing scenario: %d steps per world to reach %d robot-ticks", steps, STEADY_STATE_TICKS)
+    burn_in, steps = measurement_window(scenario, cfg.num_envs, cfg.steps, len(cfg.seeds), cfg.burn_in, cfg.min_ticks)
     label = method_name(cfg.policy, mode)
     name = job_name(cfg.tracking.run_name or f"eval-{label}-{scenario.name}", sweep_tags)
     tags = {
@@ -176,6 +178,7 @@ def main(cfg: EvaluateConfig) -> None:
             cfg.gif_every,
             cfg.compile_sim,
             navigator,
+            cfg.min_ticks,
         )
         table = log_evaluation(result, scenario, label, name, out_dir)
         print(f"run {run.info.run_id} ({name}), artifacts in {out_dir}\n{table}")

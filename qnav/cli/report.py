@@ -35,9 +35,9 @@ def main(cfg: ReportConfig) -> None:
         except (FileNotFoundError, mlflow.exceptions.MlflowException) as error:
             print(f"qnav: brains.{label}: {error}", file=sys.stderr)
             raise SystemExit(2) from None
-    rows, pictures = [], []
+    rows, per_seed, pictures = [], [], []
     for name in cfg.scenarios:
-        scenario = make_scenario(name)
+        scenario = make_scenario(name, **cfg.overrides)
         policies = {label: brain.act for label, brain in brains.items()}
         for label, folder in cfg.tables.items():
             try:
@@ -64,26 +64,33 @@ def main(cfg: ReportConfig) -> None:
                 frame_every=cfg.gif_every if label in brains else 0,
             )
             rows.append({"scenario": name, "policy": label, **result.figures})
+            per_seed.append(result.seed_table().assign(scenario=name, policy=label))
             if label in brains:
                 title = f"{label} in the {name} scenario"
                 pictures += episode_pictures(result.recording, scenario, title, out, f"_{name}_{label}")
     table = pd.DataFrame(rows)
     table.to_csv(out / "results.csv", index=False)
+    pd.concat(per_seed, ignore_index=True).to_csv(out / "seeds.csv", index=False)  # what the intervals come from
     shown = ["scenario", "policy"]
     for key in SUMMARY:
         if key in table:
-            table[key] = [f"{v:.4g} ± {e:.2g}" for v, e in zip(table[key], table[f"{key}_ci95"], strict=True)]
+            if f"{key}_ci95" in table:  # extremes (min_clearance, collision_index_max) have no interval
+                table[key] = [f"{v:.4g} ± {e:.2g}" for v, e in zip(table[key], table[f"{key}_ci95"], strict=True)]
+            else:
+                table[key] = [f"{v:.4g}" for v in table[key]]
             shown.append(key)
     markdown = table[shown].to_markdown(index=False)
     command = "qnav report " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     (out / "results.md").write_text(
         f"# Results: the paper's experiments\n\nMade by `{command}` (qnav {qnav.__version__}, commit "
         f"{tracking.git_commit()[:10]}); {len(cfg.seeds)} evaluation seeds x {cfg.num_envs} worlds x {cfg.steps} "
-        f"steps per row; ± is a 95% interval over seeds.\n\n{markdown}\n"
+        f"steps per row; ± is a 95% Student's t interval over the {len(cfg.seeds)} seeds; `min_clearance` and "
+        f"`collision_index_max` are the extremes over all of them; episode figures over whole episodes that started "
+        f"inside the window.\n\n{markdown}\n"
     )
     experiment_id = tracking.setup_experiment(cfg.tracking.tracking_uri, cfg.tracking.experiment or "qnav-report")
     with mlflow.start_run(experiment_id=experiment_id, run_name="report", tags={"qnav.command": "report"}):
-        for path in [out / "results.csv", out / "results.md", *pictures]:
+        for path in [out / "results.csv", out / "seeds.csv", out / "results.md", *pictures]:
             mlflow.log_artifact(str(path))
     print(markdown)
     print(f"report in {out}")

@@ -16,12 +16,15 @@ from omegaconf import MISSING, OmegaConf
 
 from qnav.agents.config import DQNConfig, EpsilonConfig, NetworkConfig
 from qnav.baselines import PotentialFieldConfig
+from qnav.eval.metrics import POOL_IGNORE
 from qnav.planning import Mode, PlannerConfig
 from qnav.sim.config import ConfigError, RewardConfig, ScenarioConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 CONF_DIR = str(ROOT / "conf")
 SWEEPS_DIR = ROOT / "sweeps"  # `+sweep=<name>`: sweeps/<name>.yaml; `qnav tune space=<name>`: sweeps/tune/<name>.yaml
+REPORT_SEEDS = (0, 1, 2, 3, 4)  # the evaluation seeds `qnav evaluate` and `qnav report` use by default
+TUNE_SEEDS = (100, 101, 102)  # the evaluation seeds `qnav tune` scores trials on: never a report's
 
 
 class Goal(StrEnum):
@@ -60,6 +63,14 @@ class CollectorConfig:
     frames_per_batch: int = 2048  # frames per collector batch (num_envs x steps per world)
     compile_sim: bool = True  # torch.compile the simulator's tick (a minute once, cached after)
     device: str = "cpu"
+    workers: int = 0  # 0: collect between updates; n: n processes collect while this one updates (one core each)
+
+    def __post_init__(self) -> None:
+        for name in ("num_envs", "frames_per_batch"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"collector.{name}: must be > 0, got {getattr(self, name)}")
+        if self.workers < 0:
+            raise ConfigError(f"collector.workers: must be >= 0, got {self.workers}")
 
 
 @dataclass
@@ -85,6 +96,8 @@ class TrainEvalConfig:
     num_envs: int = 64
     steps: int = 1000
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # offset by EVAL_SEED_OFFSET: disjoint from training
+    burn_in: int | None = None  # continuing scenarios: unrecorded ticks first; null: 10,000 (metrics.md)
+    min_ticks: int = 500_000  # continuing scenarios: the fewest robot-ticks measured, all seeds together
     interim_every: int = 0  # frames between short greedy evaluations while training (metrics interim.*); 0: none
     interim_envs: int = 16
     interim_steps: int = 500  # on the first eval seed
@@ -92,9 +105,11 @@ class TrainEvalConfig:
     def __post_init__(self) -> None:
         if self.interim_every < 0:
             raise ConfigError(f"eval.interim_every: must be >= 0, got {self.interim_every}")
-        for name in ("num_envs", "steps", "interim_envs", "interim_steps"):
+        for name in ("num_envs", "steps", "interim_envs", "interim_steps", "min_ticks"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"eval.{name}: must be > 0, got {getattr(self, name)}")
+        if self.burn_in is not None and self.burn_in < 0:
+            raise ConfigError(f"eval.burn_in: must be >= 0 or null, got {self.burn_in}")
 
 
 @dataclass
@@ -127,8 +142,9 @@ class EvaluateConfig:
     epsilon: float = 0.0  # exploration while evaluating a brain (0: greedy)
     num_envs: int = 64  # worlds per seed, stepped together
     steps: int = 1000  # recorded ticks per world and seed (continuing scenarios: raised to reach 500k in all)
-    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # independent, disjoint from training
+    seeds: list[int] = field(default_factory=lambda: list(REPORT_SEEDS))  # independent, disjoint from training
     burn_in: int | None = None  # unrecorded ticks first; null: 10,000 for a continuing scenario, else 0
+    min_ticks: int = 500_000  # continuing scenarios: the fewest robot-ticks measured, all seeds together
     record_steps: int = 1000  # ticks of world 0's first episode kept for Fig. 5, the trajectory and the GIF
     gif_every: int = 4  # every n-th recorded tick becomes a GIF frame
     potential_field: PotentialFieldConfig = field(default_factory=PotentialFieldConfig)
@@ -153,7 +169,7 @@ class CompareConfig:
     sweep: str | None = None  # a sweep id (tag qnav.sweep_id)
     run_ids: list[str] = field(default_factory=list)
     metrics: list[str] = field(
-        default_factory=lambda: ["targets_per_1k", "contacts_per_1k", "reward_per_step", "ci_mean"]
+        default_factory=lambda: ["targets_per_1k", "contacts_per_1k", "reward_per_step", "collision_index_mean"]
     )
     columns: list[str] = field(
         default_factory=lambda: [
@@ -165,6 +181,8 @@ class CompareConfig:
         ]
     )
     plot: bool = True  # a bar chart per metric, with 95% intervals when the runs have them
+    pool: bool = True  # also a table of recipes: runs that differ only in `pool_ignore` params, pooled
+    pool_ignore: list[str] = field(default_factory=lambda: list(POOL_IGNORE))  # params that leave the recipe
     tracking_uri: str | None = None
     output: str = "comparison"  # file stem in the run dir: .csv, .md, .png
 
@@ -174,12 +192,13 @@ class ReportConfig:
     """The paper's two experiments side by side: brains and baselines on each scenario, tables and Fig. 5."""
 
     scenarios: list[str] = field(default_factory=lambda: ["stationary", "dynamic"])
+    overrides: dict[str, Any] = field(default_factory=dict)  # scenario fields set on every preset: {max_steps: 200}
     brains: dict[str, str] = field(default_factory=dict)  # label -> brain folder or runs:/<id>/brain
     tables: dict[str, str] = field(default_factory=dict)  # label -> tabular_q folder (the paper's Algorithm 1)
     baselines: list[str] = field(default_factory=lambda: ["random", "greedy", "potential_field"])
     num_envs: int = 64
     steps: int = 1000
-    seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
+    seeds: list[int] = field(default_factory=lambda: list(REPORT_SEEDS))
     gif_every: int = 4
     potential_field: PotentialFieldConfig = field(default_factory=PotentialFieldConfig)
     output: str = "docs/results"  # folder for results.md, results.csv and the pictures
@@ -251,11 +270,17 @@ class TuneConfig:
     pruner: PrunerConfig = field(default_factory=PrunerConfig)
     storage: str | None = None  # null: sqlite:///outputs/optuna.db
     seed: int = 0  # the sampler's
+    eval_seeds: list[int] = field(default_factory=lambda: list(TUNE_SEEDS))  # trials are scored on these
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
     def __post_init__(self) -> None:
         if self.n_trials < 1:
             raise ConfigError(f"n_trials: must be >= 1, got {self.n_trials}")
+        if not self.eval_seeds:
+            raise ConfigError("eval_seeds: a trial needs at least one evaluation seed")
+        shared = sorted(set(self.eval_seeds) & set(REPORT_SEEDS))
+        if shared:  # metrics.md: a tuner's seeds are disjoint from the ones reports use
+            raise ConfigError(f"eval_seeds: {shared} are evaluation seeds of the reports (0-4): choose others")
         if self.pruner.kind not in ("median", "none"):
             raise ConfigError(f"pruner.kind: must be median or none, got {self.pruner.kind!r}")
 

@@ -107,12 +107,16 @@ class SweepCallback(Callback):
         sweep, self.sweep = self.sweep, None
         os.environ.pop(ENV, None)
         metric, goal = config.tracking.sweep_metric, str(config.tracking.sweep_goal)
-        plotted = list(dict.fromkeys([metric, "targets_per_1k", "contacts_per_1k", "ci_mean"]))
-        frame = finish_parent(sweep, Path(str(config.hydra.sweep.dir)), metric, goal, plotted, failed)
+        plotted = list(dict.fromkeys([metric, "targets_per_1k", "contacts_per_1k", "collision_index_mean"]))
+        frame, pooled = finish_parent(sweep, Path(str(config.hydra.sweep.dir)), metric, goal, plotted, failed)
         shown = [c for c in ("job", "status", metric) if c in frame.columns]
         print(f"qnav: sweep {sweep.sweep_id} done, {len(frame)} jobs:")
         if len(frame):
             print(frame[shown].to_markdown(index=False, floatfmt=".4g"))
+        if len(pooled) < len(frame):  # some jobs differ only in their seed: the recipes, best first
+            shown = [c for c in ("recipe", "runs", metric, f"{metric}_ci95") if c in pooled.columns]
+            print("recipes pooled over training seeds (± a 95% t interval over them), best first:")
+            print(pooled[shown].to_markdown(index=False, floatfmt=".4g"))
         print(f"qnav compare sweep={sweep.sweep_id}   # the whole table; the parent run holds the summary")
 
 

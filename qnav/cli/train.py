@@ -15,37 +15,37 @@ import mlflow
 import pandas as pd
 import torch
 from omegaconf import OmegaConf
-from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from tqdm import tqdm
 
 import qnav
 from qnav import tracking
 from qnav.agents.brain import save_brain
-from qnav.agents.dqn import make_actor, make_exploration, make_loss, make_optimizer, update
+from qnav.agents.dqn import (
+    STORED_KEYS,
+    env_factories,
+    make_actor,
+    make_collector,
+    make_env,
+    make_exploration,
+    make_loss,
+    make_optimizer,
+    make_replay,
+    update,
+)
 from qnav.baselines.tabular import train_tabular
 from qnav.cli.app import hydra_app, log, run_dir
 from qnav.cli.evaluate import log_evaluation, with_planner
 from qnav.cli.schema import TrainConfig
 from qnav.cli.sweep import open_experiment
-from qnav.envs.torchrl_env import NavigationEnv
 from qnav.eval import evaluate, random_policy
 from qnav.eval.plots import learning_curves
-from qnav.planning import Guide, Mode, PlannerConfig
+from qnav.planning import Mode, PlannerConfig
 from qnav.sim import make_scenario
 from qnav.sim.config import Task
 from qnav.tracking.sweeps import job_name
 
 CHECKPOINT = "checkpoint.pt"
 EvalHook = Callable[[int, dict], None]  # (frames so far, interim evaluation figures)
-STORED_KEYS = (
-    "observation",
-    "action",
-    ("next", "observation"),
-    ("next", "reward"),
-    ("next", "done"),
-    ("next", "terminated"),
-)
 
 
 def run_name(cfg: TrainConfig) -> str:
@@ -68,18 +68,16 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     algo, device = cfg.algo, torch.device(cfg.collector.device)
-    env = NavigationEnv(
-        cfg.scenario, cfg.collector.num_envs, device=device, seed=cfg.seed, compile_sim=cfg.collector.compile_sim
-    )
-    if cfg.planner.mode is Mode.waypoint:  # the goal task on the planner's waypoints (combination mode a)
-        env.world.attach(Guide(env.world, cfg.planner.resolution, cfg.planner.lookahead))
+    workers = cfg.collector.workers
+    waypoints = (cfg.planner.resolution, cfg.planner.lookahead) if cfg.planner.mode is Mode.waypoint else None
+    env_args = (cfg.scenario, cfg.collector.num_envs, device)
+    # with collector processes this env only gives the specs: each worker steps its own
+    env = make_env(*env_args, cfg.seed, cfg.collector.compile_sim and not workers, waypoints)
     actor = make_actor(env, cfg.network)
     policy, egreedy = make_exploration(actor, env, cfg.epsilon)
     loss, updater = make_loss(actor, algo)
     optimizer = make_optimizer(loss, algo)
-    replay = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(algo.replay_capacity, device=device), batch_size=algo.batch_size
-    )
+    replay = make_replay(algo, device)
 
     frames, updates, history = 0, 0, []
     checkpoint_path = out_dir / CHECKPOINT
@@ -90,7 +88,7 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
         egreedy.load_state_dict(state["egreedy"])
         frames, updates = state["frames"], state["updates"]
         torch.set_rng_state(state["torch_rng"])
-        env.world.generator.set_state(state["world_rng"])
+        env.world.generator.set_state(state["world_rng"])  # collector processes start their worlds afresh
         log.info("resumed from %s at %d frames (the replay memory refills during warm-up)", checkpoint_path, frames)
         warmup_until = frames + algo.warmup_frames
     else:
@@ -100,16 +98,14 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
     remaining = -(-(algo.total_frames - frames) // fpb) * fpb  # whole collector batches
     if remaining <= 0:
         log.info("nothing left to train: %d of %d frames done", frames, algo.total_frames)
-    collector = Collector(
-        env,
-        policy,
-        frames_per_batch=fpb,
-        total_frames=max(remaining, fpb),
-        device=device,
-        auto_register_policy_transforms=False,
-        split_trajs=False,
-        trust_policy=True,
-    )
+    source = env  # or one env factory per collector process; worker i seeds its worlds seed + i (afresh on resume)
+    if workers:
+        log.info("collecting in %d process(es) beside the learner", workers)
+        compile_sim = cfg.collector.compile_sim
+        source = env_factories(
+            workers, *env_args, seed=cfg.seed, compile_sim=compile_sim, waypoints=waypoints, threads=1
+        )
+    collector = make_collector(source, policy, fpb, max(remaining, fpb), device)
 
     def checkpoint() -> None:
         save_checkpoint(
@@ -150,6 +146,10 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
             for _ in range(algo.updates_per_batch):
                 losses.append(update(loss, optimizer, updater, replay.sample(), algo.grad_clip))
                 updates += 1
+            if workers:
+                collector.update_policy_weights_()  # the collector processes act with the new weights (and eps)
+        elif workers:
+            collector.update_policy_weights_()  # epsilon follows the schedule during warm-up too
 
         if batches % cfg.tracking.log_every == 0:
             row = {
@@ -176,7 +176,7 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
             next_interim += interim_every
             ev = cfg.eval
             act, navigator = with_planner(cfg.planner, lambda obs: network(obs).argmax(-1), None)
-            figures = evaluate(
+            figures = evaluate(  # a quick look from the reset (`interim.*`), not the steady state
                 cfg.scenario,
                 act,
                 ev.interim_envs,
@@ -184,6 +184,7 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
                 tuple(ev.seeds[:1]),
                 cfg.collector.device,
                 guide=navigator,
+                steady_state=False,
             ).figures
             mlflow.log_metrics({f"interim.{k}": v for k, v in figures.items() if v == v}, step=frames)
             if on_eval is not None:
@@ -309,6 +310,9 @@ def run_training(
 
         ev = cfg.eval
         seeds, device = tuple(ev.seeds), cfg.collector.device
+        # metrics.md's rules hold here too: continuing scenarios at steady state (compiled: long), whole episodes
+        window = {"burn_in": ev.burn_in, "min_ticks": ev.min_ticks}
+        compile_own = cfg.collector.compile_sim and cfg.scenario.max_steps is None
         figures = {}
         for name in ev.scenarios:  # a child run per scenario, with every figure and picture of metrics.md
             scenario = cfg.scenario if name == cfg.scenario.name else make_scenario(name)
@@ -317,7 +321,17 @@ def run_training(
             planner = cfg.planner if scenario.task is Task.goal else PlannerConfig()
             act, navigator = with_planner(planner, greedy, None)
             evaluation = evaluate(
-                scenario, act, ev.num_envs, ev.steps, seeds, device, record=ev.steps, frame_every=4, guide=navigator
+                scenario,
+                act,
+                ev.num_envs,
+                ev.steps,
+                seeds,
+                device,
+                record=ev.steps,
+                frame_every=4,
+                guide=navigator,
+                compile=cfg.collector.compile_sim and scenario.max_steps is None,
+                **window,
             )
             tags = {"qnav.command": "evaluate", "qnav.policy": policy_name, "qnav.scenario": name}
             label = f"eval-{policy_name}-{name}"
@@ -328,10 +342,12 @@ def run_training(
         if cfg.algo.kind not in figures:
             act, navigator = with_planner(cfg.planner, greedy, None)
             figures[cfg.algo.kind] = evaluate(
-                cfg.scenario, act, ev.num_envs, ev.steps, seeds, device, guide=navigator
+                cfg.scenario, act, ev.num_envs, ev.steps, seeds, device, guide=navigator, compile=compile_own, **window
             ).figures
         coin = random_policy(torch.Generator().manual_seed(0))
-        figures["random"] = evaluate(cfg.scenario, coin, ev.num_envs, ev.steps, seeds, device).figures
+        figures["random"] = evaluate(
+            cfg.scenario, coin, ev.num_envs, ev.steps, seeds, device, compile=compile_own, **window
+        ).figures
         # The brain's figures under metrics.md's own names (as an evaluate run has them), the baseline prefixed
         own = {k: v for k, v in figures[cfg.algo.kind].items() if v == v}
         own |= {f"random.{k}": v for k, v in figures["random"].items() if v == v}

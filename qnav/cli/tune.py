@@ -39,7 +39,8 @@ def suggest(trial: optuna.Trial, name: str, space: ParamRange):
 
 def trial_config(cfg: TuneConfig, sampled: dict) -> tuple[TrainConfig, list[str]]:
     """The `qnav train` config of one trial: the space's fixed overrides, the command's, then the sampled ones."""
-    overrides = [*cfg.space.overrides, *cfg.train, f"eval.interim_every={cfg.interim_every}"]
+    seeds = ",".join(str(s) for s in cfg.eval_seeds)  # scored on seeds no report uses (metrics.md)
+    overrides = [*cfg.space.overrides, *cfg.train, f"eval.interim_every={cfg.interim_every}", f"eval.seeds=[{seeds}]"]
     overrides += [f"{key}={value}" for key, value in sampled.items()]
     return OmegaConf.to_object(compose("train", overrides=overrides)), overrides
 

@@ -31,55 +31,66 @@ def collision_index(clearance: Tensor | np.ndarray | float, safety_distance: flo
     return float(value) if value.ndim == 0 else value
 
 
+# Params that tell brains of one recipe apart without changing the recipe: pooled over, never grouped by
+POOL_IGNORE = ("seed", "resume", "tracking.run_name", "tracking.experiment", "tracking.tracking_uri")
+EXTREMES = {"min_clearance": min, "collision_index_max": max}  # pooled over seeds as extremes, not means
+
+
 def step_figures(steps: pd.DataFrame, safety_distance: float) -> dict[str, float]:
-    """Aggregates over all steps of one seed: per-1k rates, safety and CI statistics, episode figures.
+    """Aggregates over one seed: per-1k rates, safety and CI statistics, episode figures.
 
     `steps` has one row per world and tick with columns clearance, caught, contacts, reward, episode (the
-    episode's global id) and done (the episode ended at this step).
+    episode's global id) and done (the episode ended at this step); optionally `in_window` (the tick lies in
+    the evaluation window) and `counted` (the row belongs to an episode that started inside the window). Step
+    figures are over the window's rows, episode figures over the whole counted episodes (metrics.md).
     """
-    n = len(steps)
-    ci = collision_index(steps["clearance"].to_numpy(), safety_distance)
+    window = steps[steps["in_window"]] if "in_window" in steps.columns else steps
+    n = len(window)
+    ci = collision_index(window["clearance"].to_numpy(), safety_distance)
     out = {
-        "targets_per_1k": 1000 * steps["caught"].sum() / n,
-        "contacts_per_1k": 1000 * steps["contacts"].sum() / n,
-        "reward_per_step": steps["reward"].mean(),
-        "safety_rate": float((steps["clearance"] >= safety_distance).mean()),
-        "ci_mean": float(ci.mean()),
-        "ci_p95": float(np.quantile(ci, 0.95)),
-        "ci_max": float(ci.max()),
-        "ci_violation_rate": float((ci > CI_SAFE).mean()),
-        "min_clearance": float(steps["clearance"].min()),
+        "targets_per_1k": 1000 * window["caught"].sum() / n,
+        "contacts_per_1k": 1000 * window["contacts"].sum() / n,
+        "reward_per_step": window["reward"].mean(),
+        "safety_rate": float((window["clearance"] >= safety_distance).mean()),
+        "collision_index_mean": float(ci.mean()),
+        "collision_index_p95": float(np.quantile(ci, 0.95)),
+        "collision_index_max": float(ci.max()),
+        "collision_index_violation_rate": float((ci > CI_SAFE).mean()),
+        "min_clearance": float(window["clearance"].min()),
     }
     episodes = episode_table(steps)
-    finished = episodes[episodes["finished"]]
-    if len(finished):
-        out["episode_return"] = float(finished["return"].mean())
-        out["episode_length"] = float(finished["length"].mean())
-        out["episodes_without_contact"] = float((finished["contacts"] == 0).mean())
-    if "reached" in steps.columns and len(finished):
-        out |= goal_figures(finished)
+    ended = episodes[episodes["finished"]]
+    if len(ended):
+        out["episodes"] = len(ended)
+        out["episode_return"] = float(ended["return"].mean())
+        out["episode_length"] = float(ended["length"].mean())
+        out["episodes_without_contact"] = float((ended["contacts"] == 0).mean())
+        if "reached" in ended.columns:
+            out |= goal_figures(ended)
     return {k: float(v) for k, v in out.items()}
 
 
-def goal_figures(finished: pd.DataFrame) -> dict[str, float]:
-    """The goal task's figures over finished episodes, as crowd-navigation benchmarks report them: how each
-    ended (success, collision, timeout) and, for successes, steps and path length to the goal."""
-    success = finished["reached"] > 0
-    collision = ~success & (finished["contacts"] > 0)
+def goal_figures(episodes: pd.DataFrame) -> dict[str, float]:
+    """The goal task's figures over whole episodes, as crowd-navigation benchmarks report them: how each
+    ended (success, collision, timeout: shares that sum to 1) and, for successes, steps and path length."""
+    success = episodes["reached"] > 0
+    collision = ~success & (episodes["contacts"] > 0)
     out = {
         "success_rate": float(success.mean()),
         "collision_rate": float(collision.mean()),
         "timeout_rate": float((~success & ~collision).mean()),
     }
     if success.any():
-        out["time_to_goal"] = float(finished.loc[success, "length"].mean())
-        out["path_length"] = float(finished.loc[success, "path"].mean())
+        out["time_to_goal"] = float(episodes.loc[success, "length"].mean())
+        out["path_length"] = float(episodes.loc[success, "path"].mean())
     return out
 
 
 def episode_table(steps: pd.DataFrame) -> pd.DataFrame:
-    """One row per episode: return, length, targets, contacts, smallest clearance, whether it ended; for the goal
-    task also whether it reached the goal and the robot's path length."""
+    """One row per counted episode (all, without a `counted` column): return, length, targets, contacts,
+    smallest clearance, whether it ended; for the goal task also whether it reached the goal and its path."""
+    if "counted" in steps.columns:
+        steps = steps[steps["counted"]]
     grouped = steps.groupby("episode", sort=True)
     columns = {
         "return": grouped["reward"].sum(),
@@ -94,12 +105,28 @@ def episode_table(steps: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(columns).reset_index()
 
 
+def t_half_width(values: list[float] | np.ndarray, confidence: float = 0.95) -> float:
+    """Half-width of Student's t interval for the mean of `values` (n - 1 degrees of freedom); nan for n < 2
+    or a non-finite value."""
+    values = np.asarray(values, dtype=np.float64)
+    if len(values) < 2 or not np.isfinite(values).all():
+        return math.nan
+    import scipy.stats  # a second to import: only when an interval is computed
+
+    t = scipy.stats.t.ppf(0.5 + confidence / 2, len(values) - 1)
+    return float(t * values.std(ddof=1) / math.sqrt(len(values)))
+
+
 def with_intervals(per_seed: list[dict[str, float]]) -> dict[str, float]:
-    """Mean over seeds of each figure, with `<name>_ci95`: the half-width of a normal 95% interval."""
+    """Each figure over seeds: the mean with `<name>_ci95` (Student's t half-width) and `<name>_n` (the seeds
+    that have it); the extremes (`min_clearance`, `collision_index_max`) as the smallest / largest seen."""
     out: dict[str, float] = {}
-    for key in per_seed[0]:
+    for key in dict.fromkeys(k for figures in per_seed for k in figures):
         values = [figures[key] for figures in per_seed if key in figures]
-        out[key] = statistics.fmean(values)
-        spread = len(values) > 1 and all(math.isfinite(v) for v in values)  # no obstacle: clearance inf
-        out[f"{key}_ci95"] = 1.96 * statistics.stdev(values) / math.sqrt(len(values)) if spread else math.nan
+        if key in EXTREMES:
+            out[key] = float(EXTREMES[key](values))
+        else:
+            out[key] = statistics.fmean(values)
+            out[f"{key}_ci95"] = t_half_width(values)
+        out[f"{key}_n"] = float(len(values))
     return out

@@ -1,4 +1,4 @@
-"""Batched evaluation rollouts: per-step records of the ground truth, figures with 95% intervals over seeds."""
+"""Batched evaluation rollouts: per-step records of the ground truth, whole episodes, figures with t intervals."""
 
 from __future__ import annotations
 
@@ -40,11 +40,37 @@ class Recording:
 
 @dataclass
 class Evaluation:
-    figures: dict[str, float]  # means over seeds with *_ci95 half-widths
+    figures: dict[str, float]  # means over seeds with *_ci95 half-widths and *_n, extremes as extremes
     per_seed: list[dict[str, float]]
     steps: pd.DataFrame  # one row per world and tick
-    episodes: pd.DataFrame
+    episodes: pd.DataFrame  # one row per counted episode
     recording: Recording | None
+    seeds: tuple[int, ...] = ()
+
+    def seed_table(self) -> pd.DataFrame:
+        """One row per evaluation seed with its figures: what the intervals are computed from (`seeds.csv`)."""
+        return pd.DataFrame([{"seed": s, **f} for s, f in zip(self.seeds, self.per_seed, strict=True)])
+
+
+STEADY_STATE_BURN_IN = 10_000  # ticks a continuing scenario's item population needs to settle (metrics.md)
+STEADY_STATE_TICKS = 500_000  # the fewest robot-ticks a continuing scenario is measured over, all seeds together
+
+
+def measurement_window(
+    scenario: ScenarioConfig,
+    num_envs: int,
+    steps: int,
+    n_seeds: int,
+    burn_in: int | None = None,
+    min_ticks: int = STEADY_STATE_TICKS,
+) -> tuple[int, int]:
+    """(burn-in, recorded ticks per world) under metrics.md's steady-state rule: a continuing scenario discards
+    `STEADY_STATE_BURN_IN` ticks (unless `burn_in` says otherwise) and is measured over at least `min_ticks`
+    robot-ticks over all seeds; an episodic one starts at the reset and keeps `steps`."""
+    if scenario.max_steps is not None:
+        return (burn_in or 0), steps
+    burn_in = STEADY_STATE_BURN_IN if burn_in is None else burn_in
+    return burn_in, max(steps, -(-min_ticks // (num_envs * n_seeds)))
 
 
 @torch.no_grad()
@@ -63,24 +89,53 @@ def rollout(
 ) -> tuple[pd.DataFrame, Recording | None]:
     """`steps` recorded ticks (after `burn_in` unrecorded ones) in `num_envs` worlds seeded `EVAL_SEED_OFFSET + seed`.
 
-    `record` > 0 keeps world 0's first episode (at most `record` ticks) with object positions, and every
-    `frame_every`-th tick a rendered frame. A continuing scenario starts with random item ages, so that worlds
-    reset together do not age in step (metrics.md). `guide(world)` builds a planner the world runs before each
-    reading (`World.attach`: the goal task's waypoints).
+    A continuing scenario starts with random item ages, so that worlds reset together do not age in step
+    (metrics.md). `guide(world)` builds a planner the world runs before each reading (`World.attach`: the goal
+    task's waypoints). See `record_rollout` for what is recorded.
     """
     if scenario.max_steps is None:
         scenario = replace(scenario, random_initial_age=True)
     world = World(scenario, num_envs, device=device, seed=EVAL_SEED_OFFSET + seed, compile=compile)
     if guide is not None:
         world.attach(guide(world))
+    goal_task, episodic = scenario.task is Task.goal, scenario.max_steps is not None
+    frame, recording = record_rollout(
+        world, policy, steps, burn_in, scenario.safety_distance, goal_task, episodic, record, frame_every
+    )
+    frame["seed"] = seed
+    return frame, recording
+
+
+def record_rollout(
+    world,
+    policy: Policy,
+    steps: int,
+    burn_in: int = 0,
+    safety_distance: float = 15.0,
+    goal_task: bool = False,
+    episodic: bool = True,
+    record: int = 0,
+    frame_every: int = 0,
+) -> tuple[pd.DataFrame, Recording | None]:
+    """Step `world` (a `World`, or anything with its `obs`, `step`, `reset` and `robot_pos`) and record the
+    ground truth, one row per world and tick.
+
+    The window is the `steps` ticks after `burn_in`. With `episodic`, whole-episode accounting (metrics.md):
+    an episode counts if it started inside the window, and the worlds run on past it until every counted
+    episode has ended (by termination or by truncation at `max_steps`); rows past the window are kept only
+    for counted episodes. Columns `in_window` and `counted` say which rows are which. `record` > 0 keeps world
+    0's first episode (at most `record` ticks) with object positions, and every `frame_every`-th tick a frame.
+    """
+    num_envs = world.obs.shape[0]
     for _ in range(burn_in):
         out = world.step(policy(world.obs))
         world.reset(out.terminated | out.truncated)
-    episode = torch.zeros(num_envs, dtype=torch.long, device=world.device)  # episodes finished per world
-    keys = ["clearance", "caught", "contacts", "reward", "done", "episode"]
-    goal_task = scenario.task is Task.goal
+    episode = torch.zeros(num_envs, dtype=torch.long, device=world.device)  # episodes ended per world
+    counted = torch.full((num_envs,), burn_in == 0, dtype=torch.bool, device=world.device)  # started in window
+    keys = ["clearance", "caught", "contacts", "reward", "done", "episode", "counted", "world", "step"]
     keys += ["reached", "moved"] if goal_task else []
     columns: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+    worlds = torch.arange(num_envs, device=world.device)
     recording = None
     if record:
         from qnav.envs.render import render_world
@@ -91,7 +146,8 @@ def rollout(
         if goal_task:
             recording.goal = tuple(world.goal[0].tolist())
         rows: list[dict] = []
-    for t in range(steps):
+    t = 0
+    while t < steps or (episodic and bool(counted.any())):
         before = world.robot_pos.clone()
         out = world.step(policy(world.obs))
         done = out.terminated | out.truncated
@@ -102,18 +158,22 @@ def rollout(
             "reward": out.reward,
             "done": done,
             "episode": episode,
+            "counted": counted,
+            "world": worlds,
+            "step": torch.full_like(worlds, t + 1),
         }
         if goal_task:
             values |= {"reached": out.reached, "moved": (world.robot_pos - before).norm(dim=-1)}
+        keep = None if t < steps else counted  # past the window: the counted episodes' rows only
         for key, value in values.items():
-            columns[key].append(value.cpu().numpy())
+            columns[key].append((value if keep is None else value[keep]).cpu().numpy())
         if recording is not None and len(rows) < record and int(episode[0]) == 0:
             clearance = float(out.clearance[0])
             rows.append(
                 {
                     "step": t + 1,
                     "clearance": clearance,
-                    "ci": collision_index(clearance, scenario.safety_distance),
+                    "ci": collision_index(clearance, safety_distance),
                     "caught": int(out.caught[0]),
                     "contacts": int(out.contacts[0]),
                     "robot_x": float(world.robot_pos[0, 0]),
@@ -127,15 +187,15 @@ def rollout(
             )
             if frame_every and t % frame_every == 0:
                 recording.frames.append(render_world(world, 0))
+        t += 1
         episode = episode + done.long()
+        counted = torch.where(done, t < steps, counted)  # the next episode starts at tick t + 1
         if bool(done.any()):
             world.reset(done)
     if recording is not None:
         recording.steps = pd.DataFrame(rows)
     frame = pd.DataFrame({key: np.concatenate(values) for key, values in columns.items()})
-    frame["world"] = np.tile(np.arange(num_envs), steps)
-    frame["step"] = np.repeat(np.arange(1, steps + 1), num_envs)
-    frame["seed"] = seed
+    frame["in_window"] = frame["step"] <= steps
     frame["episode"] = frame["world"] * 1_000_000 + frame["episode"]  # unique per world and episode
     return frame, recording
 
@@ -147,15 +207,24 @@ def evaluate(
     steps: int = 1000,
     seeds: tuple[int, ...] = (0, 1, 2),
     device: str = "cpu",
-    burn_in: int = 0,
+    burn_in: int | None = None,
     record: int = 0,
     frame_every: int = 0,
     compile: bool = False,
     guide: GuideFactory | None = None,
+    min_ticks: int = STEADY_STATE_TICKS,
+    steady_state: bool = True,
 ) -> Evaluation:
-    """Figures of metrics.md over `seeds` (each an independent batch of worlds) with 95% intervals."""
+    """Figures of metrics.md over `seeds` (each an independent batch of worlds) with 95% t intervals.
+
+    A continuing scenario is measured at steady state (`measurement_window`: a burn-in, at least `min_ticks`
+    robot-ticks) unless `steady_state` is false (a quick look from the reset, not to be logged as the figure).
+    The figures include `burn_in` and `robot_ticks` (window ticks over all seeds)."""
     from qnav.eval.metrics import episode_table
 
+    if steady_state:
+        burn_in, steps = measurement_window(scenario, num_envs, steps, len(seeds), burn_in, min_ticks)
+    burn_in = burn_in or 0
     frames, per_seed, recording = [], [], None
     for i, seed in enumerate(seeds):
         frame, rec = rollout(
@@ -176,4 +245,8 @@ def evaluate(
         frames.append(frame)
     steps_frame = pd.concat(frames, ignore_index=True)
     episodes = pd.concat([episode_table(f).assign(seed=f["seed"].iloc[0]) for f in frames], ignore_index=True)
-    return Evaluation(with_intervals(per_seed), per_seed, steps_frame, episodes, recording)
+    figures = with_intervals(per_seed) | {
+        "burn_in": float(burn_in),
+        "robot_ticks": float(num_envs * steps * len(seeds)),
+    }
+    return Evaluation(figures, per_seed, steps_frame, episodes, recording, tuple(seeds))

@@ -16,6 +16,8 @@ from pathlib import Path
 import pandas as pd
 from mlflow.entities import Metric
 
+from qnav.eval.metrics import POOL_IGNORE
+
 ENV = "QNAV_SWEEP"  # how a sweep's jobs, in whatever process a launcher starts, find their parent run
 SUMMARY_COLUMNS = ("run_id", "tags.mlflow.runName", "tags.qnav.job_overrides", "status")
 
@@ -126,11 +128,23 @@ def _label(column: str) -> str:
     return column.removeprefix("metrics.").removeprefix("tags.").removeprefix("mlflow.")
 
 
-def best_row(frame: pd.DataFrame, metric: str, goal: str = "maximize") -> pd.Series | None:
-    if metric not in frame.columns or frame[metric].isna().all():
-        return None
-    index = frame[metric].idxmax() if goal == "maximize" else frame[metric].idxmin()
-    return frame.loc[index]
+def recipes(frame: pd.DataFrame) -> tuple[pd.Series, pd.Series]:
+    """Per job, its recipe (the swept overrides less the training seed and the like, `POOL_IGNORE`) and its
+    seed: jobs of one recipe are pooled (metrics.md: a claim about a config is made over training seeds)."""
+    overrides = frame.get("qnav.job_overrides", pd.Series("", index=frame.index)).fillna("")
+
+    def split(text: str) -> tuple[str, str]:
+        kept, seed = [], ""
+        for item in text.split():
+            key, _, value = item.partition("=")
+            if key.lstrip("+~") in POOL_IGNORE:
+                seed = value if key.lstrip("+~") == "seed" else seed
+            else:
+                kept.append(item)
+        return _short(" ".join(kept)) or "(one recipe)", seed
+
+    parts = overrides.map(split)
+    return parts.str[0], parts.str[1]
 
 
 def finish_parent(
@@ -140,23 +154,26 @@ def finish_parent(
     goal: str = "maximize",
     plot_metrics: list[str] | None = None,
     failed: bool = False,
-) -> pd.DataFrame:
-    """Summarise the jobs into the parent run (CSV, Markdown, a PNG, the best job's metrics) and end it:
-    FAILED when `failed` or any job failed, else FINISHED (the parent is ended whatever goes wrong here)."""
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Summarise the jobs into the parent run (CSV, Markdown, PNGs of the jobs and of the recipes pooled over
+    training seeds, the best recipe's metrics) and end it: FAILED when `failed` or any job failed, else FINISHED
+    (the parent is ended whatever goes wrong here). Returns (jobs, recipes best first)."""
     from mlflow import MlflowClient
 
     client = MlflowClient(sweep.tracking_uri)
-    frame = pd.DataFrame()
+    frame, pooled = pd.DataFrame(), pd.DataFrame()
     try:
-        frame = _summarise(client, sweep, Path(out_dir), metric, goal, plot_metrics or [metric])
+        frame, pooled = _summarise(client, sweep, Path(out_dir), metric, goal, plot_metrics or [metric])
         failed = failed or frame.empty or ("status" in frame.columns and (frame["status"] == "FAILED").any())
     finally:
         client.set_terminated(sweep.parent_run_id, "FAILED" if failed else "FINISHED")
-    return frame
+    return frame, pooled
 
 
-def _summarise(client, sweep: Sweep, out_dir: Path, metric: str, goal: str, plot_metrics: list[str]) -> pd.DataFrame:
-    from qnav.eval.compare import bar_chart
+def _summarise(
+    client, sweep: Sweep, out_dir: Path, metric: str, goal: str, plot_metrics: list[str]
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    from qnav.eval.compare import bar_chart, pool_seeds
 
     out_dir.mkdir(parents=True, exist_ok=True)
     frame = summary_table(children(sweep.tracking_uri, sweep))
@@ -164,20 +181,39 @@ def _summarise(client, sweep: Sweep, out_dir: Path, metric: str, goal: str, plot
     markdown = frame.to_markdown(index=False, floatfmt=".4g") if len(frame) else "(no jobs logged)"
     (out_dir / "sweep_summary.md").write_text(f"# sweep {sweep.sweep_id}\n\n{markdown}\n")
     files = [out_dir / "sweep_summary.csv", out_dir / "sweep_summary.md"]
+    # the recipes: jobs that differ only in their training seed pooled, ranked by the pooled figure
+    recipe, seed = recipes(frame) if len(frame) else (pd.Series(dtype=str), pd.Series(dtype=str))
+    labels = {"job", *(_label(c) for c in SUMMARY_COLUMNS)}
+    metric_names = [  # the figures themselves: their intervals over evaluation seeds give way to the pooled ones
+        c
+        for c in frame.columns
+        if c not in labels and pd.api.types.is_numeric_dtype(frame[c]) and not c.endswith(("_ci95", "_n"))
+    ]
+    pooled = pool_seeds(frame, recipe, metric_names, seed) if len(frame) else pd.DataFrame()
+    if metric in pooled.columns:
+        pooled = pooled.sort_values(metric, ascending=goal != "maximize", kind="stable")
+    pooled.to_csv(out_dir / "sweep_recipes.csv", index=False)
     shown = [m for m in plot_metrics if m in frame.columns]
+    recipe_columns = ["recipe", "runs", "seeds"] + [c for m in shown for c in (m, f"{m}_ci95", f"{m}_n")]
+    recipe_md = pooled[[c for c in recipe_columns if c in pooled.columns]].to_markdown(index=False, floatfmt=".4g")
+    (out_dir / "sweep_recipes.md").write_text(
+        f"# sweep {sweep.sweep_id}: recipes\n\nJobs that differ only in their training seed, pooled: the mean over "
+        f"them, ± a 95% Student's t interval over them, n of them; ranked by {metric} ({goal}).\n\n{recipe_md}\n"
+    )
+    files += [out_dir / "sweep_recipes.csv", out_dir / "sweep_recipes.md"]
     if shown:
         files.append(bar_chart(frame, shown, out_dir / "sweep_summary.png", label="job"))
+        files.append(bar_chart(pooled.assign(run_id=pooled["recipe"]), shown, out_dir / "sweep_recipes.png", "recipe"))
     for path in files:
         client.log_artifact(sweep.parent_run_id, str(path))
     client.log_metric(sweep.parent_run_id, "jobs", len(frame))
-    best = best_row(frame, metric, goal)
-    if best is not None:
-        client.set_tag(sweep.parent_run_id, "qnav.best_run_id", best["run_id"])
-        client.set_tag(sweep.parent_run_id, "qnav.best_overrides", str(best.get("qnav.job_overrides", "")))
-        labels = {"job", *(_label(c) for c in SUMMARY_COLUMNS)}
-        metrics = {f"best.{k}": float(v) for k, v in best.items() if k not in labels and pd.notna(v)}
+    if metric in pooled.columns and pooled[metric].notna().any():
+        best = pooled.iloc[0]  # the best recipe, not the luckiest job
+        client.set_tag(sweep.parent_run_id, "qnav.best_recipe", best["recipe"])
+        client.set_tag(sweep.parent_run_id, "qnav.best_seeds", best.get("seeds", ""))
+        metrics = {f"best.{k}": float(v) for k, v in best.items() if k not in ("recipe", "seeds") and pd.notna(v)}
         client.log_batch(sweep.parent_run_id, metrics=[Metric(k, v, _now_ms(), 0) for k, v in metrics.items()])
-    return frame
+    return frame, pooled
 
 
 def _now_ms() -> int:
