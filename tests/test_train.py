@@ -56,7 +56,7 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
     assert "collision_index_mean" in child.data.metrics and "safety_rate" in child.data.metrics
     child_files = {a.path for a in mlflow.MlflowClient().list_artifacts(child.info.run_id)}
     assert {"fig5_clearance.png", "trajectory.png", "episode.gif", "steps.parquet"} <= child_files
-    assert run.data.params["algo.gamma"] == "0.9" and run.data.params["scenario.n_obstacles"] == "25"
+    assert run.data.params["algo.gamma"] == "0.98" and run.data.params["scenario.n_obstacles"] == "25"
     for key in ("reward_per_step", "targets_per_1k", "contacts_per_1k", "loss", "q_mean", "epsilon", "frames_per_s"):
         assert f"train.{key}" in run.data.metrics, key
     # the brain's final figures under metrics.md's names (as in an evaluate run), the random baseline's prefixed

@@ -10,6 +10,7 @@ algo:
   optimizer: sgd
   lr: 0.005
   gamma: 0.9
+  updates_per_batch: 8  # not in the paper: qnav's default before 2026-12-15, kept for its results
   loss: l2
   double_dqn: false
   grad_clip: null

@@ -96,12 +96,12 @@ class DQNConfig:
 
     name: str = "dqn"
     kind: str = "dqn"  # dqn, or tabular_q: the paper's Algorithm 1 (a baseline; uses gamma, alpha, total_frames)
-    gamma: float = 0.9  # discount (paper 0.9)
+    gamma: float = 0.98  # discount (paper 0.9; 0.98 more than doubles reward per step here: docs/results)
     optimizer: Optimizer = Optimizer.adam
     lr: float = 5e-4  # learning rate (paper 0.005 with SGD)
     replay_capacity: int = 200_000  # replay memory D, transitions
     batch_size: int = 256  # minibatch sampled from D per update
-    updates_per_batch: int = 8  # gradient steps per collected batch
+    updates_per_batch: int = 24  # gradient steps per collected batch (24 x 256 per 2048 frames: 3 samples a frame)
     warmup_frames: int = 10_000  # frames collected before the first update
     target_update: TargetUpdate = TargetUpdate.hard
     hard_every: int = 500  # updates between target copies (hard)
