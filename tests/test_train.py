@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import mlflow
 import pytest
@@ -30,8 +31,9 @@ TINY = [
 
 def train_cli(tmp_path, *overrides, wait=True):
     args = [sys.executable, "-m", "qnav.cli", "train", *TINY, f"tracking.tracking_uri={uri(tmp_path)}", *overrides]
-    if not wait:
-        return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    if not wait:  # Ctrl-C must reach it even when the tests themselves run with SIGINT ignored (in the background)
+        restore = lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)
+        return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=restore)
     return subprocess.run(args, capture_output=True, text=True, timeout=600)
 
 
@@ -93,10 +95,16 @@ def test_the_final_evaluation_of_a_continuing_scenario_is_at_steady_state(tmp_pa
 
 
 @pytest.mark.slow  # 40k frames with a SIGKILL in between: about 80 s
-def test_resume_after_sigkill_continues_frames_and_run(tmp_path):
+@pytest.mark.parametrize("workers", [0, 1])
+def test_resume_after_sigkill_continues_frames_and_run(tmp_path, workers):
     run_dir = tmp_path / "run"
     process = train_cli(
-        tmp_path, f"hydra.run.dir={run_dir}", "algo.total_frames=40960", "tracking.checkpoint_every=2048", wait=False
+        tmp_path,
+        f"hydra.run.dir={run_dir}",
+        "algo.total_frames=40960",
+        "tracking.checkpoint_every=2048",
+        f"collector.workers={workers}",
+        wait=False,
     )
     checkpoint = run_dir / "checkpoint.pt"
     deadline = time.time() + 300
@@ -119,6 +127,44 @@ def test_resume_after_sigkill_continues_frames_and_run(tmp_path):
     assert final["frames"] >= 40960 and final["egreedy"]["frames"] == final["frames"]
     steps = [m.step for m in mlflow.MlflowClient().get_metric_history(run.info.run_id, "train.epsilon")]
     assert max(steps) >= 40960 and any(s > saved["frames"] for s in steps)
+
+
+def children_of(pid: int) -> list[int]:
+    found = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
+    return [int(child) for child in found]
+
+
+def alive(pid: int) -> bool:
+    """Running (not gone, not a zombie waiting to be reaped)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
+@pytest.mark.slow  # two short training runs with a collector process: about a minute
+@pytest.mark.parametrize("how", ["sigkill", "ctrl-c"])
+def test_collector_processes_end_with_the_run(tmp_path, how):
+    run_dir = tmp_path / "run"
+    overrides = ["collector.workers=1", "algo.total_frames=4000000", "tracking.checkpoint_every=2048"]
+    process = train_cli(tmp_path, *overrides, f"hydra.run.dir={run_dir}", wait=False)
+    deadline = time.time() + 300
+    while not (run_dir / "checkpoint.pt").exists() and time.time() < deadline and process.poll() is None:
+        time.sleep(0.5)  # until batches flow from the collector process
+    assert (run_dir / "checkpoint.pt").exists(), "no checkpoint in time"
+    workers = [c for c in children_of(process.pid) if "resource_tracker" not in Path(f"/proc/{c}/cmdline").read_text()]
+    assert workers, "no collector process"
+    if how == "sigkill":
+        os.kill(process.pid, signal.SIGKILL)
+    else:  # Ctrl-C in a terminal interrupts the whole foreground process group
+        for pid in [process.pid, *workers]:
+            os.kill(pid, signal.SIGINT)
+    process.wait(timeout=120)
+    deadline = time.time() + 30
+    while time.time() < deadline and any(alive(w) for w in workers):
+        time.sleep(0.5)
+    assert not any(alive(w) for w in workers), "a collector process outlived its run"
+    assert process.returncode != 0
 
 
 @pytest.mark.parametrize(

@@ -135,65 +135,67 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
     network = actor.module[0].module  # QValueActor = (TensorDictModule(QNetwork), QValueModule)
     next_interim = frames + interim_every
     started, start_frames = time.perf_counter(), frames
-    for batches, batch in enumerate(collector if remaining > 0 else [], start=1):
-        n = batch.numel()
-        frames += n
-        egreedy.step(n)
-        replay.extend(batch.reshape(-1).select(*STORED_KEYS))
+    try:  # the collector's processes end with the run, whatever ends it (Ctrl-C included)
+        for batches, batch in enumerate(collector if remaining > 0 else [], start=1):
+            n = batch.numel()
+            frames += n
+            egreedy.step(n)
+            replay.extend(batch.reshape(-1).select(*STORED_KEYS))
 
-        losses = []
-        if frames >= warmup_until:
-            for _ in range(algo.updates_per_batch):
-                losses.append(update(loss, optimizer, updater, replay.sample(), algo.grad_clip))
-                updates += 1
-            if workers:
-                collector.update_policy_weights_()  # the collector processes act with the new weights (and eps)
-        elif workers:
-            collector.update_policy_weights_()  # epsilon follows the schedule during warm-up too
+            losses = []
+            if frames >= warmup_until:
+                for _ in range(algo.updates_per_batch):
+                    losses.append(update(loss, optimizer, updater, replay.sample(), algo.grad_clip))
+                    updates += 1
+                if workers:
+                    collector.update_policy_weights_()  # the collector processes act with the new weights (and eps)
+            elif workers:
+                collector.update_policy_weights_()  # epsilon follows the schedule during warm-up too
 
-        if batches % cfg.tracking.log_every == 0:
-            row = {
-                "reward_per_step": batch["next", "reward"].mean().item(),
-                "targets_per_1k": 1000.0 * batch["next", "caught"].sum().item() / n,
-                "contacts_per_1k": 1000.0 * batch["next", "contacts"].sum().item() / n,
-                "q_mean": batch["chosen_action_value"].mean().item(),
-                "epsilon": egreedy.eps.item(),
-                "frames_per_s": (frames - start_frames) / (time.perf_counter() - started),
-            }
-            if losses:
-                row["loss"] = torch.stack(losses).mean().item()
-            history.append({"frames": frames, **row})
-            mlflow.log_metrics({f"train.{k}": v for k, v in row.items()}, step=frames, synchronous=False)
-            bar.set_postfix(
-                r=f"{row['reward_per_step']:+.4f}",
-                tgt=f"{row['targets_per_1k']:.1f}",
-                cnt=f"{row['contacts_per_1k']:.1f}",
-                eps=f"{row['epsilon']:.2f}",
-                refresh=False,
-            )
-        bar.update(n)
-        if interim_every and frames >= next_interim:
-            next_interim += interim_every
-            ev = cfg.eval
-            act, navigator = with_planner(cfg.planner, lambda obs: network(obs).argmax(-1), None)
-            figures = evaluate(  # a quick look from the reset (`interim.*`), not the steady state
-                cfg.scenario,
-                act,
-                ev.interim_envs,
-                ev.interim_steps,
-                tuple(ev.seeds[:1]),
-                cfg.collector.device,
-                guide=navigator,
-                steady_state=False,
-            ).figures
-            mlflow.log_metrics({f"interim.{k}": v for k, v in figures.items() if v == v}, step=frames)
-            if on_eval is not None:
-                on_eval(frames, figures)
-        if frames >= next_checkpoint:
-            checkpoint()
-            next_checkpoint += cfg.tracking.checkpoint_every
-    bar.close()
-    collector.shutdown()
+            if batches % cfg.tracking.log_every == 0:
+                row = {
+                    "reward_per_step": batch["next", "reward"].mean().item(),
+                    "targets_per_1k": 1000.0 * batch["next", "caught"].sum().item() / n,
+                    "contacts_per_1k": 1000.0 * batch["next", "contacts"].sum().item() / n,
+                    "q_mean": batch["chosen_action_value"].mean().item(),
+                    "epsilon": egreedy.eps.item(),
+                    "frames_per_s": (frames - start_frames) / (time.perf_counter() - started),
+                }
+                if losses:
+                    row["loss"] = torch.stack(losses).mean().item()
+                history.append({"frames": frames, **row})
+                mlflow.log_metrics({f"train.{k}": v for k, v in row.items()}, step=frames, synchronous=False)
+                bar.set_postfix(
+                    r=f"{row['reward_per_step']:+.4f}",
+                    tgt=f"{row['targets_per_1k']:.1f}",
+                    cnt=f"{row['contacts_per_1k']:.1f}",
+                    eps=f"{row['epsilon']:.2f}",
+                    refresh=False,
+                )
+            bar.update(n)
+            if interim_every and frames >= next_interim:
+                next_interim += interim_every
+                ev = cfg.eval
+                act, navigator = with_planner(cfg.planner, lambda obs: network(obs).argmax(-1), None)
+                figures = evaluate(  # a quick look from the reset (`interim.*`), not the steady state
+                    cfg.scenario,
+                    act,
+                    ev.interim_envs,
+                    ev.interim_steps,
+                    tuple(ev.seeds[:1]),
+                    cfg.collector.device,
+                    guide=navigator,
+                    steady_state=False,
+                ).figures
+                mlflow.log_metrics({f"interim.{k}": v for k, v in figures.items() if v == v}, step=frames)
+                if on_eval is not None:
+                    on_eval(frames, figures)
+            if frames >= next_checkpoint:
+                checkpoint()
+                next_checkpoint += cfg.tracking.checkpoint_every
+    finally:
+        bar.close()
+        collector.shutdown()
     checkpoint()
     elapsed = time.perf_counter() - started
     log.info("trained %d frames, %d updates in %.0f s", frames, updates, elapsed)
