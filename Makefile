@@ -35,14 +35,15 @@ paper: $(STAMP)
 # The report alone, from the brains `make paper` trained.
 paper-report: $(STAMP)
 	$(BIN)/qnav report +brains.paper_stationary=outputs/paper/paper_stationary/brain \
-		+brains.paper_dynamic=outputs/paper/paper_dynamic/brain +tables.tabular_q=outputs/paper/tabular_q/tabular_q $(ARGS)
+		+brains.paper_dynamic=outputs/paper/paper_dynamic/brain +tables.tabular_q=outputs/paper/tabular_q/tabular_q \
+		compile_sim=true $(ARGS)
 
 # The goal task: a chase brain (the default run) and a goal brain trained on waypoints, then every way of
 # combining the path with the action, on both goal presets, into docs/results/goal.md (+ a GIF per method).
 GOAL := outputs/goal
 CHASE_BRAIN ?= $(GOAL)/chase/brain
 GOAL_BRAIN ?= $(GOAL)/dqn_waypoint/brain
-GOAL_EVAL := num_envs=64 steps=1000 seeds=[0,1,2,3,4] tracking.experiment=qnav-goal-methods
+GOAL_EVAL := num_envs=64 steps=1000 seeds=[0,1,2,3,4] compile_sim=true tracking.experiment=qnav-goal-methods
 goal: $(STAMP)
 	$(BIN)/qnav train hydra.run.dir=$(GOAL)/chase
 	$(BIN)/qnav train scenario=office_goal_dynamic planner.mode=waypoint algo.total_frames=3000000 \

@@ -148,6 +148,15 @@ def test_collector_processes_end_with_the_run(tmp_path, how):
     run_dir = tmp_path / "run"
     overrides = ["collector.workers=1", "algo.total_frames=4000000", "tracking.checkpoint_every=2048"]
     process = train_cli(tmp_path, *overrides, f"hydra.run.dir={run_dir}", wait=False)
+    try:
+        signal_and_check(process, run_dir, how)
+    finally:  # nothing of this test outlives it, whatever fails
+        for pid in [process.pid, *children_of(process.pid)]:
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+def signal_and_check(process, run_dir, how):
     deadline = time.time() + 300
     while not (run_dir / "checkpoint.pt").exists() and time.time() < deadline and process.poll() is None:
         time.sleep(0.5)  # until batches flow from the collector process

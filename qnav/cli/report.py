@@ -62,6 +62,7 @@ def main(cfg: ReportConfig) -> None:
                 tuple(cfg.seeds),
                 record=cfg.steps,
                 frame_every=cfg.gif_every if label in brains else 0,
+                compile=cfg.compile_sim,
             )
             rows.append({"scenario": name, "policy": label, **result.figures})
             per_seed.append(result.seed_table().assign(scenario=name, policy=label))

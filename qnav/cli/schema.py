@@ -202,6 +202,7 @@ class ReportConfig:
     gif_every: int = 4
     potential_field: PotentialFieldConfig = field(default_factory=PotentialFieldConfig)
     output: str = "docs/results"  # folder for results.md, results.csv and the pictures
+    compile_sim: bool = False  # torch.compile the worlds: a minute once, then ~10x faster ticks (long reports)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     threads: int = 1
 

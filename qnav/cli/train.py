@@ -312,9 +312,9 @@ def run_training(
 
         ev = cfg.eval
         seeds, device = tuple(ev.seeds), cfg.collector.device
-        # metrics.md's rules hold here too: continuing scenarios at steady state (compiled: long), whole episodes
+        # metrics.md's rules hold here too: continuing scenarios at steady state, whole episodes
         window = {"burn_in": ev.burn_in, "min_ticks": ev.min_ticks}
-        compile_own = cfg.collector.compile_sim and cfg.scenario.max_steps is None
+        compile_own = cfg.collector.compile_sim  # eager ticks cost tens of ms: compiled, a run-on is cheap
         figures = {}
         for name in ev.scenarios:  # a child run per scenario, with every figure and picture of metrics.md
             scenario = cfg.scenario if name == cfg.scenario.name else make_scenario(name)
@@ -332,7 +332,7 @@ def run_training(
                 record=ev.steps,
                 frame_every=4,
                 guide=navigator,
-                compile=cfg.collector.compile_sim and scenario.max_steps is None,
+                compile=cfg.collector.compile_sim,
                 **window,
             )
             tags = {"qnav.command": "evaluate", "qnav.policy": policy_name, "qnav.scenario": name}
