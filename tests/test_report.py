@@ -23,7 +23,7 @@ def test_report_writes_table_and_pictures(tmp_path):
             "num_envs=4",
             "steps=100",
             "seeds=[0,1]",
-            "overrides={max_steps: 150}",  # whole episodes: the run-on past the window lasts at most 150 ticks
+            "+overrides.max_steps=150",  # whole episodes: the run-on past the window lasts at most 150 ticks
             "gif_every=25",
             f"output={out}",
             f"tracking.tracking_uri=sqlite:///{tmp_path / 'db.sqlite'}",

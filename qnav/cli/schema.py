@@ -192,7 +192,7 @@ class ReportConfig:
     """The paper's two experiments side by side: brains and baselines on each scenario, tables and Fig. 5."""
 
     scenarios: list[str] = field(default_factory=lambda: ["stationary", "dynamic"])
-    overrides: dict[str, Any] = field(default_factory=dict)  # scenario fields set on every preset: {max_steps: 200}
+    overrides: dict[str, Any] = field(default_factory=dict)  # scenario fields on every preset: +overrides.max_steps=9
     brains: dict[str, str] = field(default_factory=dict)  # label -> brain folder or runs:/<id>/brain
     tables: dict[str, str] = field(default_factory=dict)  # label -> tabular_q folder (the paper's Algorithm 1)
     baselines: list[str] = field(default_factory=lambda: ["random", "greedy", "potential_field"])
