@@ -147,10 +147,8 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
                 for _ in range(algo.updates_per_batch):
                     losses.append(update(loss, optimizer, updater, replay.sample(), algo.grad_clip))
                     updates += 1
-                if workers:
-                    collector.update_policy_weights_()  # the collector processes act with the new weights (and eps)
-            elif workers:
-                collector.update_policy_weights_()  # epsilon follows the schedule during warm-up too
+            if workers:  # the collector processes act with the new weights and epsilon
+                collector.update_policy_weights_()
 
             if batches % cfg.tracking.log_every == 0:
                 row = {
