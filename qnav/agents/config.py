@@ -107,6 +107,7 @@ class DQNConfig:
     hard_every: int = 500  # updates between target copies (hard)
     tau: float = 0.005  # Polyak weight (soft)
     double_dqn: bool = True
+    n_step: int = 1  # n-step returns (TorchRL's MultiStep over each collected batch); 1: one-step TD
     loss: Loss = Loss.smooth_l1
     grad_clip: float | None = 10.0  # max gradient norm; null = none
     total_frames: int = 5_000_000
@@ -120,8 +121,13 @@ class DQNConfig:
         _check(0 <= self.gamma <= 1, "algo.gamma", f"must be in [0, 1], got {self.gamma}")
         _check(self.lr > 0, "algo.lr", f"must be > 0, got {self.lr}")
         _check(0 < self.tau <= 1, "algo.tau", f"must be in (0, 1], got {self.tau}")
-        for key in ("replay_capacity", "batch_size", "updates_per_batch", "hard_every", "total_frames"):
+        for key in ("replay_capacity", "batch_size", "updates_per_batch", "hard_every", "total_frames", "n_step"):
             _check(getattr(self, key) > 0, f"algo.{key}", f"must be > 0, got {getattr(self, key)}")
+        _check(
+            self.replay_capacity >= self.batch_size,
+            "algo.replay_capacity",
+            f"must hold at least one minibatch (algo.batch_size={self.batch_size}), got {self.replay_capacity}",
+        )
         _check(self.warmup_frames >= 0, "algo.warmup_frames", f"must be >= 0, got {self.warmup_frames}")
         if self.grad_clip is not None:
             _check(self.grad_clip > 0, "algo.grad_clip", f"must be > 0 or null, got {self.grad_clip}")

@@ -10,6 +10,7 @@ import torch
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.collectors import Collector, MultiAsyncCollector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.postprocs import MultiStep
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
@@ -28,6 +29,28 @@ STORED_KEYS = (
     ("next", "done"),
     ("next", "terminated"),
 )
+
+
+def stored_keys(algo: DQNConfig) -> tuple:
+    """STORED_KEYS, and with n-step returns the steps each transition spans (DQNLoss discounts by gamma^k)."""
+    return STORED_KEYS + (("steps_to_next_obs",) if algo.n_step > 1 else ())
+
+
+class NStepReturns(MultiStep):
+    """TorchRL's `MultiStep` over a collected [worlds, time] batch: each transition's reward becomes the
+    discounted sum of up to `n_steps` rewards, its next observation the one they lead to (a window stops at
+    the first done), and `steps_to_next_obs` their number. `MultiStep` keeps the first step's done flags, so a
+    window that ends in a termination would bootstrap from the terminal state: here each transition takes the
+    flags of its window's last step."""
+
+    def forward(self, batch):
+        flags = {key: batch["next", key] for key in ("done", "terminated", "truncated")}
+        out = super().forward(batch)
+        steps = out["steps_to_next_obs"].reshape(out.shape)
+        last = torch.arange(out.shape[-1], device=steps.device) + steps - 1
+        for key, flag in flags.items():
+            out["next", key] = flag.gather(1, last.unsqueeze(-1))  # flags are (worlds, time, 1)
+        return out
 
 
 # ---- environment ----
@@ -106,18 +129,22 @@ def make_collector(
     frames_per_batch: int,
     total_frames: int,
     device: str | torch.device = "cpu",
+    n_step: int = 1,
+    gamma: float = 1.0,
 ):
     """Batches of `frames_per_batch` frames. Given an env: a `Collector` stepping it in this process, between
     updates. Given env factories (`functools.partial(make_env, ...)`, one per worker): a `MultiAsyncCollector`
     whose processes each build their env and collect while this process updates, so collection and learning
     use separate cores; its batches come from weights at most a batch old: call
-    `collector.update_policy_weights_()` after each round of updates."""
+    `collector.update_policy_weights_()` after each round of updates. `n_step > 1`: each batch comes with
+    n-step returns discounted by `gamma` (`NStepReturns`)."""
     common = dict(
         frames_per_batch=frames_per_batch,
         total_frames=total_frames,
         device=device,
         auto_register_policy_transforms=False,
         split_trajs=False,
+        postproc=NStepReturns(gamma, n_step) if n_step > 1 else None,
     )
     if isinstance(env, NavigationEnv):
         return Collector(env, policy, trust_policy=True, **common)

@@ -21,7 +21,6 @@ import qnav
 from qnav import tracking
 from qnav.agents.brain import save_brain
 from qnav.agents.dqn import (
-    STORED_KEYS,
     env_factories,
     make_actor,
     make_collector,
@@ -30,6 +29,7 @@ from qnav.agents.dqn import (
     make_loss,
     make_optimizer,
     make_replay,
+    stored_keys,
     update,
 )
 from qnav.baselines.tabular import train_tabular
@@ -105,7 +105,8 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
         source = env_factories(
             workers, *env_args, seed=cfg.seed, compile_sim=compile_sim, waypoints=waypoints, threads=1
         )
-    collector = make_collector(source, policy, fpb, max(remaining, fpb), device)
+    collector = make_collector(source, policy, fpb, max(remaining, fpb), device, algo.n_step, algo.gamma)
+    keys = stored_keys(algo)
 
     def checkpoint() -> None:
         save_checkpoint(
@@ -140,7 +141,7 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
             n = batch.numel()
             frames += n
             egreedy.step(n)
-            replay.extend(batch.reshape(-1).select(*STORED_KEYS))
+            replay.extend(batch.reshape(-1).select(*keys))
 
             losses = []
             if frames >= warmup_until:
@@ -265,7 +266,7 @@ def run_training(
         "qnav.command": "train",
         **extra_tags,
     }
-    with mlflow.start_run(
+    with tracking.tracked_run(
         run_id=run_id,
         experiment_id=experiment_id,
         run_name=None if run_id else job_name(run_name(cfg), extra_tags),
@@ -335,7 +336,7 @@ def run_training(
             )
             tags = {"qnav.command": "evaluate", "qnav.policy": policy_name, "qnav.scenario": name}
             label = f"eval-{policy_name}-{name}"
-            with mlflow.start_run(run_name=label, nested=True, tags=tags, experiment_id=run.info.experiment_id):
+            with tracking.tracked_run(run_name=label, nested=True, tags=tags, experiment_id=run.info.experiment_id):
                 log_evaluation(evaluation, scenario, policy_name, label, child_dir)
             if scenario is cfg.scenario:
                 figures[cfg.algo.kind] = evaluation.figures

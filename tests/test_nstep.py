@@ -1,0 +1,93 @@
+"""n-step returns: `NStepReturns` against a brute-force pass, and on the collector's batches of the real env."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from qnav.agents.config import DQNConfig, EpsilonConfig, NetworkConfig
+from qnav.agents.dqn import (
+    NStepReturns,
+    make_actor,
+    make_collector,
+    make_env,
+    make_exploration,
+    make_loss,
+    make_replay,
+    stored_keys,
+)
+from qnav.sim import make_scenario
+
+
+def brute_force(reward, terminated, truncated, gamma, n):
+    """Per world and tick: (discounted sum, steps, index of the next observation used, window's last flags)."""
+    worlds, ticks = reward.shape
+    out = []
+    for b in range(worlds):
+        for t in range(ticks):
+            total, k = 0.0, 0
+            while k < n and t + k < ticks:
+                total += gamma**k * reward[b, t + k].item()
+                k += 1
+                if terminated[b, t + k - 1] or truncated[b, t + k - 1]:
+                    break
+            last = t + k - 1
+            out.append((total, k, last, bool(terminated[b, last]), bool(truncated[b, last])))
+    return out
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_n_step_returns_match_a_brute_force_pass(n):
+    g = torch.Generator().manual_seed(n)
+    worlds, ticks, gamma = 3, 17, 0.9
+    reward = torch.randn(worlds, ticks, generator=g)
+    terminated = torch.rand(worlds, ticks, generator=g) < 0.15
+    truncated = (torch.rand(worlds, ticks, generator=g) < 0.1) & ~terminated
+    obs = torch.randn(worlds, ticks + 1, 2, generator=g)
+    batch = TensorDict(
+        {
+            "observation": obs[:, :-1],
+            "next": {
+                "observation": obs[:, 1:],
+                "reward": reward[..., None],
+                "done": (terminated | truncated)[..., None],
+                "terminated": terminated[..., None],
+                "truncated": truncated[..., None],
+            },
+        },
+        [worlds, ticks],
+    )
+    out = NStepReturns(gamma, n)(batch.clone())
+    expected = iter(brute_force(reward, terminated, truncated, gamma, n))
+    for b in range(worlds):
+        for t in range(ticks):
+            total, k, last, term, trunc = next(expected)
+            assert out["next", "reward"][b, t].item() == pytest.approx(total, abs=1e-5)
+            assert out["steps_to_next_obs"][b, t].item() == k
+            assert torch.equal(out["next", "observation"][b, t], obs[b, last + 1])
+            assert out["next", "terminated"][b, t].item() == term  # a window ending in a termination bootstraps 0
+            assert out["next", "truncated"][b, t].item() == trunc
+            assert out["next", "done"][b, t].item() == (term or trunc)
+
+
+def test_collector_batches_get_n_step_returns_and_train():
+    """The collector's batches are (worlds, time), time last, as `NStepReturns` assumes; the loss takes them."""
+    scenario = make_scenario("dynamic", max_steps=6)  # several truncations inside a 16-tick batch
+    env = make_env(scenario, 4, seed=0)
+    actor = make_actor(env, NetworkConfig(hidden=[16]))
+    policy, _ = make_exploration(actor, env, EpsilonConfig())
+    algo = DQNConfig(n_step=3, batch_size=32, gamma=0.9)
+    raw = next(iter(make_collector(env, policy, 64, 64)))
+    assert raw.shape == (4, 16)
+    continuing = ~raw["next", "done"][:, :-1, 0]  # within a world, the next tick starts where this one ended
+    assert torch.equal(raw["next", "observation"][:, :-1][continuing], raw["observation"][:, 1:][continuing])
+
+    collector = make_collector(env, policy, 64, 128, n_step=algo.n_step, gamma=algo.gamma)
+    replay = make_replay(algo)
+    for batch in collector:
+        steps = batch["steps_to_next_obs"]
+        assert steps.min() >= 1 and steps.max() == 3 and (steps < 3).any()  # windows cut by truncations
+        replay.extend(batch.reshape(-1).select(*stored_keys(algo)))
+    collector.shutdown()
+    loss, _ = make_loss(actor, algo)
+    value = loss(replay.sample())["loss"]
+    assert torch.isfinite(value) and value.requires_grad
