@@ -11,6 +11,7 @@ import mlflow
 import pytest
 import torch
 
+from qnav import tracking
 from qnav.agents.brain import load_brain
 
 TINY = [
@@ -150,6 +151,9 @@ def test_collector_processes_end_with_the_run(tmp_path, how):
     process = train_cli(tmp_path, *overrides, f"hydra.run.dir={run_dir}", wait=False)
     try:
         signal_and_check(process, run_dir, how)
+        if how == "ctrl-c":  # a SIGKILLed run stays RUNNING, for `resume=` to continue
+            (run,) = runs(tmp_path)
+            assert run.info.status == "KILLED" and run.data.tags["qnav.error"] == "interrupted (Ctrl-C)"
     finally:  # nothing of this test outlives it, whatever fails
         for pid in [process.pid, *children_of(process.pid)]:
             if alive(pid):
@@ -192,6 +196,20 @@ def test_bad_overrides_fail_before_any_run(tmp_path, override, message):
     result = train_cli(tmp_path, override, f"hydra.run.dir={tmp_path / 'run'}")
     assert result.returncode != 0 and message in result.stderr, result.stderr[-2000:]
     assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "run" / "brain").exists()
+
+
+def test_a_run_that_fails_ends_failed_with_its_error_and_one_interrupted_ends_killed(tmp_path):
+    mlflow.set_tracking_uri(uri(tmp_path))
+    experiment = mlflow.create_experiment("faults", artifact_location=(tmp_path / "artifacts").as_uri())
+    for error, status in [(RuntimeError("disk full"), "FAILED"), (KeyboardInterrupt(), "KILLED")]:
+        with pytest.raises(type(error)), tracking.tracked_run(experiment_id=experiment) as run:
+            raise error
+        finished = mlflow.get_run(run.info.run_id)
+        assert finished.info.status == status and mlflow.active_run() is None
+        if status == "FAILED":
+            assert finished.data.tags["qnav.error"] == "RuntimeError: disk full"
+            text = mlflow.artifacts.load_text(f"runs:/{run.info.run_id}/error.txt")
+            assert "Traceback" in text and "disk full" in text
 
 
 def test_resume_of_an_unknown_run_is_a_clear_error(tmp_path):

@@ -10,18 +10,27 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 import qnav
 from qnav.agents.config import NetworkConfig
 from qnav.agents.networks import QNetwork
-from qnav.sim import ACTION_NAMES, VALUES_PER_RAY, ScenarioConfig
+from qnav.sim import ACTION_NAMES, VALUES_PER_RAY, ConfigError, ScenarioConfig
 
 WEIGHTS, SPEC = "brain.safetensors", "brain.json"
 
 
-class BrainMismatchError(ValueError):
+class BrainError(ValueError):
+    """A brain that cannot be used: its files are malformed, or it does not fit the scenario."""
+
+
+class BrainMismatchError(BrainError):
     """A brain loaded into a scenario whose observation means something else."""
+
+
+class BrainFormatError(BrainError):
+    """brain.json or brain.safetensors is not what `save_brain` writes."""
 
 
 def observation_layout(scenario: ScenarioConfig) -> dict[str, Any]:
@@ -114,8 +123,48 @@ def load_brain(location: str | Path, device: str | torch.device = "cpu") -> Brai
         folder = folder.parent
     if not (folder / SPEC).exists() or not (folder / WEIGHTS).exists():
         raise FileNotFoundError(f"no brain at {location}: expected {SPEC} and {WEIGHTS} there")
-    spec = json.loads((folder / SPEC).read_text())
-    network_spec = NetworkConfig(**spec["network"])
-    network = QNetwork(network_spec, spec["observation"]["obs_dim"], len(spec["actions"]))
-    network.load_state_dict(load_file(folder / WEIGHTS, device=str(device)))
+    spec = read_spec(folder / SPEC)
+    network = QNetwork(NetworkConfig(**spec["network"]), spec["observation"]["obs_dim"], len(spec["actions"]))
+    try:  # safetensors only: a tensor file is never unpickled
+        weights = load_file(folder / WEIGHTS, device=str(device))
+        network.load_state_dict(weights)
+    except (SafetensorError, OSError) as error:
+        raise BrainFormatError(f"{folder / WEIGHTS}: not a safetensors file ({error})") from None
+    except RuntimeError as error:  # missing, unexpected or misshapen tensors
+        detail = str(error).splitlines()[1:2] or [str(error)]
+        raise BrainFormatError(
+            f"{folder / WEIGHTS}: weights do not fit brain.json's network: {detail[0].strip()}"
+        ) from None
     return Brain(network.to(device).eval(), spec)
+
+
+def read_spec(path: Path) -> dict[str, Any]:
+    """brain.json, checked field by field: `BrainFormatError` names the first thing missing or wrong."""
+    try:
+        spec = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise BrainFormatError(f"{path}: not JSON ({error})") from None
+
+    def need(mapping: Any, key: str, kind: type, where: str) -> Any:
+        if not isinstance(mapping, dict) or key not in mapping:
+            raise BrainFormatError(f"{path}: missing {where}")
+        value = mapping[key]
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise BrainFormatError(f"{path}: {where} must be {kind.__name__}, got {value!r}")
+        return value
+
+    network = need(spec, "network", dict, "network")
+    need(need(spec, "observation", dict, "observation"), "obs_dim", int, "observation.obs_dim")
+    actions = need(spec, "actions", list, "actions")
+    if actions != list(ACTION_NAMES):
+        raise BrainFormatError(f"{path}: actions must be {list(ACTION_NAMES)}, got {actions!r}")
+    if spec["observation"]["obs_dim"] <= 0:
+        raise BrainFormatError(f"{path}: observation.obs_dim must be > 0, got {spec['observation']['obs_dim']}")
+    fields = set(NetworkConfig.__dataclass_fields__)
+    if unknown := sorted(set(network) - fields):
+        raise BrainFormatError(f"{path}: network has unknown fields {unknown}")
+    try:
+        NetworkConfig(**network)
+    except (ConfigError, ValueError, TypeError) as error:
+        raise BrainFormatError(f"{path}: network: {error}") from None
+    return spec

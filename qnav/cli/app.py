@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
+import math
+import shutil
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -17,16 +20,61 @@ from qnav.cli import schema
 from qnav.sim import ConfigError
 
 log = logging.getLogger("qnav")
+_started = False  # whether Hydra composed a config and ran a job (or a multirun's first callback)
+
+
+def mark_started(value: bool = True) -> None:
+    """Composition is over: a failure from here on is not a bad override (module-level: jobs pickle by name)."""
+    global _started
+    _started = value
 
 
 def to_object(cfg: DictConfig) -> Any:
-    """The composed config as its dataclasses, running their value checks."""
+    """The composed config as its dataclasses, running their value checks (no NaN or infinity anywhere)."""
+    check_finite(OmegaConf.to_container(cfg, resolve=True))
     return OmegaConf.to_object(cfg)
+
+
+def check_finite(node: Any, path: str = "") -> None:
+    """`ConfigError` naming the first float in a config tree that is NaN or infinite."""
+    if isinstance(node, float) and not math.isfinite(node):
+        raise ConfigError(f"{path}: must be a finite number, got {node}")
+    children = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for key, child in children:
+        check_finite(child, f"{path}[{key}]" if isinstance(key, int) else f"{path}.{key}" if path else str(key))
 
 
 def run_dir() -> Path:
     """The Hydra run (or sweep job) directory of this job."""
     return Path(HydraConfig.get().runtime.output_dir)
+
+
+def discard_run_dir() -> None:
+    """Remove what Hydra made for a job that never started (its .hydra/ and log), leaving anything else."""
+    out = run_dir()
+    if not out.is_dir():
+        return
+    own = {".hydra", f"{HydraConfig.get().job.name}.log"}
+    entries = {entry.name for entry in out.iterdir()}
+    if entries <= own:
+        for name in entries:
+            if (out / name).is_dir():
+                shutil.rmtree(out / name)
+            else:
+                (out / name).unlink()
+        cwd = Path.cwd().resolve()
+        with contextlib.suppress(OSError):  # and the empty folders above it, up to the working directory
+            for folder in [out.resolve(), *out.resolve().parents]:
+                if folder == cwd or cwd not in folder.parents:
+                    break
+                folder.rmdir()
+
+
+def fail(message: str) -> NoReturn:
+    """End a command on bad input before it started any work: one line, exit code 2, no run dir left."""
+    discard_run_dir()
+    print(f"qnav: {message}", file=sys.stderr)
+    raise SystemExit(2)
 
 
 def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[], Any]]:
@@ -39,16 +87,22 @@ def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[],
     def decorate(fn: Callable[[Any], Any]) -> Callable[[], Any]:
         @functools.wraps(fn)
         def job(cfg: DictConfig) -> Any:
+            mark_started()
             try:
                 typed = to_object(cfg)
             except ConfigError as error:
-                print(f"qnav: invalid config: {error}", file=sys.stderr)
-                raise SystemExit(2) from None
+                fail(f"invalid config: {error}")
             return fn(typed)
 
         def main() -> Any:
             schema.register(config_name)
-            return hydra.main(version_base="1.3", config_path=schema.CONF_DIR, config_name=config_name)(job)()
+            mark_started(False)
+            try:
+                return hydra.main(version_base="1.3", config_path=schema.CONF_DIR, config_name=config_name)(job)()
+            except SystemExit as end:  # Hydra ends a config it cannot compose with code 1: bad input is 2
+                if end.code == 1 and not _started:
+                    raise SystemExit(2) from None
+                raise
 
         return main
 

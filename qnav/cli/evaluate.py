@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import mlflow
@@ -11,10 +10,10 @@ from omegaconf import OmegaConf
 
 import qnav
 from qnav import tracking
-from qnav.agents.brain import BrainMismatchError, load_brain
+from qnav.agents.brain import BrainError, load_brain
 from qnav.baselines import BASELINES, make_baseline
 from qnav.baselines.tabular import TabularQ
-from qnav.cli.app import hydra_app, log, run_dir
+from qnav.cli.app import fail, hydra_app, log, run_dir
 from qnav.cli.schema import EvaluateConfig
 from qnav.cli.sweep import open_experiment
 from qnav.eval import evaluate, random_policy
@@ -38,11 +37,6 @@ SUMMARY = (
 )
 
 
-def fail(message: str) -> None:
-    print(f"qnav: {message}", file=sys.stderr)
-    raise SystemExit(2)
-
-
 def make_policy(cfg: EvaluateConfig):
     """(policy, brain or None) for the config; a brain is checked against the scenario first."""
     if cfg.policy == "tabular_q":
@@ -50,7 +44,7 @@ def make_policy(cfg: EvaluateConfig):
             fail("policy=tabular_q needs brain=<folder holding tabular_q.safetensors>")
         try:
             return TabularQ.load(cfg.brain, cfg.scenario).act, None
-        except (FileNotFoundError, BrainMismatchError) as error:
+        except (FileNotFoundError, BrainError) as error:
             fail(str(error))
     if cfg.policy != "brain":
         if cfg.policy not in BASELINES:
@@ -58,20 +52,18 @@ def make_policy(cfg: EvaluateConfig):
         return make_baseline(cfg.policy, cfg.scenario, gains=cfg.potential_field), None
     if not cfg.brain:
         fail("policy=brain needs brain=<folder | runs:/<run id>/brain>")
-    if not 0 <= cfg.epsilon <= 1:
-        fail(f"epsilon: must be in [0, 1], got {cfg.epsilon}")
     try:
         brain = load_brain(cfg.brain, cfg.device)
         brain.check_compatible(cfg.scenario)
-    except (FileNotFoundError, BrainMismatchError, mlflow.exceptions.MlflowException) as error:
+    except (FileNotFoundError, BrainError, mlflow.exceptions.MlflowException) as error:
         fail(str(error))
     coin = random_policy(torch.Generator(device=cfg.device).manual_seed(12345))
 
     def act(obs: torch.Tensor) -> torch.Tensor:
         greedy = brain.act(obs)
-        if cfg.epsilon == 0:
+        if cfg.explore == 0:
             return greedy
-        explore = torch.rand(obs.shape[0], device=obs.device) < cfg.epsilon
+        explore = torch.rand(obs.shape[0], device=obs.device) < cfg.explore
         return torch.where(explore, coin(obs), greedy)
 
     return act, brain
@@ -155,7 +147,7 @@ def main(cfg: EvaluateConfig) -> None:
         tags["mlflow.parentRunId"] = parent
     tags |= sweep_tags
     out_dir = run_dir()
-    with mlflow.start_run(experiment_id=experiment_id, run_name=name, tags=tags) as run:
+    with tracking.tracked_run(experiment_id=experiment_id, run_name=name, tags=tags) as run:
         mlflow.log_params(tracking.flatten(OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)))
         log.info(
             "evaluating %s on %s: %d seeds x %d worlds x %d steps (burn-in %d)",

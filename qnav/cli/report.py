@@ -12,10 +12,10 @@ import torch
 
 import qnav
 from qnav import tracking
-from qnav.agents.brain import BrainMismatchError, load_brain
+from qnav.agents.brain import BrainError, load_brain
 from qnav.baselines import make_baseline
 from qnav.baselines.tabular import TabularQ
-from qnav.cli.app import hydra_app, log
+from qnav.cli.app import fail, hydra_app, log
 from qnav.cli.evaluate import SUMMARY
 from qnav.cli.schema import ReportConfig
 from qnav.eval import evaluate
@@ -26,33 +26,28 @@ from qnav.sim import make_scenario
 @hydra_app("report")
 def main(cfg: ReportConfig) -> None:
     torch.set_num_threads(cfg.threads)
-    out = Path(cfg.output)
-    out.mkdir(parents=True, exist_ok=True)
-    brains = {}
+    scenarios = {name: make_scenario(name, **cfg.overrides) for name in cfg.scenarios}
+    brains, tables = {}, {}  # every brain and table checked against every scenario before any work
     for label, location in cfg.brains.items():
         try:
             brains[label] = load_brain(location)
-        except (FileNotFoundError, mlflow.exceptions.MlflowException) as error:
-            print(f"qnav: brains.{label}: {error}", file=sys.stderr)
-            raise SystemExit(2) from None
+            for scenario in scenarios.values():
+                brains[label].check_compatible(scenario)
+        except (FileNotFoundError, BrainError, mlflow.exceptions.MlflowException) as error:
+            fail(f"brains.{label}: {error}")
+    for label, folder in cfg.tables.items():
+        try:
+            tables[label] = {name: TabularQ.load(folder, scenario) for name, scenario in scenarios.items()}
+        except (FileNotFoundError, BrainError) as error:
+            fail(f"tables.{label}: {error}")
+    out = Path(cfg.output)
+    out.mkdir(parents=True, exist_ok=True)
     rows, per_seed, pictures = [], [], []
-    for name in cfg.scenarios:
-        scenario = make_scenario(name, **cfg.overrides)
+    for name, scenario in scenarios.items():
         policies = {label: brain.act for label, brain in brains.items()}
-        for label, folder in cfg.tables.items():
-            try:
-                policies[label] = TabularQ.load(folder, scenario).act
-            except (FileNotFoundError, BrainMismatchError) as error:
-                print(f"qnav: tables.{label}: {error}", file=sys.stderr)
-                raise SystemExit(2) from None
+        policies.update({label: table[name].act for label, table in tables.items()})
         policies.update({b: make_baseline(b, scenario, gains=cfg.potential_field) for b in cfg.baselines})
         for label, policy in policies.items():
-            if label in brains:
-                try:
-                    brains[label].check_compatible(scenario)
-                except BrainMismatchError as error:
-                    print(f"qnav: brains.{label}: {error}", file=sys.stderr)
-                    raise SystemExit(2) from None
             log.info("%s on %s", label, name)
             result = evaluate(
                 scenario,
@@ -90,7 +85,7 @@ def main(cfg: ReportConfig) -> None:
         f"inside the window.\n\n{markdown}\n"
     )
     experiment_id = tracking.setup_experiment(cfg.tracking.tracking_uri, cfg.tracking.experiment or "qnav-report")
-    with mlflow.start_run(experiment_id=experiment_id, run_name="report", tags={"qnav.command": "report"}):
+    with tracking.tracked_run(experiment_id=experiment_id, run_name="report", tags={"qnav.command": "report"}):
         for path in [out / "results.csv", out / "seeds.csv", out / "results.md", *pictures]:
             mlflow.log_artifact(str(path))
     print(markdown)

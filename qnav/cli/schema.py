@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlparse
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
@@ -27,6 +28,43 @@ REPORT_SEEDS = (0, 1, 2, 3, 4)  # the evaluation seeds `qnav evaluate` and `qnav
 TUNE_SEEDS = (100, 101, 102)  # the evaluation seeds `qnav tune` scores trials on: never a report's
 
 
+TRACKING_SCHEMES = ("sqlite", "http", "https", "postgresql", "mysql", "mssql", "databricks", "file")
+
+
+def check_positive(owner: Any, prefix: str, *names: str) -> None:
+    """`ConfigError` naming the first of `owner`'s fields `names` that is not > 0."""
+    for name in names:
+        if getattr(owner, name) <= 0:
+            raise ConfigError(f"{prefix}{name}: must be > 0, got {getattr(owner, name)}")
+
+
+def check_device(field_name: str, value: str) -> None:
+    """A torch device this machine has: `cpu`, or `cuda[:i]` where CUDA is available."""
+    import torch
+
+    try:
+        device = torch.device(value)
+    except (RuntimeError, TypeError):
+        raise ConfigError(f"{field_name}: not a device: {value!r} (cpu, cuda or cuda:<index>)") from None
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"{field_name}: qnav runs on cpu or cuda, got {value!r}")
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ConfigError(f"{field_name}: CUDA is not available on this machine")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ConfigError(f"{field_name}: no {value} here ({torch.cuda.device_count()} CUDA device(s))")
+
+
+def check_tracking_uri(field_name: str, uri: str | None) -> None:
+    if uri is None:
+        return
+    scheme = urlparse(uri).scheme.split("+")[0]
+    if scheme not in TRACKING_SCHEMES:
+        raise ConfigError(
+            f"{field_name}: {uri!r} is not an MLflow tracking URI (e.g. sqlite:///outputs/mlflow.db, http://host:5000)"
+        )
+
+
 class Goal(StrEnum):
     maximize = "maximize"
     minimize = "minimize"
@@ -40,6 +78,10 @@ class DemoConfig:
     seed: int = 0
     gif_every: int = 3  # keep every n-th frame in the GIF
     device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        check_positive(self, "", "num_worlds", "steps", "gif_every")
+        check_device("device", self.device)
 
 
 @dataclass
@@ -56,6 +98,13 @@ class BenchConfig:
     torchrl: bool = True  # also measure the TorchRL env
     output: str = "BENCHMARKS.sim.md"  # the table, written into the run dir
 
+    def __post_init__(self) -> None:
+        check_positive(self, "", "env_steps", "min_steps", "max_steps", "repeats", "threads")
+        for i, batch in enumerate(self.batch_sizes):
+            if batch <= 0:
+                raise ConfigError(f"batch_sizes[{i}]: must be > 0, got {batch}")
+        check_device("device", self.device)
+
 
 @dataclass
 class CollectorConfig:
@@ -66,11 +115,10 @@ class CollectorConfig:
     workers: int = 0  # 0: collect between updates; n: n processes collect while this one updates (one core each)
 
     def __post_init__(self) -> None:
-        for name in ("num_envs", "frames_per_batch"):
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"collector.{name}: must be > 0, got {getattr(self, name)}")
+        check_positive(self, "collector.", "num_envs", "frames_per_batch")
         if self.workers < 0:
             raise ConfigError(f"collector.workers: must be >= 0, got {self.workers}")
+        check_device("collector.device", self.device)
 
 
 @dataclass
@@ -82,6 +130,10 @@ class TrackingConfig:
     checkpoint_every: int = 500_000  # frames between checkpoints (also one at the end)
     sweep_metric: str = "reward_per_step"  # a multirun's parent run names the job best at this final metric
     sweep_goal: Goal = Goal.maximize
+
+    def __post_init__(self) -> None:
+        check_positive(self, "tracking.", "log_every", "checkpoint_every")
+        check_tracking_uri("tracking.tracking_uri", self.tracking_uri)
 
 
 @dataclass
@@ -105,9 +157,9 @@ class TrainEvalConfig:
     def __post_init__(self) -> None:
         if self.interim_every < 0:
             raise ConfigError(f"eval.interim_every: must be >= 0, got {self.interim_every}")
-        for name in ("num_envs", "steps", "interim_envs", "interim_steps", "min_ticks"):
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"eval.{name}: must be > 0, got {getattr(self, name)}")
+        check_positive(self, "eval.", "num_envs", "steps", "interim_envs", "interim_steps", "min_ticks")
+        if not self.seeds:
+            raise ConfigError("eval.seeds: the final evaluation needs at least one seed")
         if self.burn_in is not None and self.burn_in < 0:
             raise ConfigError(f"eval.burn_in: must be >= 0 or null, got {self.burn_in}")
 
@@ -128,6 +180,7 @@ class TrainConfig:
     planner: PlannerConfig = field(default_factory=PlannerConfig)  # mode waypoint: train the goal task on waypoints
 
     def __post_init__(self) -> None:
+        check_positive(self, "", "threads")
         if self.planner.mode not in (Mode.none, Mode.waypoint):
             raise ConfigError(f"planner.mode: training takes none or waypoint, got {self.planner.mode}")
         if self.planner.mode is not Mode.none and self.scenario.task != "goal":
@@ -139,7 +192,7 @@ class EvaluateConfig:
     scenario: ScenarioConfig = MISSING
     policy: str = "brain"  # brain, tabular_q, random, greedy, potential_field (unused with planner.mode=follow)
     brain: str | None = None  # a brain folder or runs:/<run id>/brain (policy=brain); the Q-table folder (tabular_q)
-    epsilon: float = 0.0  # exploration while evaluating a brain (0: greedy)
+    explore: float = 0.0  # epsilon while evaluating a brain: random actions at this rate (0: greedy)
     num_envs: int = 64  # worlds per seed, stepped together
     steps: int = 1000  # recorded ticks per world and seed (continuing scenarios: raised to reach 500k in all)
     seeds: list[int] = field(default_factory=lambda: list(REPORT_SEEDS))  # independent, disjoint from training
@@ -155,6 +208,14 @@ class EvaluateConfig:
     planner: PlannerConfig = field(default_factory=PlannerConfig)  # goal scenarios: waypoint, arbitration, follow
 
     def __post_init__(self) -> None:
+        check_positive(self, "", "num_envs", "steps", "min_ticks", "record_steps", "gif_every", "threads")
+        if not self.seeds:
+            raise ConfigError("seeds: an evaluation needs at least one seed")
+        if self.burn_in is not None and self.burn_in < 0:
+            raise ConfigError(f"burn_in: must be >= 0 or null, got {self.burn_in}")
+        if not 0 <= self.explore <= 1:
+            raise ConfigError(f"explore: must be in [0, 1], got {self.explore}")
+        check_device("device", self.device)
         if self.planner.mode is not Mode.none and self.scenario.task != "goal":
             raise ConfigError(f"planner: path planning needs a goal scenario, {self.scenario.name!r} is a chase task")
         if self.planner.mode is Mode.arbitration and self.policy != "brain":
@@ -186,6 +247,9 @@ class CompareConfig:
     tracking_uri: str | None = None
     output: str = "comparison"  # file stem in the run dir: .csv, .md, .png
 
+    def __post_init__(self) -> None:
+        check_tracking_uri("tracking_uri", self.tracking_uri)
+
 
 @dataclass
 class ReportConfig:
@@ -205,6 +269,11 @@ class ReportConfig:
     compile_sim: bool = False  # torch.compile the worlds: a minute once, then ~10x faster ticks (long reports)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     threads: int = 1
+
+    def __post_init__(self) -> None:
+        check_positive(self, "", "num_envs", "steps", "gif_every", "threads")
+        if not self.seeds:
+            raise ConfigError("seeds: a report needs at least one seed")
 
 
 @dataclass
@@ -275,8 +344,9 @@ class TuneConfig:
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
     def __post_init__(self) -> None:
-        if self.n_trials < 1:
-            raise ConfigError(f"n_trials: must be >= 1, got {self.n_trials}")
+        check_positive(self, "", "n_trials")
+        if self.interim_every < 0:
+            raise ConfigError(f"interim_every: must be >= 0, got {self.interim_every}")
         if not self.eval_seeds:
             raise ConfigError("eval_seeds: a trial needs at least one evaluation seed")
         shared = sorted(set(self.eval_seeds) & set(REPORT_SEEDS))
@@ -293,6 +363,10 @@ class UIConfig:
     port: int = 5000
     tracking_uri: str | None = None  # null: $MLFLOW_TRACKING_URI, else sqlite:///outputs/mlflow.db
     startup_timeout: float = 60.0  # seconds to wait for the server to answer
+
+    def __post_init__(self) -> None:
+        check_tracking_uri("tracking_uri", self.tracking_uri)
+        check_positive(self, "", "port", "startup_timeout")
 
 
 SWEEP_COMMANDS = ("train", "evaluate")  # the commands that take `-m +sweep=<name>`

@@ -29,6 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from qnav import tracking
+from qnav.cli.app import mark_started, to_object
 from qnav.sim import ConfigError
 from qnav.tracking.sweeps import ENV, Sweep, finish_parent, start_parent
 
@@ -63,7 +64,7 @@ def check_jobs(config: DictConfig, config_name: str) -> int:
     jobs = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
     for number, job in enumerate(jobs):
         try:
-            OmegaConf.to_object(compose(config_name, overrides=job))
+            to_object(compose(config_name, overrides=job))
         except (ConfigError, HydraException, OmegaConfBaseException) as error:
             print(f"qnav: sweep job #{number} ({' '.join(job)}) is invalid: {error}", file=sys.stderr)
             raise SystemExit(2) from None
@@ -76,6 +77,7 @@ class SweepCallback(Callback):
         self.sweep: Sweep | None = None
 
     def on_multirun_start(self, config: DictConfig, config_name: str | None = None, **kwargs: Any) -> None:
+        mark_started()
         try:
             jobs = check_jobs(config, config_name or self.command)
             self._start(config, jobs)

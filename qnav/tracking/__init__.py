@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
-from collections.abc import Mapping
+import traceback
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +40,26 @@ def setup_experiment(tracking_uri: str | None, experiment: str) -> str:
     except mlflow.exceptions.MlflowException:  # created meanwhile by a parallel job
         experiment_id = mlflow.get_experiment_by_name(experiment).experiment_id
     return experiment_id
+
+
+@contextlib.contextmanager
+def tracked_run(**start_run: Any) -> Iterator[Any]:
+    """`mlflow.start_run(**start_run)` that never stays RUNNING: a run that raises ends FAILED with the error
+    kept (tag `qnav.error`, artifact `error.txt` with the traceback), one stopped by Ctrl-C ends KILLED."""
+    import mlflow
+
+    with mlflow.start_run(**start_run) as run:
+        try:
+            yield run
+        except BaseException as error:
+            interrupted = isinstance(error, KeyboardInterrupt)
+            with contextlib.suppress(Exception):  # the store itself may be what failed
+                message = "interrupted (Ctrl-C)" if interrupted else f"{type(error).__name__}: {error}"
+                mlflow.set_tag("qnav.error", message[:5000])
+                if not interrupted:
+                    mlflow.log_text(traceback.format_exc(), "error.txt")
+            mlflow.end_run("KILLED" if interrupted else "FAILED")
+            raise
 
 
 def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

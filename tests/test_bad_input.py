@@ -1,0 +1,98 @@
+"""Bad input over train, evaluate, compare and tune: one line naming the field, exit code 2, nothing created.
+
+Each case runs the command in this process (a few tenths of a second each): the config is composed and
+checked before any run dir, MLflow store or run exists, so nothing the command would write may appear.
+"""
+
+import pickle
+
+import pytest
+
+import qnav.cli
+
+NAN_REWARD = "scenario.reward.target=nan"
+CASES = [
+    # train: collector, threads, devices, non-finite floats, replay vs batch, tracking, counts
+    ("train", ["collector.num_envs=0"], "collector.num_envs: must be > 0"),
+    ("train", ["collector.frames_per_batch=0"], "collector.frames_per_batch: must be > 0"),
+    ("train", ["collector.workers=-1"], "collector.workers: must be >= 0"),
+    ("train", ["collector.device=cuda"], "collector.device: CUDA is not available on this machine"),
+    ("train", ["collector.device=tpu9"], "collector.device: not a device: 'tpu9'"),
+    ("train", ["threads=0"], "threads: must be > 0"),
+    ("train", [NAN_REWARD], "scenario.reward.target: must be a finite number, got nan"),
+    ("train", ["algo.lr=inf"], "algo.lr: must be a finite number, got inf"),
+    ("train", ["algo.replay_capacity=10"], "algo.replay_capacity: must hold at least one minibatch"),
+    ("train", ["algo.n_step=0"], "algo.n_step: must be > 0"),
+    ("train", ["algo.lr=-1"], "algo.lr: must be > 0"),
+    ("train", ["epsilon.frames=0"], "epsilon.frames: must be > 0"),
+    ("train", ["scenario.n_obstacles=-4"], "n_obstacles: must be >= 0"),
+    ("train", ["eval.seeds=[]"], "eval.seeds: the final evaluation needs at least one seed"),
+    ("train", ["eval.steps=0"], "eval.steps: must be > 0"),
+    ("train", ["tracking.log_every=0"], "tracking.log_every: must be > 0"),
+    ("train", ["tracking.tracking_uri=bogus://x"], "tracking.tracking_uri: 'bogus://x' is not an MLflow tracking URI"),
+    ("train", ["algo.lrr=0.1"], "lrr"),  # Hydra's own messages for names and types
+    ("train", ["network=papper"], "papper"),
+    ("train", ["algo.batch_size=many"], "many"),
+    # evaluate: counts, seeds, epsilon, device, policy, brains
+    ("evaluate", ["policy=random", "steps=0"], "steps: must be > 0"),
+    ("evaluate", ["policy=random", "num_envs=-1"], "num_envs: must be > 0"),
+    ("evaluate", ["policy=random", "seeds=[]"], "seeds: an evaluation needs at least one seed"),
+    ("evaluate", ["policy=random", "burn_in=-5"], "burn_in: must be >= 0 or null"),
+    ("evaluate", ["policy=random", "device=cuda"], "device: CUDA is not available on this machine"),
+    ("evaluate", ["policy=random", "threads=0"], "threads: must be > 0"),
+    ("evaluate", ["policy=random", "scenario.reward.obstacle=-inf"], "scenario.reward.obstacle: must be a finite"),
+    ("evaluate", ["brain=x", "explore=2"], "explore: must be in [0, 1]"),
+    ("evaluate", ["policy=nosuch"], "policy: unknown policy 'nosuch'"),
+    ("evaluate", ["brain=BRAINS/none"], "no brain at"),
+    ("evaluate", ["brain=BRAINS/fieldless"], "brain.json: missing network"),
+    ("evaluate", ["brain=BRAINS/not_json"], "brain.json: not JSON"),
+    ("evaluate", ["brain=BRAINS/bad_width"], "brain.json: network: network.hidden[0]: must be > 0"),
+    ("evaluate", ["brain=BRAINS/pickled"], "not a safetensors file"),
+    # compare and tune
+    ("compare", ["tracking_uri=bogus://x"], "tracking_uri: 'bogus://x' is not an MLflow tracking URI"),
+    ("tune", ["space=dqn_dynamic", "n_trials=0"], "n_trials: must be > 0"),
+    ("tune", ["space=dqn_dynamic", "eval_seeds=[0,1]"], "eval_seeds: [0, 1] are evaluation seeds of the reports"),
+    ("tune", ["space=dqn_dynamic", "interim_every=-1"], "interim_every: must be >= 0"),
+    ("tune", ["space=dqn_dynamic", "tracking.tracking_uri=bogus:x"], "tracking.tracking_uri"),
+]
+
+
+@pytest.fixture(scope="module")
+def brains(tmp_path_factory):
+    """Brain folders that are each wrong in one way."""
+    root = tmp_path_factory.mktemp("brains")
+    actions = '"actions": ["left", "right", "forward", "backward"]'
+    valid = '{"network": {"hidden": [8]}, "observation": {"obs_dim": 152}, ' + actions + "}"
+    files = {
+        "fieldless": {"brain.json": '{"observation": {"obs_dim": 152}}', "brain.safetensors": b""},
+        "not_json": {"brain.json": "{network:", "brain.safetensors": b""},
+        "bad_width": {"brain.json": valid.replace("[8]", "[0]"), "brain.safetensors": b""},
+        "pickled": {"brain.json": valid, "brain.safetensors": pickle.dumps({"weights": [1, 2, 3]})},
+    }
+    for name, content in files.items():
+        (root / name).mkdir()
+        for file, data in content.items():
+            path = root / name / file
+            path.write_bytes(data) if isinstance(data, bytes) else path.write_text(data)
+    return root
+
+
+@pytest.mark.parametrize(
+    ("command", "overrides", "message"), CASES, ids=lambda v: " ".join(v) if isinstance(v, list) else None
+)
+def test_bad_input_ends_in_one_line_and_creates_nothing(
+    command, overrides, message, brains, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    overrides = [o.replace("BRAINS", str(brains)) for o in overrides]
+    with pytest.raises(SystemExit) as end:
+        qnav.cli.main([command, *overrides])
+    err = capsys.readouterr().err
+    assert end.value.code == 2, err
+    assert message in err, err
+    if not any(o.split("=")[0] in ("algo.lrr", "network", "algo.batch_size") for o in overrides):
+        assert len(err.strip().splitlines()) == 1 and err.startswith("qnav: "), err  # qnav's own checks: one line
+    assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == [], "bad input left files behind"
