@@ -1,4 +1,4 @@
-# `qnav demo`: step a few worlds with a random policy, write demo.png and demo.gif into the run dir.
+# `qnav demo`: step a few worlds with a random policy (or `brain=pretrained:dynamic`), write demo.png and demo.gif into the run dir.
 defaults:
   - demo_schema
   - scenario: dynamic

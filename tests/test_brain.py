@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from qnav.agents.brain import BrainMismatchError, load_brain, save_brain
+from qnav.agents.brain import BrainFormatError, BrainMismatchError, annotate_brain, load_brain, save_brain
 from qnav.agents.config import Head, NetworkConfig, Output
 from qnav.agents.networks import QNetwork
 from qnav.sim import make_scenario
@@ -64,3 +64,28 @@ def test_brain_policy_drives_a_matching_torchrl_env(tmp_path):
     assert torch.equal(td["action"], brain.act(td["observation"]))
     with pytest.raises(BrainMismatchError):
         brain.policy(qnav.make_env("dynamic", num_envs=1, sensor={"max_range": 200.0}))
+
+
+def test_an_unknown_pretrained_brain_names_the_shipped_ones():
+    with pytest.raises(FileNotFoundError, match="no pretrained brain 'nosuch'"):
+        load_brain("pretrained:nosuch")
+
+
+def test_annotated_provenance_is_kept_and_the_weights_load(tmp_path):
+    network = QNetwork(NetworkConfig(hidden=[8]), 152)
+    folder = save_brain(tmp_path / "brain", network, make_scenario("dynamic"))
+    annotate_brain(folder, provenance={"commit": "abc", "figures": {"dynamic": {"reward_per_step": 0.02}}})
+    brain = load_brain(folder)
+    assert brain.spec["provenance"]["figures"]["dynamic"]["reward_per_step"] == 0.02
+    assert brain.spec["network"]["hidden"] == [8]
+    obs = torch.randn(5, 152)
+    assert torch.equal(brain.act(obs), network(obs).argmax(-1))
+
+
+def test_weights_that_do_not_fit_brain_json_are_a_clear_error(tmp_path):
+    folder = save_brain(tmp_path / "brain", QNetwork(NetworkConfig(hidden=[8]), 152), make_scenario("dynamic"))
+    spec = json.loads((folder / "brain.json").read_text())
+    spec["network"]["hidden"] = [16]
+    (folder / "brain.json").write_text(json.dumps(spec))
+    with pytest.raises(BrainFormatError, match=r"weights do not fit brain\.json's network"):
+        load_brain(folder)

@@ -5,7 +5,9 @@ import sys
 
 import pytest
 
+from qnav.agents import NetworkConfig, QNetwork, save_brain
 from qnav.cli import main
+from qnav.sim import make_scenario
 
 
 def run_cli(*args):
@@ -17,6 +19,16 @@ def test_demo_writes_a_picture_and_a_gif(tmp_path):
     assert (tmp_path / "demo.png").stat().st_size > 1000
     assert (tmp_path / "demo.gif").stat().st_size > 1000
     assert (tmp_path / ".hydra" / "config.yaml").exists()
+
+
+def test_demo_drives_with_a_brain_and_refuses_one_that_does_not_fit(tmp_path, capsys):
+    network = QNetwork(NetworkConfig(hidden=[8]), 152)
+    save_brain(tmp_path / "brain", network, make_scenario("dynamic"))
+    main(["demo", "steps=6", "num_worlds=2", f"brain={tmp_path / 'brain'}", f"hydra.run.dir={tmp_path / 'run'}"])
+    assert (tmp_path / "run" / "demo.gif").exists() and f"(brain {tmp_path / 'brain'})" in capsys.readouterr().out
+    rays = ["scenario.sensor.n_rays=12", f"hydra.run.dir={tmp_path / 'bad'}"]
+    result = run_cli("demo", f"brain={tmp_path / 'brain'}", *rays)
+    assert result.returncode == 2 and "does not match scenario" in result.stderr and not (tmp_path / "bad").exists()
 
 
 def test_bench_prints_a_table(tmp_path, capsys):

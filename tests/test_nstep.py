@@ -13,7 +13,7 @@ from qnav.agents.dqn import (
     make_exploration,
     make_loss,
     make_replay,
-    stored_keys,
+    make_transitions,
 )
 from qnav.sim import make_scenario
 
@@ -81,12 +81,15 @@ def test_collector_batches_get_n_step_returns_and_train():
     continuing = ~raw["next", "done"][:, :-1, 0]  # within a world, the next tick starts where this one ended
     assert torch.equal(raw["next", "observation"][:, :-1][continuing], raw["observation"][:, 1:][continuing])
 
-    collector = make_collector(env, policy, 64, 128, n_step=algo.n_step, gamma=algo.gamma)
-    replay = make_replay(algo)
+    replay, transitions = make_replay(algo), make_transitions(algo)
+    before = raw.clone()
+    stored = transitions(raw)
+    steps = stored["steps_to_next_obs"]
+    assert stored.shape == (64,) and steps.min() >= 1 and steps.max() == 3 and (steps < 3).any()  # cut by ends
+    assert (raw == before).all() and set(raw.keys(True)) == set(before.keys(True))  # logged per tick as collected
+    collector = make_collector(env, policy, 64, 128)
     for batch in collector:
-        steps = batch["steps_to_next_obs"]
-        assert steps.min() >= 1 and steps.max() == 3 and (steps < 3).any()  # windows cut by truncations
-        replay.extend(batch.reshape(-1).select(*stored_keys(algo)))
+        replay.extend(transitions(batch))
     collector.shutdown()
     loss, _ = make_loss(actor, algo)
     value = loss(replay.sample())["loss"]

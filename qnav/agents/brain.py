@@ -14,6 +14,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 import qnav
+from qnav import brains
 from qnav.agents.config import NetworkConfig
 from qnav.agents.networks import QNetwork
 from qnav.sim import ACTION_NAMES, VALUES_PER_RAY, ConfigError, ScenarioConfig
@@ -100,6 +101,13 @@ def save_brain(directory: str | Path, network: QNetwork, scenario: ScenarioConfi
     return directory
 
 
+def annotate_brain(directory: str | Path, **fields: Any) -> None:
+    """Add top-level fields to a saved brain's brain.json (e.g. its provenance once it has been evaluated)."""
+    path = Path(directory) / SPEC
+    spec = json.loads(path.read_text()) | _jsonable(fields)
+    _atomic(path, lambda tmp: Path(tmp).write_text(json.dumps(spec, indent=2)))
+
+
 def _atomic(target: Path, write) -> None:
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.")
     os.close(fd)
@@ -112,8 +120,11 @@ def _atomic(target: Path, write) -> None:
 
 
 def load_brain(location: str | Path, device: str | torch.device = "cpu") -> Brain:
-    """A brain from a folder holding brain.json + brain.safetensors, or from MLflow: `runs:/<run id>/brain`."""
+    """A brain from a folder holding brain.json + brain.safetensors, from MLflow (`runs:/<run id>/brain`), or
+    one that qnav ships (`pretrained:dynamic`, `pretrained:stationary`, `pretrained:waterworld`)."""
     location = str(location)
+    if location.startswith(brains.PREFIX):
+        location = str(brains.resolve(location))
     if location.startswith(("runs:/", "models:/", "mlflow-artifacts:")):
         import mlflow
 

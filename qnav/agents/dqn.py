@@ -7,6 +7,7 @@ import functools
 from collections.abc import Callable
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.collectors import Collector, MultiAsyncCollector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -31,11 +32,6 @@ STORED_KEYS = (
 )
 
 
-def stored_keys(algo: DQNConfig) -> tuple:
-    """STORED_KEYS, and with n-step returns the steps each transition spans (DQNLoss discounts by gamma^k)."""
-    return STORED_KEYS + (("steps_to_next_obs",) if algo.n_step > 1 else ())
-
-
 class NStepReturns(MultiStep):
     """TorchRL's `MultiStep` over a collected [worlds, time] batch: each transition's reward becomes the
     discounted sum of up to `n_steps` rewards, its next observation the one they lead to (a window stops at
@@ -51,6 +47,16 @@ class NStepReturns(MultiStep):
         for key, flag in flags.items():
             out["next", key] = flag.gather(1, last.unsqueeze(-1))  # flags are (worlds, time, 1)
         return out
+
+
+def make_transitions(algo: DQNConfig) -> Callable[[TensorDictBase], TensorDictBase]:
+    """Collected batch (worlds, time) -> the flat transitions the replay memory stores: one-step, or with
+    `algo.n_step > 1` n-step returns (`NStepReturns`) and the steps each spans (DQNLoss discounts by gamma^k).
+    Applied in the loop rather than as the collector's postproc, so the logged rewards stay per tick."""
+    if algo.n_step == 1:
+        return lambda batch: batch.reshape(-1).select(*STORED_KEYS)
+    n_step = NStepReturns(algo.gamma, algo.n_step)
+    return lambda batch: n_step(batch).reshape(-1).select(*STORED_KEYS, "steps_to_next_obs")
 
 
 # ---- environment ----
@@ -129,22 +135,18 @@ def make_collector(
     frames_per_batch: int,
     total_frames: int,
     device: str | torch.device = "cpu",
-    n_step: int = 1,
-    gamma: float = 1.0,
 ):
     """Batches of `frames_per_batch` frames. Given an env: a `Collector` stepping it in this process, between
     updates. Given env factories (`functools.partial(make_env, ...)`, one per worker): a `MultiAsyncCollector`
     whose processes each build their env and collect while this process updates, so collection and learning
     use separate cores; its batches come from weights at most a batch old: call
-    `collector.update_policy_weights_()` after each round of updates. `n_step > 1`: each batch comes with
-    n-step returns discounted by `gamma` (`NStepReturns`)."""
+    `collector.update_policy_weights_()` after each round of updates."""
     common = dict(
         frames_per_batch=frames_per_batch,
         total_frames=total_frames,
         device=device,
         auto_register_policy_transforms=False,
         split_trajs=False,
-        postproc=NStepReturns(gamma, n_step) if n_step > 1 else None,
     )
     if isinstance(env, NavigationEnv):
         return Collector(env, policy, trust_policy=True, **common)

@@ -62,9 +62,10 @@ def discard_run_dir() -> None:
                 shutil.rmtree(out / name)
             else:
                 (out / name).unlink()
-        cwd = Path.cwd().resolve()
+        out, cwd = out.resolve(), Path.cwd().resolve()
         with contextlib.suppress(OSError):  # and the empty folders above it, up to the working directory
-            for folder in [out.resolve(), *out.resolve().parents]:
+            out.rmdir()
+            for folder in out.parents:
                 if folder == cwd or cwd not in folder.parents:
                     break
                 folder.rmdir()

@@ -20,7 +20,7 @@ from qnav.agents.dqn import (
     make_loss,
     make_optimizer,
     make_replay,
-    stored_keys,
+    make_transitions,
     update,
 )
 from qnav.agents.networks import QNetwork
@@ -45,14 +45,14 @@ def torchrl_pipeline(cfg: TrainConfig, batches: int) -> tuple[float, float]:
         env = env_factories(
             workers, cfg.scenario, cfg.collector.num_envs, seed=cfg.seed, compile_sim=compile_sim, threads=1
         )
-    collector = make_collector(env, policy, fpb, fpb * (batches + 3), n_step=algo.n_step, gamma=algo.gamma)
-    keys = stored_keys(algo)
+    collector = make_collector(env, policy, fpb, fpb * (batches + 3))
+    transitions = make_transitions(algo)
     start, updates = None, 0
     for i, batch in enumerate(collector):
         if i == 3:  # after compilation and the first replay fill
             start, updates = time.perf_counter(), 0
         egreedy.step(batch.numel())
-        replay.extend(batch.reshape(-1).select(*keys))
+        replay.extend(transitions(batch))
         for _ in range(algo.updates_per_batch):
             update(loss, optimizer, updater, replay.sample(), algo.grad_clip)
             updates += 1

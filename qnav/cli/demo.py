@@ -1,4 +1,4 @@
-"""`qnav demo`: a few worlds under a random policy; a top-down picture and a GIF of the first."""
+"""`qnav demo`: a few worlds under a random policy or a brain; a top-down picture and a GIF of the first."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import torch
 from PIL import Image
 from tqdm import tqdm
 
-from qnav.cli.app import hydra_app, log, run_dir
+from qnav.agents.brain import BrainError, load_brain
+from qnav.cli.app import fail, hydra_app, run_dir
 from qnav.cli.schema import DemoConfig
 from qnav.envs.render import render_world
 from qnav.sim import World
@@ -14,11 +15,21 @@ from qnav.sim import World
 
 @hydra_app("demo")
 def main(cfg: DemoConfig) -> None:
+    brain = None
+    if cfg.brain:
+        try:
+            brain = load_brain(cfg.brain, cfg.device)
+            brain.check_compatible(cfg.scenario)
+        except (FileNotFoundError, BrainError) as error:
+            fail(str(error))
     world = World(cfg.scenario, cfg.num_worlds, device=cfg.device, seed=cfg.seed)
     generator = torch.Generator(device=world.device).manual_seed(cfg.seed + 1)
     frames, caught, contacts = [Image.fromarray(render_world(world))], 0, 0
     for step in tqdm(range(cfg.steps), desc="demo", unit="step"):
-        action = torch.randint(0, 4, (cfg.num_worlds,), generator=generator, device=world.device)
+        if brain is not None:
+            action = brain.act(world.obs)
+        else:
+            action = torch.randint(0, 4, (cfg.num_worlds,), generator=generator, device=world.device)
         out = world.step(action)
         caught += int(out.caught.sum())
         contacts += int(out.contacts.sum())
@@ -31,5 +42,6 @@ def main(cfg: DemoConfig) -> None:
     frames[-1].save(out_dir / "demo.png")
     frames[0].save(out_dir / "demo.gif", save_all=True, append_images=frames[1:], duration=40, loop=0)
     steps = cfg.steps * cfg.num_worlds
-    log.info("%d env-steps: %d targets caught, %d obstacle contacts (random policy)", steps, caught, contacts)
+    who = f"brain {cfg.brain}" if brain is not None else "random policy"
+    print(f"{steps} env-steps: {caught} targets caught, {contacts} obstacle contacts ({who})")
     print(f"wrote {out_dir / 'demo.png'} and {out_dir / 'demo.gif'}")

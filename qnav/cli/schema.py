@@ -78,6 +78,7 @@ class DemoConfig:
     seed: int = 0
     gif_every: int = 3  # keep every n-th frame in the GIF
     device: str = "cpu"
+    brain: str | None = None  # null: a random policy; else a brain folder, runs:/<id>/brain or pretrained:<name>
 
     def __post_init__(self) -> None:
         check_positive(self, "", "num_worlds", "steps", "gif_every")

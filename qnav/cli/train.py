@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 import qnav
 from qnav import tracking
-from qnav.agents.brain import save_brain
+from qnav.agents.brain import annotate_brain, save_brain
 from qnav.agents.dqn import (
     env_factories,
     make_actor,
@@ -29,7 +29,7 @@ from qnav.agents.dqn import (
     make_loss,
     make_optimizer,
     make_replay,
-    stored_keys,
+    make_transitions,
     update,
 )
 from qnav.baselines.tabular import train_tabular
@@ -105,8 +105,8 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
         source = env_factories(
             workers, *env_args, seed=cfg.seed, compile_sim=compile_sim, waypoints=waypoints, threads=1
         )
-    collector = make_collector(source, policy, fpb, max(remaining, fpb), device, algo.n_step, algo.gamma)
-    keys = stored_keys(algo)
+    collector = make_collector(source, policy, fpb, max(remaining, fpb), device)
+    transitions = make_transitions(algo)
 
     def checkpoint() -> None:
         save_checkpoint(
@@ -141,7 +141,7 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
             n = batch.numel()
             frames += n
             egreedy.step(n)
-            replay.extend(batch.reshape(-1).select(*keys))
+            replay.extend(transitions(batch))
 
             losses = []
             if frames >= warmup_until:
@@ -300,7 +300,6 @@ def run_training(
             }
         else:
             result = train(cfg, out_dir, run.info.run_id, on_eval)
-            mlflow.log_artifacts(str(result["brain_dir"]), artifact_path="brain")
             brain = result["network"].eval()
             greedy, policy_name = (lambda obs: brain(obs).argmax(-1)), "brain"
         if result["history"]:
@@ -314,7 +313,7 @@ def run_training(
         # metrics.md's rules hold here too: continuing scenarios at steady state, whole episodes
         window = {"burn_in": ev.burn_in, "min_ticks": ev.min_ticks}
         compile_own = cfg.collector.compile_sim  # eager ticks cost tens of ms: compiled, a run-on is cheap
-        figures = {}
+        figures, evaluated = {}, {}
         for name in ev.scenarios:  # a child run per scenario, with every figure and picture of metrics.md
             scenario = cfg.scenario if name == cfg.scenario.name else make_scenario(name)
             child_dir = out_dir / f"eval_{name}"
@@ -338,6 +337,7 @@ def run_training(
             label = f"eval-{policy_name}-{name}"
             with tracking.tracked_run(run_name=label, nested=True, tags=tags, experiment_id=run.info.experiment_id):
                 log_evaluation(evaluation, scenario, policy_name, label, child_dir)
+            evaluated[name] = evaluation.figures
             if scenario is cfg.scenario:
                 figures[cfg.algo.kind] = evaluation.figures
         if cfg.algo.kind not in figures:
@@ -353,6 +353,20 @@ def run_training(
         own = {k: v for k, v in figures[cfg.algo.kind].items() if v == v}
         own |= {f"random.{k}": v for k, v in figures["random"].items() if v == v}
         mlflow.log_metrics(own, step=result["frames"])
+        if cfg.algo.kind == "dqn":  # the brain carries where it came from and what it scored
+            provenance = {
+                "config": OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True),
+                "commit": tracking.git_commit(),
+                "mlflow_run_id": run.info.run_id,
+                "trained_on": time.strftime("%Y-%m-%d"),
+                "train_seconds": round(result["seconds"], 1),
+                "frames": result["frames"],
+                "updates": result["updates"],
+                "frames_per_s": round(result["frames_per_s"]),
+                "figures": evaluated,
+            }
+            annotate_brain(result["brain_dir"], provenance=provenance)
+            mlflow.log_artifacts(str(result["brain_dir"]), artifact_path="brain")
         mlflow.log_metric("train.frames_per_s", result["frames_per_s"], step=result["frames"])
         print(
             f"run {run.info.run_id} ({run_name(cfg)}): {result['frames']:,} frames in {result['seconds']:.0f} s "
