@@ -105,10 +105,11 @@ def train_tabular(
     seed: int = 0,
     spec: TabularSpec | None = None,
     progress: bool = True,
+    compile_sim: bool = False,
 ) -> tuple[TabularQ, list[dict]]:
     """Q-learning with a table on `num_envs` worlds at once; returns the agent and a learning-curve history."""
     generator = torch.Generator().manual_seed(seed)
-    world = World(scenario, num_envs, seed=seed)
+    world = World(scenario, num_envs, seed=seed, compile=compile_sim)
     agent = TabularQ(scenario, spec)
     state, frames, history = agent.states(world.obs), 0, []
     window = {"reward": 0.0, "caught": 0, "contacts": 0, "frames": 0}

@@ -286,6 +286,7 @@ def run_training(
                 cfg.algo.gamma,
                 cfg.seed,
                 progress=cfg.progress,
+                compile_sim=cfg.collector.compile_sim,
             )
             elapsed = time.perf_counter() - started
             folder = agent.save(out_dir / "tabular_q")
