@@ -22,6 +22,8 @@ from qnav.planning import Mode, PlannerConfig
 from qnav.sim.config import ConfigError, RewardConfig, ScenarioConfig
 
 ROOT = Path(__file__).resolve().parents[2]
+if not (ROOT / "conf" / "train.yaml").is_file():  # an installed qnav: the build put conf/ and sweeps/ here
+    ROOT = Path(__file__).resolve().parents[1] / "_data"
 CONF_DIR = str(ROOT / "conf")
 SWEEPS_DIR = ROOT / "sweeps"  # `+sweep=<name>`: sweeps/<name>.yaml; `qnav tune space=<name>`: sweeps/tune/<name>.yaml
 REPORT_SEEDS = (0, 1, 2, 3, 4)  # the evaluation seeds `qnav evaluate` and `qnav report` use by default
