@@ -10,7 +10,11 @@ __version__ = "0.1.0"
 
 GYM_ID = "qnav/Navigation-v0"
 if GYM_ID not in gymnasium.registry:
-    gymnasium.register(GYM_ID, entry_point="qnav.envs.gym_env:NavigationGymEnv")
+    gymnasium.register(  # gym.make(GYM_ID, scenario=...), and gym.make_vec(GYM_ID, num_envs=B) for B batched worlds
+        GYM_ID,
+        entry_point="qnav.envs.gym_env:NavigationGymEnv",
+        vector_entry_point="qnav.envs.gym_env:NavigationVectorEnv",
+    )
 
 
 def make_env(*args: Any, **kwargs: Any):

@@ -92,3 +92,31 @@ def test_observations_stay_in_the_declared_space(name):
     for _ in range(60):
         obs, *_ = env.step(env.action_space.sample())
         assert all(space.contains(o) for o in obs)
+
+
+def test_make_vec_gives_the_batched_world_seeded_like_gymnasium():
+    envs = gym.make_vec(qnav.GYM_ID, num_envs=8, vectorization_mode="vector_entry_point", scenario="stationary")
+    assert isinstance(envs.unwrapped, NavigationVectorEnv) and envs.num_envs == 8
+    assert envs.metadata["autoreset_mode"] is gym.vector.AutoresetMode.SAME_STEP
+    first, _ = envs.reset(seed=3)
+    again, _ = envs.reset(seed=3)
+    other, _ = envs.reset(seed=4)
+    assert first.shape == (8, 152) and np.array_equal(first, again) and not np.array_equal(first, other)
+
+
+def test_unknown_keywords_are_type_errors_so_torchrl_gym_env_works():
+    from torchrl.envs import GymEnv
+
+    with pytest.raises(TypeError, match="frameskip"):
+        gym.make(qnav.GYM_ID, frameskip=4)
+    env = GymEnv(qnav.GYM_ID, scenario="stationary", max_steps=20)  # passes frameskip, retries without it
+    check_env_specs(env)
+    assert env.rollout(30)["next", "truncated"].any()  # episodes of 20 ticks end inside a 30-tick rollout
+
+
+def test_torchrl_gym_wrapper_over_the_vector_env():
+    from torchrl.envs import GymWrapper
+
+    env = GymWrapper(NavigationVectorEnv(4, "stationary", max_steps=10))
+    check_env_specs(env)
+    assert env.batch_size == torch.Size([4]) and env.rollout(12)["next", "done"].any()

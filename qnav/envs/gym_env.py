@@ -37,6 +37,16 @@ def observation_space(scenario: ScenarioConfig) -> spaces.Box:
     return spaces.Box(low, high, dtype=np.float32)
 
 
+def scenario_of(scenario: str | ScenarioConfig, overrides: dict[str, Any]) -> ScenarioConfig:
+    """The scenario with field overrides; a keyword that is no scenario field is a `TypeError`, as for any
+    Python callable (TorchRL's `GymEnv` passes `frameskip` and retries without it only on a `TypeError`)."""
+    fields = set(ScenarioConfig.__dataclass_fields__)
+    for key in overrides:
+        if key not in fields:  # Python's own wording, which TorchRL matches
+            raise TypeError(f"got an unexpected keyword argument '{key}' (not a field of the scenario)")
+    return make_scenario(scenario, **overrides)
+
+
 def _info(out: StepOutput, i: int | slice) -> dict[str, Any]:
     return {
         "caught": out.caught[i].cpu().numpy(),
@@ -56,13 +66,14 @@ class NavigationGymEnv(gym.Env):
         scenario: str | ScenarioConfig = "dynamic",
         render_mode: str | None = None,
         device: str = "cpu",
+        compile_sim: bool = False,
         **overrides: Any,
     ) -> None:
-        self.scenario = make_scenario(scenario, **overrides)
+        self.scenario = scenario_of(scenario, overrides)
         self.render_mode = render_mode
         self.observation_space = observation_space(self.scenario)
         self.action_space = spaces.Discrete(4)
-        self.world = World(self.scenario, 1, device=device, seed=0)
+        self.world = World(self.scenario, 1, device=device, seed=0, compile=compile_sim)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -90,19 +101,27 @@ class NavigationVectorEnv(VectorEnv):
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, num_envs: int, scenario: str | ScenarioConfig = "dynamic", device: str = "cpu", **overrides):
-        self.scenario = make_scenario(scenario, **overrides)
+    def __init__(
+        self,
+        num_envs: int,
+        scenario: str | ScenarioConfig = "dynamic",
+        device: str = "cpu",
+        compile_sim: bool = False,
+        render_mode: str | None = "rgb_array",
+        **overrides: Any,
+    ) -> None:
+        self.scenario = scenario_of(scenario, overrides)
         self.num_envs = num_envs
-        self.world = World(self.scenario, num_envs, device=device, seed=0)
+        self.world = World(self.scenario, num_envs, device=device, seed=0, compile=compile_sim)
         self.single_observation_space = observation_space(self.scenario)
         self.single_action_space = spaces.Discrete(4)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
-        self.render_mode = "rgb_array"
+        self.render_mode = render_mode
+        self.autoreset_mode = AutoresetMode.SAME_STEP  # where TorchRL's GymWrapper looks for it
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        if seed is not None:
-            self._np_random, _ = gym.utils.seeding.np_random(seed)
+        super().reset(seed=seed)
         world_seed = int(self.np_random.integers(0, 2**62))
         return self.world.reset(seed=world_seed).cpu().numpy(), {}
 
