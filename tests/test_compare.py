@@ -1,5 +1,9 @@
 """`qnav compare` builds its table from MLflow's search_runs, filtered by tags, sweep or run ids."""
 
+import os
+import subprocess
+import sys
+
 import mlflow
 import numpy as np
 import pandas as pd
@@ -59,3 +63,11 @@ def test_compare_pools_runs_that_differ_only_in_their_training_seed(tmp_path):
     half = scipy.stats.t.ppf(0.975, 1) * np.std([0.010, 0.014], ddof=1) / np.sqrt(2)
     assert row["reward_per_step_ci95"] == pytest.approx(half)
     assert "Pooled over training seeds" in (tmp_path / "p" / "comparison_pooled.md").read_text()
+
+
+def test_the_plots_leave_matplotlibs_backend_alone():
+    probe = "import sys, matplotlib, qnav.eval.plots, qnav.eval.compare; "
+    probe += "print(matplotlib.get_backend(), 'matplotlib.pyplot' in sys.modules)"
+    env = {**os.environ, "MPLBACKEND": "svg"}
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True)
+    assert out.stdout.split() == ["svg", "False"], out.stderr[-1000:]  # a notebook keeps its inline backend

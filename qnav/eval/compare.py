@@ -7,7 +7,7 @@ from pathlib import Path
 import pandas as pd
 
 from qnav.eval.metrics import POOL_IGNORE, t_half_width
-from qnav.eval.plots import _save, plt
+from qnav.eval.plots import _save, subplots
 
 
 def search(
@@ -84,7 +84,7 @@ def bar_chart(frame: pd.DataFrame, metrics: list[str], path: str | Path, label: 
     present = [m for m in metrics if m in frame.columns]
     names = frame[label].fillna(frame["run_id"].str[:8]) if label in frame.columns else frame["run_id"].str[:8]
     height = 3 + 0.055 * min(max(names.astype(str).str.len(), default=0), 80)  # room for the rotated labels
-    fig, axes = plt.subplots(1, max(len(present), 1), figsize=(4 * max(len(present), 1), height), squeeze=False)
+    fig, axes = subplots(1, max(len(present), 1), figsize=(4 * max(len(present), 1), height), squeeze=False)
     for ax, metric in zip(axes[0], present, strict=False):
         errors = frame[f"{metric}_ci95"] if f"{metric}_ci95" in frame.columns else None
         ax.bar(range(len(frame)), frame[metric], yerr=errors, capsize=3, color="tab:blue", alpha=0.8)

@@ -4,24 +4,27 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
 
 
-def _save(fig, path: str | Path, dpi: int = 110) -> Path:
+def subplots(*grid: int, figsize: tuple[float, float], **kwargs):
+    """A figure and its axes without pyplot: no global state, no backend switched (notebooks keep theirs)."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*grid, **kwargs)
+
+
+def _save(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
     path = Path(path)
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)
-    plt.close(fig)
     return path
 
 
 def learning_curves(history: list[dict], path: str | Path, title: str = "") -> Path:
     """Reward per step, targets and contacts per 1k, epsilon and loss over frames, as one PNG."""
     frames = [row["frames"] for row in history]
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig, axes = subplots(2, 2, figsize=(11, 7), sharex=True)
     panels = [
         (axes[0, 0], ["reward_per_step"], "reward per step"),
         (axes[0, 1], ["targets_per_1k", "contacts_per_1k"], "per 1000 steps"),
@@ -47,7 +50,7 @@ def clearance_over_time(recording, safety_distance: float, path: str | Path, tit
     """The paper's Fig. 5: clearance to the nearest obstacle over one episode, the safety distance as a line,
     contacts (red x) and catches (blue o) marked."""
     steps = recording.steps
-    fig, ax = plt.subplots(figsize=(9, 3.6))
+    fig, ax = subplots(figsize=(9, 3.6))
     finite = steps["clearance"].replace([float("inf")], float("nan"))
     ax.plot(steps["step"], finite, color="k", linewidth=1, label="clearance to nearest obstacle")
     ax.axhline(safety_distance, color="tab:orange", linestyle="--", label=f"safety distance ({safety_distance:g})")
@@ -68,14 +71,14 @@ def clearance_over_time(recording, safety_distance: float, path: str | Path, tit
 
 def trajectory(recording, width: float, height: float, radius: float, path: str | Path, title: str = "") -> Path:
     """Top-down plot of one episode: walls, the objects where they started, the robot's path."""
-    fig, ax = plt.subplots(figsize=(8, 8 * height / width))
+    fig, ax = subplots(figsize=(8, 8 * height / width))
     for x1, y1, x2, y2 in recording.walls:
         ax.plot([x1, x2], [y1, y2], color="k", linewidth=2)
     if recording.objects:
         first = recording.objects[0]
         for x, y, is_target, alive in first:
             if alive:
-                ax.add_patch(plt.Circle((x, y), radius, color="tab:blue" if is_target else "tab:red", alpha=0.6))
+                ax.add_patch(Circle((x, y), radius, color="tab:blue" if is_target else "tab:red", alpha=0.6))
     steps = recording.steps
     ax.plot(steps["robot_x"], steps["robot_y"], color="tab:green", linewidth=1.2, label="robot path")
     if len(steps):
@@ -124,7 +127,7 @@ def episode_pictures(recording, scenario, title: str, folder: str | Path, suffix
 def study_history(trials, path: str | Path, maximize: bool = True, title: str = "") -> Path:
     """An Optuna study at a glance: each trial's objective (pruned ones at their last interim value, hollow)
     and the best so far."""
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = subplots(figsize=(8, 4))
     done = trials[trials["state"] == "COMPLETE"]
     pruned = trials[trials["state"] == "PRUNED"]
     ax.scatter(done["number"], done["value"], color="tab:blue", label="complete", zorder=3)
