@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train demo bench paper paper-report goal goal-report test test-slow lint clean
+.PHONY: setup train demo bench brains paper paper-report goal goal-report test test-slow lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,18 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/qnav bench $(ARGS)
+
+# The brains qnav ships (`brain=pretrained:<name>`): the defaults on each preset, seed 0 (dynamic is `make
+# train`'s), each folder's brain.json holding its provenance; they replace qnav/brains/<name>.
+BRAINS := outputs/brains
+brains: $(STAMP)
+	$(BIN)/qnav train hydra.run.dir=$(BRAINS)/dynamic
+	$(BIN)/qnav train scenario=stationary hydra.run.dir=$(BRAINS)/stationary
+	$(BIN)/qnav train experiment=waterworld hydra.run.dir=$(BRAINS)/waterworld
+	for name in dynamic stationary waterworld; do \
+		rm -rf qnav/brains/$$name && mkdir -p qnav/brains/$$name && \
+		cp $(BRAINS)/$$name/brain/brain.json $(BRAINS)/$$name/brain/brain.safetensors qnav/brains/$$name/ || exit 1; \
+	done
 
 # The paper's two experiments (its literal settings), then the report of brains vs baselines in docs/results.
 paper: $(STAMP)

@@ -48,7 +48,7 @@ def runs(tmp_path, experiment="qnav-dynamic"):
 
 
 def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
-    result = train_cli(tmp_path, f"hydra.run.dir={tmp_path / 'run'}")
+    result = train_cli(tmp_path, f"hydra.run.dir={tmp_path / 'run'}", "tracking.register=true")
     assert result.returncode == 0, result.stderr[-3000:]
     parents = [r for r in runs(tmp_path) if "mlflow.parentRunId" not in r.data.tags]
     children = [r for r in runs(tmp_path) if "mlflow.parentRunId" in r.data.tags]
@@ -79,6 +79,13 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
     local = load_brain(tmp_path / "run" / "brain")
     obs = torch.randn(32, 152)
     assert torch.equal(brain.act(obs), local.act(obs))
+    # the MLflow model, registered as qnav-<scenario>: qnav reads its safetensors, pyfunc predicts the same actions
+    registered = load_brain("models:/qnav-dynamic/1")
+    assert torch.equal(registered.act(obs), local.act(obs))
+    model = mlflow.pyfunc.load_model("models:/qnav-dynamic/1")
+    assert (model.predict(obs.numpy()) == local.act(obs).numpy()).all()
+    assert tuple(model.metadata.signature.inputs.to_dict()[0]["tensor-spec"]["shape"]) == (-1, 152)
+    assert local.spec["provenance"]["figures"]["dynamic"]["reward_per_step"] == run.data.metrics["reward_per_step"]
 
 
 def test_the_final_evaluation_of_a_continuing_scenario_is_at_steady_state(tmp_path):

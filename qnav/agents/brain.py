@@ -125,13 +125,15 @@ def load_brain(location: str | Path, device: str | torch.device = "cpu") -> Brai
     location = str(location)
     if location.startswith(brains.PREFIX):
         location = str(brains.resolve(location))
-    if location.startswith(("runs:/", "models:/", "mlflow-artifacts:")):
+    if location.startswith(("runs:/", "models:/", "mlflow-artifacts:")):  # from the store mlflow points at
         import mlflow
 
         location = mlflow.artifacts.download_artifacts(artifact_uri=location)
     folder = Path(location)
     if folder.is_file():
         folder = folder.parent
+    if (folder / "artifacts" / "brain" / SPEC).exists():  # an MLflow model of a brain (qnav.tracking.brain_model)
+        folder = folder / "artifacts" / "brain"
     if not (folder / SPEC).exists() or not (folder / WEIGHTS).exists():
         raise FileNotFoundError(f"no brain at {location}: expected {SPEC} and {WEIGHTS} there")
     spec = read_spec(folder / SPEC)

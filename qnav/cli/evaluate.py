@@ -52,6 +52,7 @@ def make_policy(cfg: EvaluateConfig):
         return make_baseline(cfg.policy, cfg.scenario, gains=cfg.potential_field), None
     if not cfg.brain:
         fail("policy=brain needs brain=<folder | runs:/<run id>/brain>")
+    tracking.point_at_store(cfg.tracking.tracking_uri, cfg.brain)
     try:
         brain = load_brain(cfg.brain, cfg.device)
         brain.check_compatible(cfg.scenario)

@@ -29,6 +29,7 @@ def main(cfg: ReportConfig) -> None:
     scenarios = {name: make_scenario(name, **cfg.overrides) for name in cfg.scenarios}
     brains, tables = {}, {}  # every brain and table checked against every scenario before any work
     for label, location in cfg.brains.items():
+        tracking.point_at_store(cfg.tracking.tracking_uri, location)
         try:
             brains[label] = load_brain(location)
             for scenario in scenarios.values():

@@ -133,6 +133,7 @@ class TrackingConfig:
     checkpoint_every: int = 500_000  # frames between checkpoints (also one at the end)
     sweep_metric: str = "reward_per_step"  # a multirun's parent run names the job best at this final metric
     sweep_goal: Goal = Goal.maximize
+    register: bool = False  # train: register the brain as MLflow model qnav-<scenario> (models:/qnav-<scenario>/<v>)
 
     def __post_init__(self) -> None:
         check_positive(self, "tracking.", "log_every", "checkpoint_every")

@@ -368,6 +368,8 @@ def run_training(
             }
             annotate_brain(result["brain_dir"], provenance=provenance)
             mlflow.log_artifacts(str(result["brain_dir"]), artifact_path="brain")
+            register_as = f"qnav-{cfg.scenario.name}" if cfg.tracking.register else None
+            tracking.log_brain_model(result["brain_dir"], brain.obs_dim, register_as)
         mlflow.log_metric("train.frames_per_s", result["frames_per_s"], step=result["frames"])
         print(
             f"run {run.info.run_id} ({run_name(cfg)}): {result['frames']:,} frames in {result['seconds']:.0f} s "

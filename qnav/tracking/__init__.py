@@ -23,6 +23,17 @@ def default_tracking_uri() -> str:
     return f"sqlite:///{(OUTPUTS / 'mlflow.db').resolve()}"
 
 
+MLFLOW_URIS = ("runs:/", "models:/", "mlflow-artifacts:")
+
+
+def point_at_store(tracking_uri: str | None, location: str | None) -> None:
+    """Before reading a brain from MLflow (`runs:/...`, `models:/...`): use the store the command names."""
+    if location and location.startswith(MLFLOW_URIS):
+        import mlflow
+
+        mlflow.set_tracking_uri(tracking_uri or default_tracking_uri())
+
+
 def setup_experiment(tracking_uri: str | None, experiment: str) -> str:
     """Point MLflow at the store, create the experiment once (artifacts under outputs/mlartifacts), return its id."""
     import mlflow
@@ -60,6 +71,31 @@ def tracked_run(**start_run: Any) -> Iterator[Any]:
                     mlflow.log_text(traceback.format_exc(), "error.txt")
             mlflow.end_run("KILLED" if interrupted else "FAILED")
             raise
+
+
+def log_brain_model(brain_dir: Path, obs_dim: int, register_as: str | None = None) -> str:
+    """Log a brain folder as the MLflow model `brain_model` of the active run (a signature, no pickle);
+    `register_as`: also a new version of that registered model. Returns the model's URI."""
+    import mlflow
+    import numpy as np
+    from mlflow.models import infer_signature
+
+    example = np.zeros((2, obs_dim), dtype=np.float32)
+    info = mlflow.pyfunc.log_model(
+        name="brain_model",
+        python_model=str(Path(__file__).with_name("brain_model.py")),
+        artifacts={"brain": str(brain_dir)},
+        signature=infer_signature(example, np.zeros(2, dtype=np.int64)),
+        registered_model_name=register_as,
+        pip_requirements=[f"qnav=={_version()}"],
+    )
+    return info.model_uri
+
+
+def _version() -> str:
+    import qnav
+
+    return qnav.__version__
 
 
 def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

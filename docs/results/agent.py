@@ -1,0 +1,96 @@
+"""The tables and curves of docs/results/agent.md, from `qnav train` run dirs (and `qnav evaluate` run dirs for
+the baselines) under outputs/.
+
+Each training run's figure is its final evaluation (3 evaluation seeds x 64 worlds x 1000 steps, seeds.csv);
+a recipe's figure is the mean over its training seeds with a 95% Student's t interval over them (metrics.md:
+a brain is one draw). Usage: `.venv/bin/python docs/results/agent.py` (edit RECIPES to what was run).
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from qnav.eval.metrics import t_half_width
+from qnav.eval.plots import _save, subplots
+
+OUT = Path(__file__).parent
+FIGURES = ["reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate"]
+
+# label -> (the `qnav train` overrides on top of the previous defaults, its run dirs: one per training seed)
+RECIPES: dict[str, tuple[str, list[str]]] = {
+    "A: workers=0 (previous default)": ("", ["outputs/train/default_s0", "outputs/train/default_s1"]),
+}
+BASELINES: dict[str, str] = {}  # label -> `qnav evaluate` run dir on the same seeds
+
+
+def run_figures(run: Path, scenario: str) -> dict[str, float]:
+    """One run's final evaluation (mean over its evaluation seeds) and its training time and throughput."""
+    seeds = pd.read_csv(run / f"eval_{scenario}" / "seeds.csv")
+    figures = {k: float(seeds[k].mean()) for k in FIGURES}
+    log = (run / "train.log").read_text() if (run / "train.log").exists() else ""
+    if m := re.search(r"trained (\d+) frames, (\d+) updates in (\d+) s", log):
+        frames, updates, seconds = map(int, m.groups())
+        figures |= {"frames": frames, "train_s": seconds, "frames_per_s": frames / seconds, "updates_per_s": updates / seconds}
+    return figures
+
+
+def pooled(rows: list[dict[str, float]]) -> dict[str, str]:
+    """Mean ± t half-width over training seeds, per figure."""
+    cells = {}
+    for key in [*FIGURES, "train_s", "frames_per_s", "updates_per_s"]:
+        values = [r[key] for r in rows if key in r]
+        if not values:
+            continue
+        half = t_half_width(values)
+        digits = ".4f" if key == "reward_per_step" else ".3f" if key == "safety_rate" else ",.0f" if key != "contacts_per_1k" and key != "targets_per_1k" else ".2f"
+        cells[key] = f"{np.mean(values):{digits}}" + ("" if np.isnan(half) else f" ± {half:{digits}}")
+    cells["n"] = str(len(rows))
+    return cells
+
+
+def wall_curves(runs: list[Path], ax, label: str) -> None:
+    """Training reward per step (at the behaviour's epsilon) against wall-clock minutes, mean and band over seeds."""
+    grid = np.linspace(0, 15, 61)
+    curves = []
+    for run in runs:
+        history = pd.read_csv(run / "learning_curves.csv")
+        minutes = history["frames"] / history["frames_per_s"] / 60
+        smooth = history["reward_per_step"].rolling(25, min_periods=1).mean()
+        curves.append(np.interp(grid, minutes, smooth, right=np.nan))
+    curves = np.array(curves)
+    mean = np.nanmean(curves, axis=0)
+    (line,) = ax.plot(grid, mean, label=f"{label} ({len(runs)} seeds)")
+    ax.fill_between(grid, np.nanmin(curves, axis=0), np.nanmax(curves, axis=0), color=line.get_color(), alpha=0.2)
+
+
+def main(scenario: str = "dynamic") -> None:
+    rows = []
+    fig, ax = subplots(figsize=(9, 4.5))
+    for label, (overrides, dirs) in RECIPES.items():
+        runs = [Path(d) for d in dirs if (Path(d) / f"eval_{scenario}" / "seeds.csv").exists()]
+        if not runs:
+            print(f"skipping {label}: no finished runs", file=sys.stderr)
+            continue
+        rows.append({"recipe": label, "overrides": f"`{overrides}`" if overrides else "", **pooled([run_figures(r, scenario) for r in runs])})
+        wall_curves(runs, ax, label.split(":")[0])
+    for label, folder in BASELINES.items():
+        seeds = pd.read_csv(Path(folder) / "seeds.csv")
+        cells = {k: f"{seeds[k].mean():.4f} ± {t_half_width(seeds[k]):.4f} (eval seeds)" for k in FIGURES[:1]}
+        cells |= {k: f"{seeds[k].mean():.3f}" for k in FIGURES[1:]}
+        rows.append({"recipe": label, **cells})
+    ax.set_xlabel("wall-clock minutes of training (compilation excluded)")
+    ax.set_ylabel("reward per step while training")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, OUT / f"agent_curves_{scenario}.png")
+    table = pd.DataFrame(rows).fillna("")
+    print(table.to_markdown(index=False))
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:])
