@@ -20,6 +20,7 @@ from qnav.eval.plots import _save, subplots
 
 OUT = Path(__file__).parent
 FIGURES = ["reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate"]
+DIGITS = {"reward_per_step": ".4f", "targets_per_1k": ".2f", "contacts_per_1k": ".2f", "safety_rate": ".3f"}
 
 # label -> (the `qnav train` overrides on top of the previous defaults, its run dirs: one per training seed)
 RECIPES: dict[str, tuple[str, list[str]]] = {
@@ -35,7 +36,8 @@ def run_figures(run: Path, scenario: str) -> dict[str, float]:
     log = (run / "train.log").read_text() if (run / "train.log").exists() else ""
     if m := re.search(r"trained (\d+) frames, (\d+) updates in (\d+) s", log):
         frames, updates, seconds = map(int, m.groups())
-        figures |= {"frames": frames, "train_s": seconds, "frames_per_s": frames / seconds, "updates_per_s": updates / seconds}
+        figures |= {"frames": frames, "train_s": seconds}
+        figures |= {"frames_per_s": frames / seconds, "updates_per_s": updates / seconds}
     return figures
 
 
@@ -47,7 +49,7 @@ def pooled(rows: list[dict[str, float]]) -> dict[str, str]:
         if not values:
             continue
         half = t_half_width(values)
-        digits = ".4f" if key == "reward_per_step" else ".3f" if key == "safety_rate" else ",.0f" if key != "contacts_per_1k" and key != "targets_per_1k" else ".2f"
+        digits = DIGITS.get(key, ",.0f")
         cells[key] = f"{np.mean(values):{digits}}" + ("" if np.isnan(half) else f" ± {half:{digits}}")
     cells["n"] = str(len(rows))
     return cells
@@ -76,7 +78,8 @@ def main(scenario: str = "dynamic") -> None:
         if not runs:
             print(f"skipping {label}: no finished runs", file=sys.stderr)
             continue
-        rows.append({"recipe": label, "overrides": f"`{overrides}`" if overrides else "", **pooled([run_figures(r, scenario) for r in runs])})
+        figures = pooled([run_figures(run, scenario) for run in runs])
+        rows.append({"recipe": label, "overrides": f"`{overrides}`" if overrides else "", **figures})
         wall_curves(runs, ax, label.split(":")[0])
     for label, folder in BASELINES.items():
         seeds = pd.read_csv(Path(folder) / "seeds.csv")
