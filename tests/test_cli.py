@@ -65,6 +65,25 @@ def test_unknown_command_and_help():
     assert result.returncode == 0 and "demo" in result.stdout
 
 
+@pytest.mark.parametrize("command", ["train", "evaluate", "compare", "tune", "demo", "report", "bench", "ui"])
+def test_command_help_says_what_it_does_with_examples_and_each_fields_comment(command, capsys):
+    with pytest.raises(SystemExit) as end:
+        main([command, "--help"])
+    out = capsys.readouterr().out
+    assert end.value.code == 0 and out.startswith(f"qnav {command}: ") and "Examples:\n  qnav " in out
+    if command == "train":  # the value as composed (overrides too) and the schema's comment
+        assert "algo.replay_capacity = 200000" in out and "# replay memory D, transitions" in out
+        assert "experiment: paper_dynamic, paper_stationary, waterworld" in out
+    if command == "evaluate":
+        assert "explore = 0.0" in out and "# epsilon while evaluating a brain" in out
+
+
+def test_help_shows_the_overridden_config():
+    result = run_cli("train", "scenario=stationary", "algo.gamma=0.9", "--help")
+    assert result.returncode == 0 and "scenario.name = stationary" in result.stdout
+    assert "algo.gamma = 0.9 " in result.stdout
+
+
 @pytest.mark.parametrize("scenario", ["stationary", "waterworld"])
 def test_scenario_and_reward_groups_compose(tmp_path, scenario):
     main(["demo", f"scenario={scenario}", "reward=sparse", "steps=3", "num_worlds=1", f"hydra.run.dir={tmp_path}"])

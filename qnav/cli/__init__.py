@@ -29,5 +29,10 @@ def main(argv: list[str] | None = None) -> None:
     if command not in COMMANDS:
         print(f"qnav: unknown command {command!r}\n\n" + USAGE + "\n".join(f"  {n}" for n in COMMANDS), file=sys.stderr)
         raise SystemExit(2)
+    if any(a in ("--help", "-h") for a in args[1:]):  # ours: with each field's comment (Hydra's: --hydra-help)
+        from qnav.cli.help import show
+
+        print(show(command, COMMANDS[command][1], [a for a in args[1:] if a not in ("--help", "-h")]))
+        raise SystemExit(0)
     sys.argv = [f"qnav {command}", *args[1:]]  # Hydra reads sys.argv
     importlib.import_module(COMMANDS[command][0]).main()
