@@ -172,6 +172,7 @@ def main(cfg: EvaluateConfig) -> None:
             cfg.compile_sim,
             navigator,
             cfg.min_ticks,
+            progress=f"{label} on {scenario.name}" if cfg.progress else None,
         )
         table = log_evaluation(result, scenario, label, name, out_dir)
         print(f"run {run.info.run_id} ({name}), artifacts in {out_dir}\n{table}")

@@ -59,6 +59,7 @@ def main(cfg: ReportConfig) -> None:
                 record=cfg.steps,
                 frame_every=cfg.gif_every if label in brains else 0,
                 compile=cfg.compile_sim,
+                progress=f"{label} on {name}" if cfg.progress else None,
             )
             rows.append({"scenario": name, "policy": label, **result.figures})
             per_seed.append(result.seed_table().assign(scenario=name, policy=label))

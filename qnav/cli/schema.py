@@ -210,6 +210,7 @@ class EvaluateConfig:
     device: str = "cpu"
     threads: int = 1
     planner: PlannerConfig = field(default_factory=PlannerConfig)  # goal scenarios: waypoint, arbitration, follow
+    progress: bool = True  # a progress bar over the evaluation's ticks
 
     def __post_init__(self) -> None:
         check_positive(self, "", "num_envs", "steps", "min_ticks", "record_steps", "gif_every", "threads")
@@ -273,6 +274,7 @@ class ReportConfig:
     compile_sim: bool = False  # torch.compile the worlds: a minute once, then ~10x faster ticks (long reports)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     threads: int = 1
+    progress: bool = True  # a progress bar per policy and scenario
 
     def __post_init__(self) -> None:
         check_positive(self, "", "num_envs", "steps", "gif_every", "threads")

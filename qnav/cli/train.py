@@ -332,6 +332,7 @@ def run_training(
                 frame_every=4,
                 guide=navigator,
                 compile=cfg.collector.compile_sim,
+                progress=f"evaluating on {name}" if cfg.progress else None,
                 **window,
             )
             tags = {"qnav.command": "evaluate", "qnav.policy": policy_name, "qnav.scenario": name}
@@ -347,8 +348,9 @@ def run_training(
                 cfg.scenario, act, ev.num_envs, ev.steps, seeds, device, guide=navigator, compile=compile_own, **window
             ).figures
         coin = random_policy(torch.Generator().manual_seed(0))
+        shown = "random policy" if cfg.progress else None
         figures["random"] = evaluate(
-            cfg.scenario, coin, ev.num_envs, ev.steps, seeds, device, compile=compile_own, **window
+            cfg.scenario, coin, ev.num_envs, ev.steps, seeds, device, compile=compile_own, progress=shown, **window
         ).figures
         # The brain's figures under metrics.md's own names (as an evaluate run has them), the baseline prefixed
         own = {k: v for k, v in figures[cfg.algo.kind].items() if v == v}

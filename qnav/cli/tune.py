@@ -154,7 +154,7 @@ def main(cfg: TuneConfig) -> None:
     failed = True
     try:
         if remaining > 0:
-            study.optimize(objective, n_trials=remaining, catch=())
+            study.optimize(objective, n_trials=remaining, catch=(), show_progress_bar=True)
         failed = False
     finally:
         frame = trials_frame(study)

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import torch
 from torch import Tensor
+from tqdm import tqdm
 
 from qnav.eval.metrics import collision_index, step_figures, with_intervals
 from qnav.sim import ScenarioConfig, World
@@ -86,6 +87,7 @@ def rollout(
     frame_every: int = 0,
     compile: bool = False,
     guide: GuideFactory | None = None,
+    on_tick: Callable[[], object] | None = None,
 ) -> tuple[pd.DataFrame, Recording | None]:
     """`steps` recorded ticks (after `burn_in` unrecorded ones) in `num_envs` worlds seeded `EVAL_SEED_OFFSET + seed`.
 
@@ -100,7 +102,7 @@ def rollout(
         world.attach(guide(world))
     goal_task, episodic = scenario.task is Task.goal, scenario.max_steps is not None
     frame, recording = record_rollout(
-        world, policy, steps, burn_in, scenario.safety_distance, goal_task, episodic, record, frame_every
+        world, policy, steps, burn_in, scenario.safety_distance, goal_task, episodic, record, frame_every, on_tick
     )
     frame["seed"] = seed
     return frame, recording
@@ -116,6 +118,7 @@ def record_rollout(
     episodic: bool = True,
     record: int = 0,
     frame_every: int = 0,
+    on_tick: Callable[[], object] | None = None,
 ) -> tuple[pd.DataFrame, Recording | None]:
     """Step `world` (a `World`, or anything with its `obs`, `step`, `reset` and `robot_pos`) and record the
     ground truth, one row per world and tick.
@@ -125,11 +128,14 @@ def record_rollout(
     episode has ended (by termination or by truncation at `max_steps`); rows past the window are kept only
     for counted episodes. Columns `in_window` and `counted` say which rows are which. `record` > 0 keeps world
     0's first episode (at most `record` ticks) with object positions, and every `frame_every`-th tick a frame.
+    `on_tick()` is called after each burn-in and window tick (a progress bar's update).
     """
     num_envs = world.obs.shape[0]
+    tick = on_tick or (lambda: None)
     for _ in range(burn_in):
         out = world.step(policy(world.obs))
         world.reset(out.terminated | out.truncated)
+        tick()
     episode = torch.zeros(num_envs, dtype=torch.long, device=world.device)  # episodes ended per world
     counted = torch.full((num_envs,), burn_in == 0, dtype=torch.bool, device=world.device)  # started in window
     keys = ["clearance", "caught", "contacts", "reward", "done", "episode", "counted", "world", "step"]
@@ -164,6 +170,8 @@ def record_rollout(
         }
         if goal_task:
             values |= {"reached": out.reached, "moved": (world.robot_pos - before).norm(dim=-1)}
+        if t < steps:
+            tick()
         keep = None if t < steps else counted  # past the window: the counted episodes' rows only
         for key, value in values.items():
             columns[key].append((value if keep is None else value[keep]).cpu().numpy())
@@ -214,18 +222,22 @@ def evaluate(
     guide: GuideFactory | None = None,
     min_ticks: int = STEADY_STATE_TICKS,
     steady_state: bool = True,
+    progress: str | None = None,
 ) -> Evaluation:
     """Figures of metrics.md over `seeds` (each an independent batch of worlds) with 95% t intervals.
 
     A continuing scenario is measured at steady state (`measurement_window`: a burn-in, at least `min_ticks`
     robot-ticks) unless `steady_state` is false (a quick look from the reset, not to be logged as the figure).
-    The figures include `burn_in` and `robot_ticks` (window ticks over all seeds)."""
+    The figures include `burn_in` and `robot_ticks` (window ticks over all seeds). `progress`: a progress bar
+    over the ticks, with this label."""
     from qnav.eval.metrics import episode_table
 
     if steady_state:
         burn_in, steps = measurement_window(scenario, num_envs, steps, len(seeds), burn_in, min_ticks)
     burn_in = burn_in or 0
     frames, per_seed, recording = [], [], None
+    total = len(seeds) * (burn_in + steps)
+    bar = tqdm(total=total, desc=progress, unit="tick", disable=progress is None, leave=False)
     for i, seed in enumerate(seeds):
         frame, rec = rollout(
             scenario,
@@ -239,10 +251,12 @@ def evaluate(
             frame_every,
             compile,
             guide,
+            bar.update,
         )
         recording = recording or rec
         per_seed.append(step_figures(frame, scenario.safety_distance))
         frames.append(frame)
+    bar.close()
     steps_frame = pd.concat(frames, ignore_index=True)
     episodes = pd.concat([episode_table(f).assign(seed=f["seed"].iloc[0]) for f in frames], ignore_index=True)
     figures = with_intervals(per_seed) | {
