@@ -120,3 +120,32 @@ def test_torchrl_gym_wrapper_over_the_vector_env():
     env = GymWrapper(NavigationVectorEnv(4, "stationary", max_steps=10))
     check_env_specs(env)
     assert env.batch_size == torch.Size([4]) and env.rollout(12)["next", "done"].any()
+
+
+def test_sb3_vec_env_steps_the_batch_and_resets_like_sb3_expects():
+    from qnav.envs.sb3_env import NavigationSB3VecEnv
+
+    env = NavigationSB3VecEnv(4, "stationary", max_steps=5)
+    env.seed(7)
+    first = env.reset()
+    env.seed(7)
+    assert np.array_equal(first, env.reset()) and first.shape == (4, 152)
+    for _ in range(5):
+        obs, reward, done, infos = env.step(np.zeros(4, dtype=np.int64))
+    assert done.all() and reward.dtype == np.float32
+    assert all(info["TimeLimit.truncated"] and info["terminal_observation"].shape == (152,) for info in infos)
+    assert not np.array_equal(obs, np.stack([i["terminal_observation"] for i in infos]))  # already reset
+
+
+@pytest.mark.slow  # a few thousand PPO steps on 16 eager worlds: about half a minute
+def test_sb3_ppo_trains_on_the_batched_world():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from qnav.envs.sb3_env import NavigationSB3VecEnv
+
+    env = VecMonitor(NavigationSB3VecEnv(16, "dynamic", max_steps=100))
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=256, seed=0, verbose=0).learn(8192)
+    assert len(model.ep_info_buffer) >= 16 and model.num_timesteps >= 8192  # whole episodes were played
+    actions, _ = model.predict(env.reset(), deterministic=True)
+    assert actions.shape == (16,) and set(actions.tolist()) <= {0, 1, 2, 3}
