@@ -3,7 +3,7 @@ defaults:
   - train_schema
   - scenario: dynamic
   - reward: null  # null: the scenario's own reward; or paper, sparse, safety
-  - network: paper_linear
+  - network: dueling  # ReLU 256-256 with a dueling head (paper_linear: the paper's topology, a linear output)
   - epsilon: linear
   - algo: dqn
   - collector: default

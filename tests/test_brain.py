@@ -89,3 +89,14 @@ def test_weights_that_do_not_fit_brain_json_are_a_clear_error(tmp_path):
     (folder / "brain.json").write_text(json.dumps(spec))
     with pytest.raises(BrainFormatError, match=r"weights do not fit brain\.json's network"):
         load_brain(folder)
+
+
+@pytest.mark.parametrize("name", ["dynamic", "stationary", "waterworld"])
+def test_shipped_brains_load_with_their_provenance_and_fit_their_preset(name):
+    brain = load_brain(f"pretrained:{name}")
+    provenance = brain.spec["provenance"]
+    assert provenance["config"]["scenario"]["name"] == name and len(provenance["commit"]) == 40
+    assert provenance["train_seconds"] > 0 and provenance["frames"] >= provenance["config"]["algo"]["total_frames"]
+    assert provenance["figures"][name]["reward_per_step"] > 0  # it learned: random scores about 0 or below
+    brain.check_compatible(make_scenario(name))
+    assert brain.act(torch.zeros(3, brain.network.obs_dim)).shape == (3,)

@@ -17,6 +17,7 @@ TINY = [
     "collector.num_envs=4",
     "collector.frames_per_batch=256",
     "collector.compile_sim=false",
+    "collector.workers=0",
     "eval.steps=20",
     "eval.num_envs=2",
     "eval.seeds=[0]",
@@ -51,5 +52,7 @@ def test_an_installed_wheel_has_its_configs_sweeps_and_brains(tmp_path):
     assert (elsewhere / "run" / "brain" / "brain.json").exists() and (elsewhere / "outputs" / "mlflow.db").exists()
     swept = qnav("train", "-m", "+sweep=gamma_x_lr", *TINY, "algo.gamma=0.9", "algo.lr=0.001,0.002")
     assert swept.returncode == 0 and "sweep" in swept.stdout, swept.stderr[-2000:]
-    evaluated = qnav("evaluate", "brain=run/brain", "num_envs=2", "steps=20", "seeds=[0]", "scenario.max_steps=40")
-    assert evaluated.returncode == 0, evaluated.stderr[-2000:]
+    for brain in ("run/brain", "pretrained:dynamic"):  # its own, and the one the wheel ships
+        evaluated = qnav("evaluate", f"brain={brain}", "num_envs=2", "steps=20", "seeds=[0]", "scenario.max_steps=40")
+        assert evaluated.returncode == 0, evaluated.stderr[-2000:]
+    assert "qnav/brains/dynamic/brain.safetensors" in names

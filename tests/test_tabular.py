@@ -66,6 +66,7 @@ def test_train_algo_tabular_q_then_evaluate_policy_tabular_q(tmp_path):
             "algo=tabular_q",
             "algo.total_frames=8000",
             "collector.num_envs=16",
+            "collector.compile_sim=false",
             "eval.steps=30",
             "eval.num_envs=2",
             "progress=false",

@@ -22,6 +22,7 @@ TINY = [
     "collector.num_envs=8",
     "collector.frames_per_batch=256",
     "collector.compile_sim=false",
+    "collector.workers=0",  # collection in this process: no collector process to start (tests that need one say so)
     "eval.steps=50",
     "eval.num_envs=4",
     "eval.seeds=[0,1]",
@@ -53,7 +54,7 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
     parents = [r for r in runs(tmp_path) if "mlflow.parentRunId" not in r.data.tags]
     children = [r for r in runs(tmp_path) if "mlflow.parentRunId" in r.data.tags]
     (run,) = parents
-    assert run.info.status == "FINISHED" and run.info.run_name == "dynamic-paper_linear-linear-s0"
+    assert run.info.status == "FINISHED" and run.info.run_name == "dynamic-dueling-linear-s0"
     (child,) = children  # the end-of-training evaluation on the listed scenarios (default: its own)
     assert child.data.tags["mlflow.parentRunId"] == run.info.run_id and child.info.run_name == "eval-brain-dynamic"
     assert "collision_index_mean" in child.data.metrics and "safety_rate" in child.data.metrics
@@ -65,7 +66,7 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
     # the brain's final figures under metrics.md's names (as in an evaluate run), the random baseline's prefixed
     assert run.data.metrics["targets_per_1k"] == child.data.metrics["targets_per_1k"]
     assert "collision_index_mean_ci95" in run.data.metrics and "random.contacts_per_1k" in run.data.metrics
-    assert run.data.tags["qnav.scenario"] == "dynamic" and run.data.tags["qnav.network"] == "paper_linear"
+    assert run.data.tags["qnav.scenario"] == "dynamic" and run.data.tags["qnav.network"] == "dueling"
     client = mlflow.MlflowClient()
     names = {a.path for a in client.list_artifacts(run.info.run_id)}
     assert {"brain", "config.yaml", "learning_curves.png", "learning_curves.csv"} <= names

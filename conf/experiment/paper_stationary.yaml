@@ -10,7 +10,11 @@ algo:
   optimizer: sgd
   lr: 0.005
   gamma: 0.9
-  updates_per_batch: 8  # not in the paper: qnav's default before 2026-12-15, kept for its results
+  # not in the paper: qnav's defaults before 2026-12-15, kept for its results
+  batch_size: 256
+  updates_per_batch: 8
+  n_step: 1
+  total_frames: 5000000
   loss: l2
   double_dqn: false
   grad_clip: null

@@ -100,17 +100,17 @@ class DQNConfig:
     optimizer: Optimizer = Optimizer.adam
     lr: float = 5e-4  # learning rate (paper 0.005 with SGD)
     replay_capacity: int = 200_000  # replay memory D, transitions
-    batch_size: int = 256  # minibatch sampled from D per update
-    updates_per_batch: int = 24  # gradient steps per collected batch (24 x 256 per 2048 frames: 3 samples a frame)
+    batch_size: int = 512  # minibatch sampled from D per update (512 uses a core 1.34x better than 256 per sample)
+    updates_per_batch: int = 12  # gradient steps per collected batch (12 x 512 per 2048 frames: 3 samples a frame)
     warmup_frames: int = 10_000  # frames collected before the first update
     target_update: TargetUpdate = TargetUpdate.hard
     hard_every: int = 500  # updates between target copies (hard)
     tau: float = 0.005  # Polyak weight (soft)
     double_dqn: bool = True
-    n_step: int = 1  # n-step returns (TorchRL's MultiStep over each collected batch); 1: one-step TD
+    n_step: int = 3  # n-step returns (TorchRL's MultiStep over each collected batch); 1: one-step TD
     loss: Loss = Loss.smooth_l1
     grad_clip: float | None = 10.0  # max gradient norm; null = none
-    total_frames: int = 5_000_000
+    total_frames: int = 8_000_000  # about 10 minutes with a collector process on this 2-core machine
     alpha: float = 0.1  # tabular_q: the table's learning rate
 
     def __post_init__(self) -> None:
