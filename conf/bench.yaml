@@ -5,6 +5,6 @@ defaults:
 
 hydra:
   run:
-    dir: outputs/bench/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/bench/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
   job:
     chdir: false

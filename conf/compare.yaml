@@ -6,6 +6,6 @@ defaults:
 
 hydra:
   run:
-    dir: outputs/compare/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/compare/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
   job:
     chdir: false

@@ -7,6 +7,6 @@ defaults:
 
 hydra:
   run:
-    dir: outputs/demo/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/demo/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
   job:
     chdir: false

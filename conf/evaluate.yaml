@@ -9,9 +9,9 @@ defaults:
 
 hydra:
   run:
-    dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
   sweep:
-    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
     subdir: ${hydra.job.num}
   job:
     chdir: false

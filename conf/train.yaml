@@ -16,9 +16,9 @@ eval:
 
 hydra:
   run:
-    dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
   sweep:
-    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
     subdir: ${hydra.job.num}
   job:
     chdir: false

@@ -9,6 +9,6 @@ defaults:
 
 hydra:
   run:
-    dir: outputs/tune/${space.study}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/tune/${space.study}/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
   job:
     chdir: false

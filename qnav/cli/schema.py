@@ -6,6 +6,7 @@ an unknown enum value fails at composition, and `OmegaConf.to_object` runs their
 
 from __future__ import annotations
 
+import secrets
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
@@ -380,6 +381,8 @@ SWEEP_COMMANDS = ("train", "evaluate")  # the commands that take `-m +sweep=<nam
 
 def register(command: str = "train") -> None:
     """Put the schemas (and, for the sweepable commands, the sweeps) into Hydra's ConfigStore."""
+    # run dirs end in a token of their own: two commands started in the same second never share one
+    OmegaConf.register_new_resolver("qnav_run_id", lambda: secrets.token_hex(2), use_cache=True, replace=True)
     cs = ConfigStore.instance()
     cs.store(group="scenario", name="schema", node=ScenarioConfig)
     cs.store(group="reward", name="schema", node=RewardConfig, package="scenario.reward")
