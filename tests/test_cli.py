@@ -93,7 +93,7 @@ def test_scenario_and_reward_groups_compose(tmp_path, scenario):
 
 def test_two_commands_started_together_get_run_dirs_of_their_own(tmp_path):
     command = [sys.executable, "-m", "qnav.cli", "demo", "steps=1", "num_worlds=1"]
-    started = [subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for _ in range(2)]
+    started = [subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.DEVNULL) for _ in range(2)]
     assert all(p.wait(timeout=300) == 0 for p in started)
     runs = list((tmp_path / "outputs" / "demo").iterdir())
     assert len(runs) == 2 and all((run / "demo.gif").exists() for run in runs)  # same second, separate folders
