@@ -22,11 +22,26 @@ OUT = Path(__file__).parent
 FIGURES = ["reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate"]
 DIGITS = {"reward_per_step": ".4f", "targets_per_1k": ".2f", "contacts_per_1k": ".2f", "safety_rate": ".3f"}
 
-# label -> (the `qnav train` overrides on top of the previous defaults, its run dirs: one per training seed)
+# label -> (the overrides on top of the defaults before 2026-12-16, its run dirs: one per training seed).
+# The defaults before: paper_linear network, 24 updates of 256 per 2048 frames, n_step 1, 5M frames, workers 0.
+BEFORE = "network=paper_linear algo.batch_size=256 algo.updates_per_batch=24 algo.n_step=1 algo.total_frames=5000000"
 RECIPES: dict[str, tuple[str, list[str]]] = {
-    "A: workers=0 (previous default)": ("", ["outputs/train/default_s0", "outputs/train/default_s1"]),
+    "B: + one collector process": ("collector.workers=1", ["outputs/probe/w1_s0"]),
+    "C: B + 3-step returns": ("collector.workers=1 algo.n_step=3", ["outputs/probe/w1_n3_s0"]),
+    "D: C + 12 x 512 per batch, 8M frames": (
+        "collector.workers=1 algo.n_step=3 algo.batch_size=512 algo.updates_per_batch=12 algo.total_frames=8000000",
+        ["outputs/probe/e3_s0"],
+    ),
+    "E: D + dueling ReLU 256-256 (the new defaults)": (
+        "network=dueling (+ D's)",
+        ["outputs/probe/e4_s0", "outputs/train/new_s1", "outputs/train/new_s2"],
+    ),
 }
-BASELINES: dict[str, str] = {}  # label -> `qnav evaluate` run dir on the same seeds
+CURVELESS = {"C: B + 3-step returns"}  # trained before the fix that logs per-tick rewards with n-step returns
+BASELINES = {  # `qnav evaluate` on the final evaluation's seeds [0, 1, 2], 64 worlds x 1000 steps
+    "tuned potential field": "outputs/baselines/pf_{scenario}",
+    "random": "outputs/baselines/random_{scenario}",
+}
 
 
 def run_figures(run: Path, scenario: str) -> dict[str, float]:
@@ -80,9 +95,10 @@ def main(scenario: str = "dynamic") -> None:
             continue
         figures = pooled([run_figures(run, scenario) for run in runs])
         rows.append({"recipe": label, "overrides": f"`{overrides}`" if overrides else "", **figures})
-        wall_curves(runs, ax, label.split(":")[0])
+        if label not in CURVELESS:
+            wall_curves(runs, ax, label.split(":")[0])
     for label, folder in BASELINES.items():
-        seeds = pd.read_csv(Path(folder) / "seeds.csv")
+        seeds = pd.read_csv(Path(folder.format(scenario=scenario)) / "seeds.csv")
         cells = {k: f"{seeds[k].mean():.4f} ± {t_half_width(seeds[k]):.4f} (eval seeds)" for k in FIGURES[:1]}
         cells |= {k: f"{seeds[k].mean():.3f}" for k in FIGURES[1:]}
         rows.append({"recipe": label, **cells})
