@@ -113,6 +113,9 @@ def _atomic(target: Path, write) -> None:
     os.close(fd)
     try:
         write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # as a plain open() would make it (mkstemp's files are private)
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
