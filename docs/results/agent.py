@@ -39,8 +39,7 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
 }
 CURVELESS = {"C: B + 3-step returns"}  # trained before the fix that logs per-tick rewards with n-step returns
 BASELINES = {  # `qnav evaluate` on the final evaluation's seeds [0, 1, 2], 64 worlds x 1000 steps
-    "tuned potential field": "outputs/baselines/pf_{scenario}",
-    "random": "outputs/baselines/random_{scenario}",
+    "random": "outputs/baselines/random_{scenario}",  # the potential field's row: results.md (5 seeds)
 }
 
 
