@@ -301,6 +301,7 @@ def run_training(
             }
         else:
             result = train(cfg, out_dir, run.info.run_id, on_eval)
+            mlflow.log_artifacts(str(result["brain_dir"]), artifact_path="brain")  # again with its provenance below
             brain = result["network"].eval()
             greedy, policy_name = (lambda obs: brain(obs).argmax(-1)), "brain"
         if result["history"]:
