@@ -20,6 +20,7 @@ from qnav.agents.networks import QNetwork
 from qnav.sim import ACTION_NAMES, VALUES_PER_RAY, ConfigError, ScenarioConfig
 
 WEIGHTS, SPEC = "brain.safetensors", "brain.json"
+MLFLOW_URIS = ("runs:/", "models:/", "mlflow-artifacts:")  # brains read from the store mlflow points at
 
 
 class BrainError(ValueError):
@@ -128,7 +129,7 @@ def load_brain(location: str | Path, device: str | torch.device = "cpu") -> Brai
     location = str(location)
     if location.startswith(brains.PREFIX):
         location = str(brains.resolve(location))
-    if location.startswith(("runs:/", "models:/", "mlflow-artifacts:")):  # from the store mlflow points at
+    if location.startswith(MLFLOW_URIS):
         import mlflow
 
         location = mlflow.artifacts.download_artifacts(artifact_uri=location)
@@ -176,10 +177,7 @@ def read_spec(path: Path) -> dict[str, Any]:
         raise BrainFormatError(f"{path}: actions must be {list(ACTION_NAMES)}, got {actions!r}")
     if spec["observation"]["obs_dim"] <= 0:
         raise BrainFormatError(f"{path}: observation.obs_dim must be > 0, got {spec['observation']['obs_dim']}")
-    fields = set(NetworkConfig.__dataclass_fields__)
-    if unknown := sorted(set(network) - fields):
-        raise BrainFormatError(f"{path}: network has unknown fields {unknown}")
-    try:
+    try:  # an unknown field is a TypeError naming it
         NetworkConfig(**network)
     except (ConfigError, ValueError, TypeError) as error:
         raise BrainFormatError(f"{path}: network: {error}") from None

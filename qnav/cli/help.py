@@ -7,6 +7,7 @@ import dataclasses
 import inspect
 import re
 from functools import cache
+from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
@@ -69,9 +70,9 @@ def show(command: str, doc: str, overrides: list[str]) -> str:
     schema.register(config_name)
     with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
         cfg = compose(config_name, overrides=overrides)
-    groups = []
-    for group in sorted(p.name for p in schema.ROOT.joinpath("conf").iterdir() if p.is_dir() and p.name != "hydra"):
-        options = sorted(p.stem for p in (schema.ROOT / "conf" / group).glob("*.yaml"))
+    groups, conf = [], Path(schema.CONF_DIR)
+    for group in sorted(p.name for p in conf.iterdir() if p.is_dir() and p.name != "hydra"):
+        options = sorted(p.stem for p in (conf / group).glob("*.yaml"))
         if group in cfg or (group == "experiment" and config_name == "train"):
             groups.append(f"  {group}: {', '.join(options)}")
     rows = fields_of(cfg)

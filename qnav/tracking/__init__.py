@@ -23,11 +23,10 @@ def default_tracking_uri() -> str:
     return f"sqlite:///{(OUTPUTS / 'mlflow.db').resolve()}"
 
 
-MLFLOW_URIS = ("runs:/", "models:/", "mlflow-artifacts:")
-
-
 def point_at_store(tracking_uri: str | None, location: str | None) -> None:
     """Before reading a brain from MLflow (`runs:/...`, `models:/...`): use the store the command names."""
+    from qnav.agents.brain import MLFLOW_URIS
+
     if location and location.startswith(MLFLOW_URIS):
         import mlflow
 
@@ -80,6 +79,8 @@ def log_brain_model(brain_dir: Path, obs_dim: int, register_as: str | None = Non
     import numpy as np
     from mlflow.models import infer_signature
 
+    import qnav
+
     example = np.zeros((2, obs_dim), dtype=np.float32)
     info = mlflow.pyfunc.log_model(
         name="brain_model",
@@ -87,15 +88,9 @@ def log_brain_model(brain_dir: Path, obs_dim: int, register_as: str | None = Non
         artifacts={"brain": str(brain_dir)},
         signature=infer_signature(example, np.zeros(2, dtype=np.int64)),
         registered_model_name=register_as,
-        pip_requirements=[f"qnav=={_version()}"],
+        pip_requirements=[f"qnav=={qnav.__version__}"],
     )
     return info.model_uri
-
-
-def _version() -> str:
-    import qnav
-
-    return qnav.__version__
 
 
 def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
