@@ -1,6 +1,7 @@
 # `qnav train`: DQN on the batched world with TorchRL collectors and DQNLoss, tracked in MLflow.
 defaults:
   - train_schema
+  - _self_  # first: this file's values are defaults that the groups and experiments below override
   - scenario: dynamic
   - reward: null  # null: the scenario's own reward; or paper, sparse, safety
   - network: dueling  # ReLU 256-256 with a dueling head (paper_linear: the paper's topology, a linear output)
@@ -9,7 +10,9 @@ defaults:
   - collector: default
   - tracking: default
   - experiment: null
-  - _self_
+
+shaping:  # training only: the final evaluation and every report score the scenario's own reward
+  safety_scale: 3.0  # x the scenario's safety penalty (dynamic, stationary: 0.1 -> 0.3); 1: unshaped
 
 eval:
   scenarios: ["${scenario.name}"]  # where the brain is evaluated at the end (child runs); e.g. [stationary,dynamic]

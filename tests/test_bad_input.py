@@ -22,6 +22,7 @@ CASES = [
     ("train", [NAN_REWARD], "scenario.reward.target: must be a finite number, got nan"),
     ("train", ["algo.lr=inf"], "algo.lr: must be a finite number, got inf"),
     ("train", ["algo.replay_capacity=10"], "algo.replay_capacity: must hold at least one minibatch"),
+    ("train", ["shaping.safety_scale=-1"], "shaping.safety_scale: must be >= 0"),
     ("train", ["algo.n_step=0"], "algo.n_step: must be > 0"),
     ("train", ["algo.lr=-1"], "algo.lr: must be > 0"),
     ("train", ["epsilon.frames=0"], "epsilon.frames: must be > 0"),

@@ -59,3 +59,13 @@ def test_conf_presets_equal_the_python_presets(preset):
     from qnav.sim import make_scenario
 
     assert make(f"scenario={preset}").scenario == make_scenario(preset)
+
+
+def test_training_shapes_the_safety_penalty_and_the_paper_does_not():
+    cfg = make()
+    assert cfg.shaping.apply(cfg.scenario).reward.safety_penalty == pytest.approx(0.3)
+    assert cfg.scenario.reward.safety_penalty == 0.1  # what the final evaluation and reports score
+    paper = make("experiment=paper_dynamic")
+    assert paper.shaping.apply(paper.scenario) is paper.scenario
+    water = make("experiment=waterworld")
+    assert water.shaping.apply(water.scenario).reward.safety_penalty == 0.0

@@ -17,5 +17,7 @@ algo:
   loss: l2
   double_dqn: false
   grad_clip: null
+shaping:
+  safety_scale: 1.0
 eval:
   scenarios: [stationary, dynamic]

@@ -7,7 +7,7 @@ an unknown enum value fails at composition, and `OmegaConf.to_object` runs their
 from __future__ import annotations
 
 import secrets
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
@@ -100,6 +100,7 @@ class BenchConfig:
     compile: bool = True
     device: str = "cpu"
     torchrl: bool = True  # also measure the TorchRL env
+    gym: bool = True  # also the single-robot Gymnasium env (rows with B = 1), and what it costs to start
     output: str = "BENCHMARKS.sim.md"  # the table, written into the run dir
 
     def __post_init__(self) -> None:
@@ -142,6 +143,25 @@ class TrackingConfig:
 
 
 @dataclass
+class ShapingConfig:
+    """Reward shaping for training only: the final evaluation, `qnav evaluate` and every report score the
+    scenario's own reward, so a shaped brain is compared with the baselines on equal terms."""
+
+    safety_scale: float = 1.0  # multiplies the scenario's reward.safety_penalty while training (0: none)
+
+    def __post_init__(self) -> None:
+        if not self.safety_scale >= 0:
+            raise ConfigError(f"shaping.safety_scale: must be >= 0, got {self.safety_scale}")
+
+    def apply(self, scenario: ScenarioConfig) -> ScenarioConfig:
+        """`scenario` as trained on."""
+        if self.safety_scale == 1.0:
+            return scenario
+        reward = replace(scenario.reward, safety_penalty=scenario.reward.safety_penalty * self.safety_scale)
+        return replace(scenario, reward=reward)
+
+
+@dataclass
 class TrainEvalConfig:
     """The evaluation that ends a training run: the greedy brain on each listed scenario (a child run each,
     with every figure of metrics.md, Fig. 5, trajectory and GIF), and a uniformly random policy on the training
@@ -178,6 +198,7 @@ class TrainConfig:
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     eval: TrainEvalConfig = field(default_factory=TrainEvalConfig)
+    shaping: ShapingConfig = field(default_factory=ShapingConfig)
     seed: int = 0
     threads: int = 1  # torch threads (more stall on a shared 2-core machine)
     resume: str | None = None  # a run dir or MLflow run id to continue

@@ -70,7 +70,7 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
     algo, device = cfg.algo, torch.device(cfg.collector.device)
     workers = cfg.collector.workers
     waypoints = (cfg.planner.resolution, cfg.planner.lookahead) if cfg.planner.mode is Mode.waypoint else None
-    env_args = (cfg.scenario, cfg.collector.num_envs, device)
+    env_args = (cfg.shaping.apply(cfg.scenario), cfg.collector.num_envs, device)  # interim evaluation: unshaped
     # with collector processes this env only gives the specs: each worker steps its own
     env = make_env(*env_args, cfg.seed, cfg.collector.compile_sim and not workers, waypoints)
     actor = make_actor(env, cfg.network)
@@ -278,7 +278,7 @@ def run_training(
         if cfg.algo.kind == "tabular_q":  # the paper's Algorithm 1, a baseline
             started = time.perf_counter()
             agent, history = train_tabular(
-                cfg.scenario,
+                cfg.shaping.apply(cfg.scenario),
                 cfg.epsilon,
                 cfg.algo.total_frames,
                 cfg.collector.num_envs,
