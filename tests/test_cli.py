@@ -44,7 +44,9 @@ def test_bench_prints_a_table(tmp_path, capsys):
         ]
     )
     out = capsys.readouterr().out
-    assert "| dynamic | 1 |" in out and "| dynamic | 8 |" in out
+    one = next(line for line in out.splitlines() if line.startswith("| dynamic | 1 |"))
+    assert one.endswith(" s) |") and one.count("|") == 7  # the single-robot Gymnasium env too, with its start
+    assert "| dynamic | 8 |" in out
     assert "| dynamic | 8 |" in (tmp_path / "BENCHMARKS.sim.md").read_text()
 
 

@@ -1,4 +1,5 @@
-"""`qnav bench`: env-steps per second of the raw simulator and the TorchRL env, medians of repeats."""
+"""`qnav bench`: env-steps per second of the raw simulator, the TorchRL env and (one robot) the Gymnasium env,
+medians of repeats."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import statistics
 import time
 from datetime import date
 
+import gymnasium as gym
 import torch
 
 from qnav.cli.app import hydra_app, run_dir
@@ -39,6 +41,28 @@ def _time_env(env: NavigationEnv, actions: torch.Tensor) -> float:
     return time.perf_counter() - start
 
 
+def _time_gym(env: gym.Env, actions: list[int]) -> float:
+    """Seconds for len(actions) steps of one Gymnasium env with resets, as a Gymnasium training loop runs it."""
+    start = time.perf_counter()
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    return time.perf_counter() - start
+
+
+def measure_gym(cfg: BenchConfig, scenario: str, steps: int) -> tuple[float, float]:
+    """(steps/s, seconds to start) of `gym.make("qnav/Navigation-v0")`: the start is making it and its first
+    `steps` steps, which compile the tick's graphs and meet the respawn path."""
+    actions = torch.randint(0, 4, (steps,), generator=torch.Generator().manual_seed(0)).tolist()
+    start = time.perf_counter()
+    env = gym.make("qnav/Navigation-v0", scenario=scenario, compile_sim=cfg.compile, device=cfg.device)
+    env.reset(seed=0)
+    _time_gym(env, actions)
+    started = time.perf_counter() - start
+    return steps / statistics.median(_time_gym(env, actions) for _ in range(cfg.repeats)), started
+
+
 def measure(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, float]:
     steps = max(cfg.min_steps, min(cfg.max_steps, cfg.env_steps // batch))
     actions = torch.randint(0, 4, (steps, batch), device=cfg.device)
@@ -49,13 +73,18 @@ def measure(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, float]:
         env = NavigationEnv(make_scenario(scenario), batch, device=cfg.device, seed=0, compile_sim=cfg.compile)
         _time_env(env, actions[:5])
         row["torchrl"] = batch * steps / statistics.median(_time_env(env, actions) for _ in range(cfg.repeats))
+    if cfg.gym and batch == 1:
+        row["gym"], row["gym_start"] = measure_gym(cfg, scenario, steps)
     return row
 
 
 @hydra_app("bench")
 def main(cfg: BenchConfig) -> None:
     torch.set_num_threads(cfg.threads)
-    header = "| preset | B | sim env-steps/s | TorchRL env-steps/s | TorchRL / sim |\n|---|---:|---:|---:|---:|"
+    header = (
+        "| preset | B | sim env-steps/s | TorchRL env-steps/s | TorchRL / sim | Gymnasium steps/s (start) |\n"
+        "|---|---:|---:|---:|---:|---:|"
+    )
     lines = [
         f"Measured {date.today()} on {platform.machine()} ({platform.processor() or 'cpu'}), device {cfg.device}, "
         f"{cfg.threads} thread(s), compile={cfg.compile}, torch {torch.__version__}; medians of {cfg.repeats}.",
@@ -68,6 +97,7 @@ def main(cfg: BenchConfig) -> None:
             row = measure(cfg, scenario, batch)
             env_rate = row.get("torchrl", float("nan"))
             line = f"| {scenario} | {batch} | {row['sim']:,.0f} | {env_rate:,.0f} | {env_rate / row['sim']:.2f} |"
+            line += f" {row['gym']:,.0f} ({row['gym_start']:.0f} s) |" if "gym" in row else " |"
             lines.append(line)
             print(line, flush=True)
     (run_dir() / cfg.output).write_text("\n".join(lines) + "\n")
