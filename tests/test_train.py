@@ -13,6 +13,7 @@ import torch
 
 from qnav import tracking
 from qnav.agents.brain import load_brain
+from qnav.cli.app import Terminated
 
 TINY = [
     "algo.total_frames=3072",
@@ -136,6 +137,7 @@ def test_resume_after_sigkill_continues_frames_and_run(tmp_path, workers):
     assert final["frames"] >= 40960 and final["egreedy"]["frames"] == final["frames"]
     steps = [m.step for m in mlflow.MlflowClient().get_metric_history(run.info.run_id, "train.epsilon")]
     assert max(steps) >= 40960 and any(s > saved["frames"] for s in steps)
+    assert len(steps) == len(set(steps)), "a metric step was logged twice"
 
 
 def children_of(pid: int) -> list[int]:
@@ -152,16 +154,18 @@ def alive(pid: int) -> bool:
 
 
 @pytest.mark.slow  # two short training runs with a collector process: about a minute
-@pytest.mark.parametrize("how", ["sigkill", "ctrl-c"])
+@pytest.mark.parametrize("how", ["sigkill", "ctrl-c", "sigterm"])
 def test_collector_processes_end_with_the_run(tmp_path, how):
     run_dir = tmp_path / "run"
     overrides = ["collector.workers=1", "algo.total_frames=4000000", "tracking.checkpoint_every=2048"]
     process = train_cli(tmp_path, *overrides, f"hydra.run.dir={run_dir}", wait=False)
     try:
         signal_and_check(process, run_dir, how)
-        if how == "ctrl-c":  # a SIGKILLed run stays RUNNING, for `resume=` to continue
+        if how != "sigkill":  # a SIGKILLed run stays RUNNING, for `resume=` to continue
             (run,) = runs(tmp_path)
-            assert run.info.status == "KILLED" and run.data.tags["qnav.error"] == "interrupted (Ctrl-C)"
+            cause, code = ("Ctrl-C", 130) if how == "ctrl-c" else ("SIGTERM", 143)
+            assert run.info.status == "KILLED" and run.data.tags["qnav.error"] == f"interrupted ({cause})"
+            assert process.returncode == code
     finally:  # nothing of this test outlives it, whatever fails
         for pid in [process.pid, *children_of(process.pid)]:
             if alive(pid):
@@ -175,8 +179,8 @@ def signal_and_check(process, run_dir, how):
     assert (run_dir / "checkpoint.pt").exists(), "no checkpoint in time"
     workers = [c for c in children_of(process.pid) if "resource_tracker" not in Path(f"/proc/{c}/cmdline").read_text()]
     assert workers, "no collector process"
-    if how == "sigkill":
-        os.kill(process.pid, signal.SIGKILL)
+    if how != "ctrl-c":  # `kill`, SLURM's `scancel`: the parent alone gets the signal
+        os.kill(process.pid, signal.SIGKILL if how == "sigkill" else signal.SIGTERM)
     else:  # Ctrl-C in a terminal interrupts the whole foreground process group
         for pid in [process.pid, *workers]:
             os.kill(pid, signal.SIGINT)
@@ -209,11 +213,17 @@ def test_bad_overrides_fail_before_any_run(tmp_path, override, message):
 def test_a_run_that_fails_ends_failed_with_its_error_and_one_interrupted_ends_killed(tmp_path):
     mlflow.set_tracking_uri(uri(tmp_path))
     experiment = mlflow.create_experiment("faults", artifact_location=(tmp_path / "artifacts").as_uri())
-    for error, status in [(RuntimeError("disk full"), "FAILED"), (KeyboardInterrupt(), "KILLED")]:
+    for error, status in [
+        (RuntimeError("disk full"), "FAILED"),
+        (KeyboardInterrupt(), "KILLED"),
+        (Terminated("SIGTERM"), "KILLED"),
+    ]:
         with pytest.raises(type(error)), tracking.tracked_run(experiment_id=experiment) as run:
             raise error
         finished = mlflow.get_run(run.info.run_id)
         assert finished.info.status == status and mlflow.active_run() is None
+        if isinstance(error, Terminated):
+            assert finished.data.tags["qnav.error"] == "interrupted (SIGTERM)"
         if status == "FAILED":
             assert finished.data.tags["qnav.error"] == "RuntimeError: disk full"
             text = mlflow.artifacts.load_text(f"runs:/{run.info.run_id}/error.txt")
@@ -223,3 +233,14 @@ def test_a_run_that_fails_ends_failed_with_its_error_and_one_interrupted_ends_ki
 def test_resume_of_an_unknown_run_is_a_clear_error(tmp_path):
     result = train_cli(tmp_path, "resume=nonexistent-run", f"hydra.run.dir={tmp_path / 'run'}")
     assert result.returncode != 0 and "resume='nonexistent-run'" in result.stderr
+
+
+def test_shaping_changes_the_reward_trained_on_not_the_one_evaluated(tmp_path):
+    # only the safety penalty pays: x100 while training (about -0.5 a step near obstacles), x1 when evaluated
+    reward_terms = ["scenario.reward.target=0", "scenario.reward.obstacle=0", "shaping.safety_scale=100"]
+    result = train_cli(tmp_path, *reward_terms, "algo.total_frames=1024", f"hydra.run.dir={tmp_path / 'run'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    (run,) = [r for r in runs(tmp_path) if "mlflow.parentRunId" not in r.data.tags]
+    trained, evaluated = run.data.metrics["train.reward_per_step"], run.data.metrics["reward_per_step"]
+    assert trained < -0.05 < -0.02 < evaluated <= 0, (trained, evaluated)
+    assert load_brain(tmp_path / "run" / "brain").spec["scenario"]["reward"]["safety_penalty"] == 0.1

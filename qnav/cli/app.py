@@ -7,7 +7,9 @@ import functools
 import logging
 import math
 import shutil
+import signal
 import sys
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
@@ -78,6 +80,14 @@ def fail(message: str) -> NoReturn:
     raise SystemExit(2)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (`kill`, SLURM's `scancel`) as an interruption: runs end KILLED, collector processes stop."""
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    raise Terminated("SIGTERM")
+
+
 def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[], Any]]:
     """Wrap `fn(cfg_object)` as the Hydra app of `conf/<config_name>.yaml`.
 
@@ -89,6 +99,8 @@ def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[],
         @functools.wraps(fn)
         def job(cfg: DictConfig) -> Any:
             mark_started()
+            if threading.current_thread() is threading.main_thread():  # joblib's threads cannot install it
+                signal.signal(signal.SIGTERM, _terminate)
             try:
                 typed = to_object(cfg)
             except ConfigError as error:
@@ -104,6 +116,9 @@ def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[],
                 if end.code == 1 and not _started:
                     raise SystemExit(2) from None
                 raise
+            except KeyboardInterrupt as stop:  # one line, the shell's exit code for the signal
+                print(f"qnav: interrupted ({str(stop) or 'Ctrl-C'})", file=sys.stderr)
+                raise SystemExit(143 if isinstance(stop, Terminated) else 130) from None
 
         return main
 

@@ -79,7 +79,7 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
     optimizer = make_optimizer(loss, algo)
     replay = make_replay(algo, device)
 
-    frames, updates, history = 0, 0, []
+    frames, updates, history, logged_until = 0, 0, [], -1
     checkpoint_path = out_dir / CHECKPOINT
     if checkpoint_path.exists():  # resume: networks, optimizer, exploration, counters, RNG states
         state = torch.load(checkpoint_path, weights_only=True)
@@ -91,6 +91,8 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
         env.world.generator.set_state(state["world_rng"])  # collector processes start their worlds afresh
         log.info("resumed from %s at %d frames (the replay memory refills during warm-up)", checkpoint_path, frames)
         warmup_until = frames + algo.warmup_frames
+        if run_id is not None:  # the steps logged after that checkpoint stand: none is logged twice
+            logged_until = tracking.last_step(run_id, "train.frames_per_s")
     else:
         warmup_until = algo.warmup_frames
 
@@ -163,7 +165,8 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
                 if losses:
                     row["loss"] = torch.stack(losses).mean().item()
                 history.append({"frames": frames, **row})
-                mlflow.log_metrics({f"train.{k}": v for k, v in row.items()}, step=frames, synchronous=False)
+                if frames > logged_until:
+                    mlflow.log_metrics({f"train.{k}": v for k, v in row.items()}, step=frames, synchronous=False)
                 bar.set_postfix(
                     r=f"{row['reward_per_step']:+.4f}",
                     tgt=f"{row['targets_per_1k']:.1f}",
@@ -186,7 +189,8 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
                     guide=navigator,
                     steady_state=False,
                 ).figures
-                mlflow.log_metrics({f"interim.{k}": v for k, v in figures.items() if v == v}, step=frames)
+                if frames > logged_until:
+                    mlflow.log_metrics({f"interim.{k}": v for k, v in figures.items() if v == v}, step=frames)
                 if on_eval is not None:
                     on_eval(frames, figures)
             if frames >= next_checkpoint:

@@ -6,9 +6,11 @@ import contextlib
 import os
 import subprocess
 import traceback
+import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 OUTPUTS = Path("outputs")
 EXPERIMENT_KIND = ("mlflow.experimentKind", "custom_model_development")
@@ -55,21 +57,31 @@ def setup_experiment(tracking_uri: str | None, experiment: str) -> str:
 @contextlib.contextmanager
 def tracked_run(**start_run: Any) -> Iterator[Any]:
     """`mlflow.start_run(**start_run)` that never stays RUNNING: a run that raises ends FAILED with the error
-    kept (tag `qnav.error`, artifact `error.txt` with the traceback), one stopped by Ctrl-C ends KILLED."""
+    kept (tag `qnav.error`, artifact `error.txt` with the traceback), one stopped by Ctrl-C or SIGTERM (`kill`,
+    SLURM's `scancel`) ends KILLED."""
     import mlflow
 
     with mlflow.start_run(**start_run) as run:
         try:
             yield run
         except BaseException as error:
-            interrupted = isinstance(error, KeyboardInterrupt)
+            interrupted = isinstance(error, KeyboardInterrupt)  # Ctrl-C, or SIGTERM (`qnav.cli.app.Terminated`)
             with contextlib.suppress(Exception):  # the store itself may be what failed
-                message = "interrupted (Ctrl-C)" if interrupted else f"{type(error).__name__}: {error}"
+                message = f"{type(error).__name__}: {error}"
+                if interrupted:
+                    message = f"interrupted ({str(error) or 'Ctrl-C'})"
                 mlflow.set_tag("qnav.error", message[:5000])
                 if not interrupted:
                     mlflow.log_text(traceback.format_exc(), "error.txt")
             mlflow.end_run("KILLED" if interrupted else "FAILED")
             raise
+
+
+def last_step(run_id: str, metric: str) -> int:
+    """The largest step `metric` was logged at in run `run_id` (-1: never): a resumed run logs only after it."""
+    from mlflow.tracking import MlflowClient
+
+    return max((m.step for m in MlflowClient().get_metric_history(run_id, metric)), default=-1)
 
 
 def log_brain_model(brain_dir: Path, obs_dim: int, register_as: str | None = None) -> str:
@@ -82,14 +94,17 @@ def log_brain_model(brain_dir: Path, obs_dim: int, register_as: str | None = Non
     import qnav
 
     example = np.zeros((2, obs_dim), dtype=np.float32)
-    info = mlflow.pyfunc.log_model(
-        name="brain_model",
-        python_model=str(Path(__file__).with_name("brain_model.py")),
-        artifacts={"brain": str(brain_dir)},
-        signature=infer_signature(example, np.zeros(2, dtype=np.int64)),
-        registered_model_name=register_as,
-        pip_requirements=[f"qnav=={qnav.__version__}"],
-    )
+    quiet = mock.patch.dict(os.environ, {"MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false"})  # our own copy
+    with quiet, warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="An input example was not provided")  # the signature says it
+        info = mlflow.pyfunc.log_model(
+            name="brain_model",
+            python_model=str(Path(__file__).with_name("brain_model.py")),
+            artifacts={"brain": str(brain_dir)},
+            signature=infer_signature(example, np.zeros(2, dtype=np.int64)),
+            registered_model_name=register_as,
+            pip_requirements=[f"qnav=={qnav.__version__}"],
+        )
     return info.model_uri
 
 
