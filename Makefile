@@ -5,7 +5,11 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train demo bench brains paper paper-report goal goal-report test test-slow lint clean
+SMOKE := algo.total_frames=40000 collector.compile_sim=false scenario.max_steps=100 eval.num_envs=16 eval.steps=100 \
+	"eval.seeds=[0,1]" \
+	tracking.experiment=qnav-smoke hydra.run.dir=outputs/smoke
+
+.PHONY: setup train smoke demo bench brains paper paper-report goal goal-report test test-slow lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +22,11 @@ setup: $(STAMP)
 
 train: $(STAMP)
 	$(BIN)/qnav train $(ARGS)
+
+# The whole pipeline in about a minute (a tiny, eager run: it shows that everything works, not what qnav learns).
+smoke: $(STAMP)
+	rm -rf outputs/smoke
+	$(BIN)/qnav train $(SMOKE) $(ARGS)
 
 demo: $(STAMP)
 	$(BIN)/qnav demo $(ARGS)
