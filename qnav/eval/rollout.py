@@ -87,7 +87,7 @@ def rollout(
     frame_every: int = 0,
     compile: bool = False,
     guide: GuideFactory | None = None,
-    on_tick: Callable[[], object] | None = None,
+    on_tick: Callable[[bool], object] | None = None,
 ) -> tuple[pd.DataFrame, Recording | None]:
     """`steps` recorded ticks (after `burn_in` unrecorded ones) in `num_envs` worlds seeded `EVAL_SEED_OFFSET + seed`.
 
@@ -118,7 +118,7 @@ def record_rollout(
     episodic: bool = True,
     record: int = 0,
     frame_every: int = 0,
-    on_tick: Callable[[], object] | None = None,
+    on_tick: Callable[[bool], object] | None = None,
 ) -> tuple[pd.DataFrame, Recording | None]:
     """Step `world` (a `World`, or anything with its `obs`, `step`, `reset` and `robot_pos`) and record the
     ground truth, one row per world and tick.
@@ -128,14 +128,15 @@ def record_rollout(
     episode has ended (by termination or by truncation at `max_steps`); rows past the window are kept only
     for counted episodes. Columns `in_window` and `counted` say which rows are which. `record` > 0 keeps world
     0's first episode (at most `record` ticks) with object positions, and every `frame_every`-th tick a frame.
-    `on_tick()` is called after each burn-in and window tick (a progress bar's update).
+    `on_tick(run_on)` is called after each tick (a progress bar's update), `run_on` true for those past the
+    window, which no total foresees.
     """
     num_envs = world.obs.shape[0]
-    tick = on_tick or (lambda: None)
+    tick = on_tick or (lambda run_on: None)
     for _ in range(burn_in):
         out = world.step(policy(world.obs))
         world.reset(out.terminated | out.truncated)
-        tick()
+        tick(False)
     episode = torch.zeros(num_envs, dtype=torch.long, device=world.device)  # episodes ended per world
     counted = torch.full((num_envs,), burn_in == 0, dtype=torch.bool, device=world.device)  # started in window
     keys = ["clearance", "caught", "contacts", "reward", "done", "episode", "counted", "world", "step"]
@@ -170,8 +171,7 @@ def record_rollout(
         }
         if goal_task:
             values |= {"reached": out.reached, "moved": (world.robot_pos - before).norm(dim=-1)}
-        if t < steps:
-            tick()
+        tick(t >= steps)
         keep = None if t < steps else counted  # past the window: the counted episodes' rows only
         for key, value in values.items():
             columns[key].append((value if keep is None else value[keep]).cpu().numpy())
@@ -238,6 +238,11 @@ def evaluate(
     frames, per_seed, recording = [], [], None
     total = len(seeds) * (burn_in + steps)
     bar = tqdm(total=total, desc=progress, unit="tick", disable=progress is None, leave=False)
+
+    def tick(run_on: bool) -> None:
+        if run_on:  # whole episodes: the ticks past the window, until the episodes started in it end
+            bar.total += 1
+        bar.update()
     for i, seed in enumerate(seeds):
         frame, rec = rollout(
             scenario,
@@ -251,7 +256,7 @@ def evaluate(
             frame_every,
             compile,
             guide,
-            bar.update,
+            tick,
         )
         recording = recording or rec
         per_seed.append(step_figures(frame, scenario.safety_distance))
