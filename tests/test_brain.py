@@ -91,7 +91,7 @@ def test_weights_that_do_not_fit_brain_json_are_a_clear_error(tmp_path):
         load_brain(folder)
 
 
-@pytest.mark.parametrize("name", ["dynamic", "stationary"])  # waterworld: not shipped yet (closing note)
+@pytest.mark.parametrize("name", ["dynamic", "stationary", "waterworld"])
 def test_shipped_brains_load_with_their_provenance_and_fit_their_preset(name):
     brain = load_brain(f"pretrained:{name}")
     provenance = brain.spec["provenance"]

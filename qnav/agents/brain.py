@@ -125,7 +125,7 @@ def _atomic(target: Path, write) -> None:
 
 def load_brain(location: str | Path, device: str | torch.device = "cpu") -> Brain:
     """A brain from a folder holding brain.json + brain.safetensors, from MLflow (`runs:/<run id>/brain`), or
-    one that qnav ships (`pretrained:dynamic`, `pretrained:stationary`)."""
+    one that qnav ships (`pretrained:dynamic`, `pretrained:stationary`, `pretrained:waterworld`)."""
     location = str(location)
     if location.startswith(brains.PREFIX):
         location = str(brains.resolve(location))
