@@ -32,9 +32,13 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
         "collector.workers=1 algo.n_step=3 algo.batch_size=512 algo.updates_per_batch=12 algo.total_frames=8000000",
         ["outputs/probe/e3_s0"],
     ),
-    "E: D + dueling ReLU 256-256 (the new defaults)": (
+    "E: D + dueling ReLU 256-256": (
         "network=dueling (+ D's)",
         ["outputs/probe/e4_s0", "outputs/train/new_s1", "outputs/train/new_s2"],
+    ),
+    "G: E trained with 3x the safety penalty (the defaults)": (
+        "shaping.safety_scale=3 (+ E's)",
+        ["outputs/probe/shape3_s0", "outputs/probe/shape3_s1", "outputs/probe/shape3_s2"],
     ),
 }
 CURVELESS = {"C: B + 3-step returns"}  # trained before the fix that logs per-tick rewards with n-step returns
