@@ -1,5 +1,6 @@
 """`qnav train` end to end on tiny budgets: MLflow run, brain, resume after SIGKILL, bad overrides."""
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -8,6 +9,7 @@ import time
 from pathlib import Path
 
 import mlflow
+import pandas as pd
 import pytest
 import torch
 
@@ -244,3 +246,33 @@ def test_shaping_changes_the_reward_trained_on_not_the_one_evaluated(tmp_path):
     trained, evaluated = run.data.metrics["train.reward_per_step"], run.data.metrics["reward_per_step"]
     assert trained < -0.05 < -0.02 < evaluated <= 0, (trained, evaluated)
     assert load_brain(tmp_path / "run" / "brain").spec["scenario"]["reward"]["safety_penalty"] == 0.1
+
+
+@pytest.mark.parametrize("when", ["between checkpoints", pytest.param("while writing one", marks=pytest.mark.slow)])
+def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when):
+    """One collector in this process (`collector.workers=0`): the checkpoint holds the replay memory, the worlds,
+    the collector's carried step, every generator and counter, so the resumed run is the uninterrupted one."""
+    budget = ["algo.total_frames=8192", "tracking.checkpoint_every=1024"]
+    result = train_cli(tmp_path, *budget, f"hydra.run.dir={tmp_path / 'whole'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+
+    run_dir = tmp_path / "killed"
+    process = train_cli(tmp_path, *budget, f"hydra.run.dir={run_dir}", wait=False)
+    checkpoint, deadline, saved = run_dir / "checkpoint.pt", time.time() + 300, 0
+    while saved < 2048 and time.time() < deadline and process.poll() is None:
+        time.sleep(0.1)
+        with contextlib.suppress(FileNotFoundError, RuntimeError, EOFError):
+            saved = torch.load(checkpoint, weights_only=True)["frames"]
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    saved = torch.load(checkpoint, weights_only=True)["frames"]
+    assert 2048 <= saved < 8192, saved  # killed while training, not after
+    if when == "while writing one":  # what a kill inside torch.save leaves: a partial file beside the last one
+        checkpoint.with_suffix(".tmp").write_bytes(checkpoint.read_bytes()[:1000])
+
+    result = train_cli(tmp_path, f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    whole, resumed = (d / "brain" / "brain.safetensors" for d in (tmp_path / "whole", run_dir))
+    assert resumed.read_bytes() == whole.read_bytes()
+    curves = [pd.read_csv(d / "learning_curves.csv") for d in (tmp_path / "whole", run_dir)]
+    pd.testing.assert_frame_equal(*(c.drop(columns="frames_per_s") for c in curves))  # the whole history

@@ -7,7 +7,7 @@ import functools
 from collections.abc import Callable
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.collectors import Collector, MultiAsyncCollector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -126,6 +126,20 @@ def make_replay(algo: DQNConfig, device: str | torch.device = "cpu") -> TensorDi
     return TensorDictReplayBuffer(
         storage=LazyTensorStorage(algo.replay_capacity, device=device), batch_size=algo.batch_size
     )
+
+
+def replay_state(replay: TensorDictReplayBuffer) -> dict:
+    """The filled part of the replay memory and its write position, for a checkpoint (a state_dict of the
+    buffer would hold the whole preallocated capacity)."""
+    n = len(replay)
+    return {"data": replay.storage[:n].clone().to_dict() if n else {}, "cursor": replay.writer._cursor, "n": n}
+
+
+def load_replay_state(replay: TensorDictReplayBuffer, state: dict) -> None:
+    """`replay` as `replay_state` saw it: the same transitions in the same slots, writing on where it left off."""
+    if state["n"]:
+        replay.extend(TensorDict.from_dict(state["data"], batch_size=[state["n"]]))
+    replay.writer._cursor = state["cursor"]
 
 
 # ---- collector ----

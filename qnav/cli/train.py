@@ -15,6 +15,8 @@ import mlflow
 import pandas as pd
 import torch
 from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torchrl.objectives import HardUpdate
 from tqdm import tqdm
 
 import qnav
@@ -22,6 +24,7 @@ from qnav import tracking
 from qnav.agents.brain import annotate_brain, save_brain
 from qnav.agents.dqn import (
     env_factories,
+    load_replay_state,
     make_actor,
     make_collector,
     make_env,
@@ -30,6 +33,7 @@ from qnav.agents.dqn import (
     make_optimizer,
     make_replay,
     make_transitions,
+    replay_state,
     update,
 )
 from qnav.baselines.tabular import train_tabular
@@ -79,22 +83,25 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
     optimizer = make_optimizer(loss, algo)
     replay = make_replay(algo, device)
 
-    frames, updates, history, logged_until = 0, 0, [], -1
+    frames, updates, batches, history, logged_until = 0, 0, 0, [], -1
+    warmup_until = algo.warmup_frames
     checkpoint_path = out_dir / CHECKPOINT
-    if checkpoint_path.exists():  # resume: networks, optimizer, exploration, counters, RNG states
-        state = torch.load(checkpoint_path, weights_only=True)
+    state = torch.load(checkpoint_path, weights_only=True) if checkpoint_path.exists() else None
+    if state is not None:  # resume: networks, optimizer, exploration, counters, replay memory (worlds: below)
         loss.load_state_dict(state["loss"])
         optimizer.load_state_dict(state["optimizer"])
         egreedy.load_state_dict(state["egreedy"])
+        if "target_counter" in state:
+            updater.counter = state["target_counter"]
         frames, updates = state["frames"], state["updates"]
-        torch.set_rng_state(state["torch_rng"])
-        env.world.generator.set_state(state["world_rng"])  # collector processes start their worlds afresh
-        log.info("resumed from %s at %d frames (the replay memory refills during warm-up)", checkpoint_path, frames)
-        warmup_until = frames + algo.warmup_frames
+        batches, history = state.get("batches", 0), state.get("history", [])
+        if "replay" in state:
+            load_replay_state(replay, state["replay"])
+        else:
+            warmup_until = frames + algo.warmup_frames
+            log.info("the checkpoint holds no replay memory: it refills, and the run differs from an uninterrupted one")
         if run_id is not None:  # the steps logged after that checkpoint stand: none is logged twice
             logged_until = tracking.last_step(run_id, "train.frames_per_s")
-    else:
-        warmup_until = algo.warmup_frames
 
     fpb = cfg.collector.frames_per_batch
     remaining = -(-(algo.total_frames - frames) // fpb) * fpb  # whole collector batches
@@ -109,21 +116,35 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
         )
     collector = make_collector(source, policy, fpb, max(remaining, fpb), device)
     transitions = make_transitions(algo)
+    if state is not None:  # after the collector, whose start reset the worlds and may have drawn random numbers
+        if workers:
+            log.info("collector processes start their worlds afresh: the run differs from an uninterrupted one")
+        elif "world" in state:  # the worlds and the collector's carried step (TorchRL has no public setter)
+            env.world.restore(state["world"])
+            collector._carrier.update(TensorDict.from_dict(state["carrier"], batch_size=env.batch_size))
+        torch.set_rng_state(state["torch_rng"])
+        log.info("resumed from %s at %d frames", checkpoint_path, frames)
 
     def checkpoint() -> None:
-        save_checkpoint(
-            checkpoint_path,
-            {
-                "loss": loss.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "egreedy": egreedy.state_dict(),
-                "frames": frames,
-                "updates": updates,
-                "torch_rng": torch.get_rng_state(),
-                "world_rng": env.world.generator.get_state(),
-                "mlflow_run_id": run_id,
-            },
-        )
+        """Everything an uninterrupted run would carry on with (one collector in this process: bit for bit)."""
+        saved = {
+            "loss": loss.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "egreedy": egreedy.state_dict(),
+            "frames": frames,
+            "updates": updates,
+            "batches": batches,
+            "history": history,
+            "torch_rng": torch.get_rng_state(),
+            "mlflow_run_id": run_id,
+        }
+        if isinstance(updater, HardUpdate):
+            saved["target_counter"] = updater.counter
+        if cfg.tracking.checkpoint_replay:
+            saved["replay"] = replay_state(replay)
+        if not workers:
+            saved |= {"world": env.world.snapshot(), "carrier": collector._carrier.to_dict()}
+        save_checkpoint(checkpoint_path, saved)
 
     bar = tqdm(
         total=frames + max(remaining, 0),
@@ -138,8 +159,9 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
     network = actor.module[0].module  # QValueActor = (TensorDictModule(QNetwork), QValueModule)
     next_interim = frames + interim_every
     started, start_frames = time.perf_counter(), frames
+    first = batches + 1  # batches counts on over a resume
     try:  # the collector's processes end with the run, whatever ends it (Ctrl-C included)
-        for batches, batch in enumerate(collector if remaining > 0 else [], start=1):
+        for batches, batch in enumerate(collector if remaining > 0 else [], start=first):
             n = batch.numel()
             frames += n
             egreedy.step(n)
@@ -196,10 +218,10 @@ def train(cfg: TrainConfig, out_dir: Path, run_id: str | None = None, on_eval: E
             if frames >= next_checkpoint:
                 checkpoint()
                 next_checkpoint += cfg.tracking.checkpoint_every
+        checkpoint()
     finally:
         bar.close()
         collector.shutdown()
-    checkpoint()
     elapsed = time.perf_counter() - started
     log.info("trained %d frames, %d updates in %.0f s", frames, updates, elapsed)
 

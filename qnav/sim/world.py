@@ -193,6 +193,22 @@ class World:
     def state(self) -> tuple[Tensor, ...]:
         return tuple(getattr(self, name) for name in STATE_FIELDS)
 
+    def snapshot(self) -> dict[str, Tensor]:
+        """Everything that decides the worlds' future, copied (a checkpoint's part): `restore` continues exactly
+        where this left off."""
+        names = STATE_FIELDS + (("goal", "beacon") if self.goal_task else ())
+        return {name: getattr(self, name).clone() for name in names} | {
+            "obs": self.obs.clone(),
+            "generator": self.generator.get_state(),
+        }
+
+    def restore(self, snapshot: dict[str, Tensor]) -> None:
+        """Continue from `snapshot` (worlds of the same scenario and number)."""
+        for name, value in snapshot.items():
+            if name != "generator":
+                setattr(self, name, value.to(self.device).clone())
+        self.generator.set_state(snapshot["generator"])
+
     def _set_state(self, state: tuple[Tensor, ...]) -> None:
         for name, value in zip(STATE_FIELDS, state, strict=True):
             setattr(self, name, value)
