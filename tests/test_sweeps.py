@@ -301,3 +301,25 @@ def test_qnav_ui_serves_the_projects_store_and_prints_the_runs_url(tmp_path):
         ui.wait(timeout=20)
     with socket.socket() as probe:
         assert probe.connect_ex(("127.0.0.1", port)) != 0, "the server stops with qnav ui"
+
+
+@pytest.mark.slow  # 16 processes on 2 cores: about three minutes
+def test_sixteen_parallel_jobs_on_a_fresh_store_all_finish_under_one_parent(tmp_path):
+    result = qnav(
+        tmp_path,
+        "evaluate",
+        "-m",
+        *EVAL_TINY,
+        "scenario.n_obstacles=5,10,15,20",
+        "scenario.object_speed=0,1,2,3",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=16",
+        f"tracking.tracking_uri={store(tmp_path)}",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+        timeout=900,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    parent, children = split(all_runs(store(tmp_path)))
+    assert parent.info.status == "FINISHED" and len(children) == 16
+    assert all(c.info.status == "FINISHED" and "contacts_per_1k" in c.data.metrics for c in children)
+    assert len({c.data.tags["qnav.job_overrides"] for c in children}) == 16
