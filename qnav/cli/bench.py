@@ -65,16 +65,17 @@ def measure_gym(cfg: BenchConfig, scenario: str, steps: int) -> tuple[float, flo
 
 def measure(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, float]:
     steps = max(cfg.min_steps, min(cfg.max_steps, cfg.env_steps // batch))
+    row = {}
+    if cfg.gym and batch == 1:  # first, so that its start includes building the graphs (from inductor's cache)
+        row["gym"], row["gym_start"] = measure_gym(cfg, scenario, steps)
     actions = torch.randint(0, 4, (steps, batch), device=cfg.device)
     world = World(make_scenario(scenario), batch, device=cfg.device, seed=0, compile=cfg.compile)
     _time_world(world, actions[:5])  # warm-up (and compilation)
-    row = {"sim": batch * steps / statistics.median(_time_world(world, actions) for _ in range(cfg.repeats))}
+    row["sim"] = batch * steps / statistics.median(_time_world(world, actions) for _ in range(cfg.repeats))
     if cfg.torchrl:
         env = NavigationEnv(make_scenario(scenario), batch, device=cfg.device, seed=0, compile_sim=cfg.compile)
         _time_env(env, actions[:5])
         row["torchrl"] = batch * steps / statistics.median(_time_env(env, actions) for _ in range(cfg.repeats))
-    if cfg.gym and batch == 1:
-        row["gym"], row["gym_start"] = measure_gym(cfg, scenario, steps)
     return row
 
 
@@ -95,8 +96,8 @@ def main(cfg: BenchConfig) -> None:
     for scenario in cfg.scenarios:
         for batch in cfg.batch_sizes:
             row = measure(cfg, scenario, batch)
-            env_rate = row.get("torchrl", float("nan"))
-            line = f"| {scenario} | {batch} | {row['sim']:,.0f} | {env_rate:,.0f} | {env_rate / row['sim']:.2f} |"
+            line = f"| {scenario} | {batch} | {row['sim']:,.0f} |"
+            line += f" {row['torchrl']:,.0f} | {row['torchrl'] / row['sim']:.2f} |" if "torchrl" in row else " | |"
             line += f" {row['gym']:,.0f} ({row['gym_start']:.0f} s) |" if "gym" in row else " |"
             lines.append(line)
             print(line, flush=True)
