@@ -111,7 +111,8 @@ def test_unknown_keywords_are_type_errors_so_torchrl_gym_env_works():
         gym.make(qnav.GYM_ID, frameskip=4)
     env = GymEnv(qnav.GYM_ID, scenario="stationary", max_steps=20)  # passes frameskip, retries without it
     check_env_specs(env)
-    assert env.rollout(30)["next", "truncated"].any()  # episodes of 20 ticks end inside a 30-tick rollout
+    env.set_seed(0)
+    assert env.rollout(30)["next", "done"].any()  # episodes of 20 ticks end (a contact, or truncated) inside 30
 
 
 def test_torchrl_gym_wrapper_over_the_vector_env():
