@@ -2,10 +2,5 @@
 # printed and written as CSV and Markdown, with a PNG of the chosen metrics.
 defaults:
   - compare_schema
+  - hydra: default
   - _self_
-
-hydra:
-  run:
-    dir: outputs/compare/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
-  job:
-    chdir: false

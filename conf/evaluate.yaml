@@ -2,19 +2,13 @@
 # on any scenario and override; every figure of metrics.md with 95% intervals, logged to MLflow.
 defaults:
   - evaluate_schema
+  - hydra: default
   - scenario: dynamic
   - reward: null
   - tracking: default
   - _self_
 
 hydra:
-  run:
-    dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
-  sweep:
-    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
-    subdir: ${hydra.job.num}
-  job:
-    chdir: false
   callbacks:  # a multirun is one MLflow parent run with a child run per job (qnav/cli/sweep.py)
     sweep:
       _target_: qnav.cli.sweep.SweepCallback

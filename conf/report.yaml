@@ -2,11 +2,6 @@
 # evaluated on each scenario, with Fig. 5, trajectories and GIFs, written to `output` and logged to MLflow.
 defaults:
   - report_schema
+  - hydra: default
   - tracking: default
   - _self_
-
-hydra:
-  run:
-    dir: outputs/report/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
-  job:
-    chdir: false

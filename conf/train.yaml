@@ -1,7 +1,8 @@
 # `qnav train`: DQN on the batched world with TorchRL collectors and DQNLoss, tracked in MLflow.
 defaults:
   - train_schema
-  - _self_  # first: this file's values are defaults that the groups and experiments below override
+  - hydra: default
+  - _self_  # before the groups: this file's values are defaults that the groups and experiments override
   - scenario: dynamic
   - reward: null  # null: the scenario's own reward; or paper, sparse, safety
   - network: dueling  # ReLU 256-256 with a dueling head (paper_linear: the paper's topology, a linear output)
@@ -18,13 +19,6 @@ eval:
   scenarios: ["${scenario.name}"]  # where the brain is evaluated at the end (child runs); e.g. [stationary,dynamic]
 
 hydra:
-  run:
-    dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
-  sweep:
-    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
-    subdir: ${hydra.job.num}
-  job:
-    chdir: false
   callbacks:  # a multirun is one MLflow parent run with a child run per job (qnav/cli/sweep.py)
     sweep:
       _target_: qnav.cli.sweep.SweepCallback

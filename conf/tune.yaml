@@ -3,6 +3,7 @@
 # lives in sqlite:///outputs/optuna.db, so rerunning the same command adds the trials still missing.
 defaults:
   - tune_schema
+  - hydra: default
   - space: dqn_dynamic
   - tracking: default
   - _self_
@@ -10,5 +11,3 @@ defaults:
 hydra:
   run:
     dir: outputs/tune/${space.study}/${now:%Y-%m-%d_%H-%M-%S}-${qnav_run_id:}
-  job:
-    chdir: false

@@ -1,0 +1,16 @@
+# The paper's Q-learning (Section 3): SGD at 0.005, gamma 0.9, squared error, no double DQN, one-step targets.
+# Not in the paper: the replay ratio and budget, qnav's defaults before 2026-12-15 (kept for its results).
+defaults:
+  - schema
+  - _self_
+name: dqn
+optimizer: sgd
+lr: 0.005
+gamma: 0.9
+loss: l2
+double_dqn: false
+grad_clip: null
+n_step: 1
+batch_size: 256
+updates_per_batch: 8
+total_frames: 5000000
