@@ -133,7 +133,7 @@ class TrackingConfig:
     run_name: str | None = None  # null: <scenario>-<network>-<epsilon>-s<seed>
     log_every: int = 1  # collector batches per logged metric row
     checkpoint_every: int = 500_000  # frames between checkpoints (also one at the end)
-    checkpoint_replay: bool = True  # the replay memory in checkpoint.pt (~1.5 kB a transition); false: refilled
+    checkpoint_replay: bool = True  # the replay memory in checkpoint.pt (250 MB when full, ~1.6 s); false: refilled
     sweep_metric: str = "reward_per_step"  # a multirun's parent run names the job best at this final metric
     sweep_goal: Goal = Goal.maximize
     register: bool = False  # train: register the brain as MLflow model qnav-<scenario> (models:/qnav-<scenario>/<v>)
