@@ -23,7 +23,7 @@ setup: $(STAMP)
 train: $(STAMP)
 	$(BIN)/qnav train $(ARGS)
 
-# The whole pipeline in about a minute (a tiny, eager run: it shows that everything works, not what qnav learns).
+# The whole pipeline in about half a minute (a tiny, eager run: it shows that everything works, not what qnav learns).
 smoke: $(STAMP)
 	rm -rf outputs/smoke
 	$(BIN)/qnav train $(SMOKE) $(ARGS)
