@@ -282,12 +282,13 @@ def run_training(
     if run_id is None:
         OmegaConf.save(OmegaConf.structured(cfg), out_dir / "config.yaml")
     extra_tags = extra_tags or {}
+    commit = tracking.git_commit()  # the code this run started with (HEAD may move while it trains)
     tags = {
         "qnav.scenario": cfg.scenario.name,
         "qnav.network": cfg.network.name if cfg.algo.kind == "dqn" else cfg.algo.kind,
         "qnav.epsilon": cfg.epsilon.name,
         "qnav.version": qnav.__version__,
-        "mlflow.source.git.commit": tracking.git_commit(),
+        "mlflow.source.git.commit": commit,
         "qnav.run_dir": str(out_dir.resolve()),
         "qnav.command": "train",
         **extra_tags,
@@ -386,7 +387,7 @@ def run_training(
         if cfg.algo.kind == "dqn":  # the brain carries where it came from and what it scored
             provenance = {
                 "config": OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True),
-                "commit": tracking.git_commit(),
+                "commit": commit,
                 "mlflow_run_id": run.info.run_id,
                 "trained_on": time.strftime("%Y-%m-%d"),
                 "train_seconds": round(result["seconds"], 1),
