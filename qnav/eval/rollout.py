@@ -243,6 +243,7 @@ def evaluate(
         if run_on:  # whole episodes: the ticks past the window, until the episodes started in it end
             bar.total += 1
         bar.update()
+
     for i, seed in enumerate(seeds):
         frame, rec = rollout(
             scenario,
