@@ -40,6 +40,10 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
         "shaping.safety_scale=3 (+ E's)",
         ["outputs/probe/shape3_s0", "outputs/probe/shape3_s1", "outputs/probe/shape3_s2"],
     ),
+    "H: G in 2M frames (a 5-minute run)": (
+        "algo.total_frames=2000000",
+        ["outputs/probe/five_min", "outputs/probe/five_min_s1", "outputs/probe/five_min_s2"],
+    ),
 }
 CURVELESS = {"C: B + 3-step returns"}  # trained before the fix that logs per-tick rewards with n-step returns
 BASELINES = {  # `qnav evaluate` on the final evaluation's seeds [0, 1, 2], 64 worlds x 1000 steps
