@@ -9,7 +9,7 @@ SMOKE := algo.total_frames=40000 collector.compile_sim=false scenario.max_steps=
 	"eval.seeds=[0,1]" \
 	tracking.experiment=qnav-smoke hydra.run.dir=outputs/smoke
 
-.PHONY: setup train smoke demo bench brains paper paper-report goal goal-report test test-slow lint clean
+.PHONY: setup train smoke demo bench brains paper paper-report goal goal-report test test-slow test-cluster lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -99,6 +99,14 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow $(ARGS)
+
+# Sweeps and tuning through a real SLURM cluster (tests/test_cluster.py): munge, slurmctld and slurmd from a
+# scratch configuration and an MLflow server, all started on this machine and stopped after. As root; installs
+# Debian's slurm-wlm and munge when they are missing.
+test-cluster: $(STAMP)
+	@PATH="$$PATH:/usr/sbin:/sbin" command -v slurmctld >/dev/null || \
+		(apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q slurm-wlm munge)
+	$(BIN)/python -m pytest -q -m cluster $(ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

@@ -4,6 +4,8 @@
 defaults:
   - submitit_slurm
 
+_target_: hydra_plugins.qnav_launcher.SlurmLauncher  # the plugin's launcher, made to wait for every job
+
 timeout_min: 120
 nodes: 1
 tasks_per_node: 1
