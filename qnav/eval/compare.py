@@ -7,7 +7,7 @@ from pathlib import Path
 import pandas as pd
 
 from qnav.eval.metrics import POOL_IGNORE, t_half_width
-from qnav.eval.plots import _save, subplots
+from qnav.eval.plots import save_figure, subplots
 
 
 def search(
@@ -91,4 +91,4 @@ def bar_chart(frame: pd.DataFrame, metrics: list[str], path: str | Path, label: 
         ax.set_xticks(range(len(frame)), names, rotation=60, ha="right", fontsize=7)
         ax.set_title(metric)
         ax.grid(axis="y", alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -1,4 +1,6 @@
-"""Pictures people would rather look at than read: learning curves (and, later, Fig. 5 and trajectories)."""
+"""Pictures people would rather look at than read: learning curves, the paper's Fig. 5 (clearance over time),
+an episode's trajectory and GIF, an Optuna study's history; `qnav.eval.compare` draws its bar charts with these
+helpers."""
 
 from __future__ import annotations
 
@@ -14,7 +16,8 @@ def subplots(*grid: int, figsize: tuple[float, float], **kwargs):
     return fig, fig.subplots(*grid, **kwargs)
 
 
-def _save(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
+def save_figure(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
+    """Lay `fig` out and write it to `path` (the format from its suffix); returns the path."""
     path = Path(path)
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)
@@ -43,7 +46,7 @@ def learning_curves(history: list[dict], path: str | Path, title: str = "") -> P
     for ax in axes[1]:
         ax.set_xlabel("frames")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def clearance_over_time(recording, safety_distance: float, path: str | Path, title: str = "") -> Path:
@@ -66,7 +69,7 @@ def clearance_over_time(recording, safety_distance: float, path: str | Path, tit
     ax.set_title(title)
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def trajectory(recording, width: float, height: float, radius: float, path: str | Path, title: str = "") -> Path:
@@ -90,7 +93,7 @@ def trajectory(recording, width: float, height: float, radius: float, path: str 
     ax.set_aspect("equal")
     ax.set_title(title)
     ax.legend(loc="lower right", fontsize=8)
-    return _save(fig, path, dpi=100)
+    return save_figure(fig, path, dpi=100)
 
 
 def animation(frames, path: str | Path, fps: int = 20) -> Path:
@@ -141,4 +144,4 @@ def study_history(trials, path: str | Path, maximize: bool = True, title: str = 
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
