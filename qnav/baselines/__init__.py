@@ -5,14 +5,25 @@ Each reads only the laser observation (what the robot senses), never the simulat
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
-from qnav.eval.rollout import Policy, random_policy
 from qnav.sim import ScenarioConfig
 from qnav.sim.world import ACTION_DELTAS, World
+
+Policy = Callable[[Tensor], Tensor]  # observations (B, D) -> actions (B,): a baseline, a brain, a navigator
+
+
+def random_policy(generator: torch.Generator | None = None) -> Policy:
+    """A uniformly random action per world, from `generator`."""
+
+    def act(observation: Tensor) -> Tensor:
+        return torch.randint(0, 4, observation.shape[:1], generator=generator, device=observation.device)
+
+    return act
 
 
 @dataclass

@@ -9,23 +9,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import torch
-from torch import Tensor
 from tqdm import tqdm
 
+from qnav.baselines import Policy
 from qnav.eval.metrics import collision_index, step_figures, with_intervals
 from qnav.sim import ScenarioConfig, World
 from qnav.sim.config import Task
 
-Policy = Callable[[Tensor], Tensor]  # observations (B, D) -> actions (B,)
-GuideFactory = Callable[[World], Any]  # world -> a planner with update(world), e.g. qnav.planning.Guide
+GuideFactory = Callable[[World], Any]  # world -> a guide with update(world), e.g. qnav.planning.Guide
 EVAL_SEED_OFFSET = 1_000_000  # evaluation worlds are seeded from here on; training seeds stay below
-
-
-def random_policy(generator: torch.Generator | None = None) -> Policy:
-    def act(observation: Tensor) -> Tensor:
-        return torch.randint(0, 4, observation.shape[:1], generator=generator, device=observation.device)
-
-    return act
 
 
 @dataclass
@@ -92,7 +84,7 @@ def rollout(
     """`steps` recorded ticks (after `burn_in` unrecorded ones) in `num_envs` worlds seeded `EVAL_SEED_OFFSET + seed`.
 
     A continuing scenario starts with random item ages, so that worlds reset together do not age in step
-    (metrics.md). `guide(world)` builds a planner the world runs before each reading (`World.attach`: the goal
+    (metrics.md). `guide(world)` builds a guide the world runs before each reading (`World.attach`: the goal
     task's waypoints). See `record_rollout` for what is recorded.
     """
     if scenario.max_steps is None:
