@@ -1,5 +1,5 @@
 """Top-down RGB pictures of one world: walls, red obstacles, blue targets, the robot and its rays (and in the goal
-task the goal and the planner's waypoint)."""
+task the goal and the guide's waypoint)."""
 
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def render_world(world: World, index: int = 0, rays: bool = True) -> np.ndarray:
     for (x, y), is_target, live in zip(pos, target, alive, strict=True):
         if live:
             _disc(image, x, y, c.object_radius, TARGET if is_target else OBSTACLE)
-    if world.goal_task:  # the goal (amber) and, when a planner moves it, the waypoint shown as the target
+    if world.goal_task:  # the goal (amber) and, when a guide moves it, the waypoint shown as the target
         goal, beacon = world.goal[index].cpu().numpy(), world.beacon[index].cpu().numpy()
         if world.planner is not None and not np.allclose(goal, beacon):
             _disc(image, beacon[0], beacon[1], 4, WAYPOINT)

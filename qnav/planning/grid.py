@@ -1,4 +1,4 @@
-"""The map a global planner sees: an occupancy grid of the walls, inflated by the robot's radius.
+"""The map the path search sees: an occupancy grid of the walls, inflated by the robot's radius.
 
 A cell is free when the robot, centred there, clears every wall by `clearance` (>= 0). Cell (i, j) is the
 square of side `resolution` whose centre is ((j + 0.5) r, (i + 0.5) r): rows are y, columns x, as an image.

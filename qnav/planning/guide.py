@@ -1,4 +1,4 @@
-"""The planner in the loop: for each world, the next waypoint on the shortest path from the robot to its goal.
+"""The guide in the loop: for each world, the next waypoint on the shortest path from the robot to its goal.
 
 `Guide.update(world)` runs before each laser reading (the world calls it once attached, `World.attach`): worlds
 whose goal changed get a new distance field, then each robot's waypoint is the cell within `lookahead` of it, in
@@ -15,7 +15,7 @@ import torch
 from torch import Tensor
 
 from qnav.planning.grid import occupancy_grid
-from qnav.planning.planner import DistanceFields
+from qnav.planning.search import DistanceFields
 from qnav.sim.geometry import segments_cross
 from qnav.sim.layouts import wall_segments
 
@@ -24,7 +24,7 @@ class Guide:
     def __init__(self, world, resolution: float = 10.0, lookahead: float = 40.0, beacon: bool = True) -> None:
         scenario = world.config
         if not world.goal_task:
-            raise ValueError("a planner guides the robot to a goal: use a goal scenario (task: goal)")
+            raise ValueError("a guide leads the robot to a goal: use a goal scenario (task: goal)")
         self.grid = occupancy_grid(scenario, resolution, device=world.device)
         self.fields = DistanceFields(self.grid)
         self.lookahead, self.beacon = lookahead, beacon

@@ -1,6 +1,6 @@
 """The paper's Fig. 1 scheme: a global path combined with the action chosen locally.
 
-A `Navigator` is both the planner factory a rollout (or env) calls per batch of worlds and the policy. Modes:
+A `Navigator` is both the guide factory a rollout (or env) calls per batch of worlds and the policy. Modes:
 - `waypoint`: the next waypoint is shown to the local policy as the target to reach (a brain trained in the goal
   task with waypoints, or any laser policy such as the potential field, which then follows the path);
 - `arbitration`: argmax_a Q(s, a) + weight * (e_a . path direction), e_a the action's push, with a brain
@@ -24,7 +24,7 @@ ACTIONS = torch.tensor([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])  # wo
 
 
 class Mode(StrEnum):
-    none = "none"  # no planner
+    none = "none"  # the local policy alone, no path
     waypoint = "waypoint"
     arbitration = "arbitration"
     follow = "follow"
@@ -77,7 +77,7 @@ class Navigator:
         return cls(cfg.mode, policy, q_values, cfg.weight, cfg.resolution, cfg.lookahead)
 
     def __call__(self, world) -> Guide:
-        """The planner for a new batch of worlds (what `rollout(guide=...)` and the env call)."""
+        """The guide for a new batch of worlds (what `rollout(guide=...)` and the env call)."""
         beacon = self.mode is Mode.waypoint
         self.guide = Guide(world, self.resolution, self.lookahead, beacon=beacon)
         self.accel, self.damping = world.config.accel, world.config.damping
@@ -96,3 +96,16 @@ class Navigator:
         wanted = terminal * self.guide.direction  # (B, 2)
         after = (self.guide.velocity[:, None, :] + self.accel * pushes[None]) * self.damping
         return (after - wanted[:, None, :]).norm(dim=-1).argmin(-1)
+
+
+def with_navigator(
+    cfg: PlannerConfig,
+    policy: Callable[[Tensor], Tensor] | None,
+    q_values: Callable[[Tensor], Tensor] | None = None,
+) -> tuple[Callable[[Tensor], Tensor] | None, Navigator | None]:
+    """(policy, navigator or None): the local policy combined with the global path as `cfg.mode` says; the
+    navigator is the rollout's `guide`. `q_values`: a brain's network, for mode arbitration."""
+    if cfg.mode is Mode.none:
+        return policy, None
+    navigator = Navigator.from_config(cfg, policy, q_values)
+    return navigator.act, navigator
