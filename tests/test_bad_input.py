@@ -49,12 +49,20 @@ CASES = [
     ("evaluate", ["brain=BRAINS/not_json"], "brain.json: not JSON"),
     ("evaluate", ["brain=BRAINS/bad_width"], "brain.json: network: network.hidden[0]: must be > 0"),
     ("evaluate", ["brain=BRAINS/pickled"], "not a safetensors file"),
+    # choice fields (enums): a typo is one line listing the choices, also inside a sweep
+    ("evaluate", ["policy=potentail_field"], "policy: unknown policy 'potentail_field' (choose from brain, tabular_q,"),
+    ("evaluate", ["-m", "policy=random,potentail_field"], "policy: unknown policy 'potentail_field'"),
+    ("evaluate", ["policy=random", "planner.mode=folow"], "planner.mode: unknown mode 'folow'"),
+    ("train", ["algo.kind=tabular"], "algo.kind: unknown kind 'tabular' (choose from dqn, tabular_q)"),
+    ("train", ["network.activation=relux"], "network.activation: unknown activation 'relux'"),
+    ("train", ["tracking.sweep_goal=max"], "tracking.sweep_goal: unknown sweep_goal 'max' (choose from maximize,"),
     # compare and tune
     ("compare", ["tracking_uri=bogus://x"], "tracking_uri: 'bogus://x' is not an MLflow tracking URI"),
     ("tune", ["space=dqn_dynamic", "n_trials=0"], "n_trials: must be > 0"),
     ("tune", ["space=dqn_dynamic", "eval_seeds=[0,1]"], "eval_seeds: [0, 1] are evaluation seeds of the reports"),
     ("tune", ["space=dqn_dynamic", "interim_every=-1"], "interim_every: must be >= 0"),
     ("tune", ["space=dqn_dynamic", "tracking.tracking_uri=bogus:x"], "tracking.tracking_uri"),
+    ("tune", ["space=dqn_dynamic", "pruner.kind=mediam"], "pruner.kind: unknown kind 'mediam' (choose from median,"),
 ]
 
 

@@ -4,7 +4,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from qnav.agents.config import DQNConfig, EpsilonConfig, NetworkConfig
+from qnav.agents.config import CollectorConfig, DQNConfig, EpsilonConfig, NetworkConfig
 from qnav.agents.dqn import (
     NStepReturns,
     make_actor,
@@ -76,7 +76,8 @@ def test_collector_batches_get_n_step_returns_and_train():
     actor = make_actor(env, NetworkConfig(hidden=[16]))
     policy, _ = make_exploration(actor, env, EpsilonConfig())
     algo = DQNConfig(n_step=3, batch_size=32, gamma=0.9)
-    raw = next(iter(make_collector(env, policy, 64, 64)))
+    in_turn = CollectorConfig(num_envs=4, frames_per_batch=64, workers=0)  # stepping `env` in this process
+    raw = next(iter(make_collector(env, policy, in_turn, 64)))
     assert raw.shape == (4, 16)
     continuing = ~raw["next", "done"][:, :-1, 0]  # within a world, the next tick starts where this one ended
     assert torch.equal(raw["next", "observation"][:, :-1][continuing], raw["observation"][:, 1:][continuing])
@@ -87,7 +88,7 @@ def test_collector_batches_get_n_step_returns_and_train():
     steps = stored["steps_to_next_obs"]
     assert stored.shape == (64,) and steps.min() >= 1 and steps.max() == 3 and (steps < 3).any()  # cut by ends
     assert (raw == before).all() and set(raw.keys(True)) == set(before.keys(True))  # logged per tick as collected
-    collector = make_collector(env, policy, 64, 128)
+    collector = make_collector(env, policy, in_turn, 128)
     for batch in collector:
         replay.extend(transitions(batch))
     collector.shutdown()

@@ -1,11 +1,59 @@
-"""Typed settings of the learning side: network topology, exploration schedule, the DQN algorithm."""
+"""Typed settings of the learning side: network topology, exploration schedule, the algorithm, how frames are
+collected and how training shapes the reward; and the value checks every config of qnav shares."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from enum import StrEnum
+from dataclasses import dataclass, field, replace
+from enum import Enum, StrEnum
+from typing import Any, TypeVar
 
-from qnav.sim.config import ConfigError, _check
+from qnav.sim import ConfigError, ScenarioConfig
+
+E = TypeVar("E", bound=Enum)
+
+
+def check(condition: bool, name: str, message: str) -> None:
+    """`ConfigError("<name>: <message>")` unless `condition`: one line naming the field."""
+    if not condition:
+        raise ConfigError(f"{name}: {message}")
+
+
+def check_positive(owner: Any, prefix: str, *names: str) -> None:
+    """`ConfigError` naming the first of `owner`'s fields `names` that is not > 0."""
+    for name in names:
+        check(getattr(owner, name) > 0, f"{prefix}{name}", f"must be > 0, got {getattr(owner, name)}")
+
+
+def choice_error(name: str, value: Any, choices: type[Enum]) -> str:
+    """The one line a value that is none of a choice field's members gets: `policy: unknown policy 'x' (...)`."""
+    members = ", ".join(choices.__members__)
+    return f"{name}: unknown {name.rsplit('.', 1)[-1]} {value!r} (choose from {members})"
+
+
+def choice(choices: type[E], value: Any, name: str) -> E:
+    """`value` as a member of the enum `choices`, else a `ConfigError` listing them (OmegaConf checks a
+    composed config's enum fields itself; this covers dataclasses built in Python)."""
+    try:
+        return choices(value)
+    except ValueError:
+        raise ConfigError(choice_error(name, value, choices)) from None
+
+
+def check_device(field_name: str, value: str) -> None:
+    """A torch device this machine has: `cpu`, or `cuda[:i]` where CUDA is available."""
+    import torch
+
+    try:
+        device = torch.device(value)
+    except (RuntimeError, TypeError):
+        raise ConfigError(f"{field_name}: not a device: {value!r} (cpu, cuda or cuda:<index>)") from None
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"{field_name}: qnav runs on cpu or cuda, got {value!r}")
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ConfigError(f"{field_name}: CUDA is not available on this machine")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ConfigError(f"{field_name}: no {value} here ({torch.cuda.device_count()} CUDA device(s))")
 
 
 class Activation(StrEnum):
@@ -37,9 +85,9 @@ class NetworkConfig:
 
     def __post_init__(self) -> None:
         self.activation, self.output, self.head = Activation(self.activation), Output(self.output), Head(self.head)
-        _check(len(self.hidden) > 0, "network.hidden", "needs at least one hidden layer")
+        check(len(self.hidden) > 0, "network.hidden", "needs at least one hidden layer")
         for i, width in enumerate(self.hidden):
-            _check(width > 0, f"network.hidden[{i}]", f"must be > 0, got {width}")
+            check(width > 0, f"network.hidden[{i}]", f"must be > 0, got {width}")
 
 
 class Schedule(StrEnum):
@@ -62,8 +110,8 @@ class EpsilonConfig:
         self.schedule = Schedule(self.schedule)
         for key in ("start", "end"):
             value = getattr(self, key)
-            _check(0 <= value <= 1, f"epsilon.{key}", f"must be in [0, 1], got {value}")
-        _check(self.frames > 0, "epsilon.frames", f"must be > 0, got {self.frames}")
+            check(0 <= value <= 1, f"epsilon.{key}", f"must be in [0, 1], got {value}")
+        check(self.frames > 0, "epsilon.frames", f"must be > 0, got {self.frames}")
 
     def value(self, frames: int) -> float:
         import math
@@ -73,6 +121,11 @@ class EpsilonConfig:
         if self.schedule is Schedule.linear:
             return self.start + (self.end - self.start) * min(1.0, frames / self.frames)
         return self.end + (self.start - self.end) * math.exp(-frames / self.frames)
+
+
+class AlgoKind(StrEnum):
+    dqn = "dqn"  # Q-learning with a network: the paper's Algorithm 2
+    tabular_q = "tabular_q"  # Q-learning with a table: the paper's Algorithm 1, a baseline
 
 
 class Optimizer(StrEnum):
@@ -95,12 +148,12 @@ class DQNConfig:
     """Q-learning with a network (the paper's Algorithm 2): replay memory, target network, epsilon-greedy."""
 
     name: str = "dqn"
-    kind: str = "dqn"  # dqn, or tabular_q: the paper's Algorithm 1 (a baseline; uses gamma, alpha, total_frames)
-    gamma: float = 0.98  # discount (paper 0.9; 0.98 more than doubles reward per step here: docs/results)
+    kind: AlgoKind = AlgoKind.dqn  # dqn, or tabular_q: the paper's Algorithm 1 (a baseline; gamma, alpha, total_frames)
+    gamma: float = 0.98  # discount (the paper's is 0.9; docs/results/agent.md measures the two)
     optimizer: Optimizer = Optimizer.adam
     lr: float = 5e-4  # learning rate (paper 0.005 with SGD)
     replay_capacity: int = 200_000  # replay memory D, transitions
-    batch_size: int = 512  # minibatch sampled from D per update (512 uses a core 1.34x better than 256 per sample)
+    batch_size: int = 512  # minibatch sampled from D per update (larger ones use a core better: BENCHMARKS.md)
     updates_per_batch: int = 12  # gradient steps per collected batch (12 x 512 per 2048 frames: 3 samples a frame)
     warmup_frames: int = 10_000  # frames collected before the first update
     target_update: TargetUpdate = TargetUpdate.hard
@@ -110,27 +163,69 @@ class DQNConfig:
     n_step: int = 3  # n-step returns (TorchRL's MultiStep over each collected batch); 1: one-step TD
     loss: Loss = Loss.smooth_l1
     grad_clip: float | None = 10.0  # max gradient norm; null = none
-    total_frames: int = 8_000_000  # about 10 minutes with a collector process on this 2-core machine
+    total_frames: int = 8_000_000  # `make train`'s budget (its wall time: README.md, BENCHMARKS.md)
     alpha: float = 0.1  # tabular_q: the table's learning rate
 
     def __post_init__(self) -> None:
+        self.kind = choice(AlgoKind, self.kind, "algo.kind")
         self.optimizer, self.loss = Optimizer(self.optimizer), Loss(self.loss)
         self.target_update = TargetUpdate(self.target_update)
-        _check(self.kind in ("dqn", "tabular_q"), "algo.kind", f"must be dqn or tabular_q, got {self.kind!r}")
-        _check(0 < self.alpha <= 1, "algo.alpha", f"must be in (0, 1], got {self.alpha}")
-        _check(0 <= self.gamma <= 1, "algo.gamma", f"must be in [0, 1], got {self.gamma}")
-        _check(self.lr > 0, "algo.lr", f"must be > 0, got {self.lr}")
-        _check(0 < self.tau <= 1, "algo.tau", f"must be in (0, 1], got {self.tau}")
+        check(0 < self.alpha <= 1, "algo.alpha", f"must be in (0, 1], got {self.alpha}")
+        check(0 <= self.gamma <= 1, "algo.gamma", f"must be in [0, 1], got {self.gamma}")
+        check(self.lr > 0, "algo.lr", f"must be > 0, got {self.lr}")
+        check(0 < self.tau <= 1, "algo.tau", f"must be in (0, 1], got {self.tau}")
         for key in ("replay_capacity", "batch_size", "updates_per_batch", "hard_every", "total_frames", "n_step"):
-            _check(getattr(self, key) > 0, f"algo.{key}", f"must be > 0, got {getattr(self, key)}")
-        _check(
+            check(getattr(self, key) > 0, f"algo.{key}", f"must be > 0, got {getattr(self, key)}")
+        check(
             self.replay_capacity >= self.batch_size,
             "algo.replay_capacity",
             f"must hold at least one minibatch (algo.batch_size={self.batch_size}), got {self.replay_capacity}",
         )
-        _check(self.warmup_frames >= 0, "algo.warmup_frames", f"must be >= 0, got {self.warmup_frames}")
+        check(self.warmup_frames >= 0, "algo.warmup_frames", f"must be >= 0, got {self.warmup_frames}")
         if self.grad_clip is not None:
-            _check(self.grad_clip > 0, "algo.grad_clip", f"must be > 0 or null, got {self.grad_clip}")
+            check(self.grad_clip > 0, "algo.grad_clip", f"must be > 0 or null, got {self.grad_clip}")
 
 
-__all__ = ["ConfigError", "DQNConfig", "EpsilonConfig", "NetworkConfig"]
+@dataclass
+class CollectorConfig:
+    num_envs: int = 128  # worlds stepped together (one TorchRL env of batch [num_envs])
+    frames_per_batch: int = 2048  # frames per collector batch (num_envs x steps per world)
+    compile_sim: bool = True  # torch.compile the simulator's tick (built once, cached after: BENCHMARKS.md)
+    device: str = "cpu"
+    workers: int = 1  # n processes collect while this one updates (one core each); 0: collect between updates
+
+    def __post_init__(self) -> None:
+        check_positive(self, "collector.", "num_envs", "frames_per_batch")
+        if self.workers < 0:
+            raise ConfigError(f"collector.workers: must be >= 0, got {self.workers}")
+        check_device("collector.device", self.device)
+
+
+@dataclass
+class ShapingConfig:
+    """Reward shaping for training only: the final evaluation, `qnav evaluate` and every report score the
+    scenario's own reward, so a shaped brain is compared with the baselines on equal terms."""
+
+    safety_scale: float = 1.0  # multiplies the scenario's reward.safety_penalty while training (0: none)
+
+    def __post_init__(self) -> None:
+        if not self.safety_scale >= 0:
+            raise ConfigError(f"shaping.safety_scale: must be >= 0, got {self.safety_scale}")
+
+    def apply(self, scenario: ScenarioConfig) -> ScenarioConfig:
+        """`scenario` as trained on."""
+        if self.safety_scale == 1.0:
+            return scenario
+        reward = replace(scenario.reward, safety_penalty=scenario.reward.safety_penalty * self.safety_scale)
+        return replace(scenario, reward=reward)
+
+
+__all__ = [
+    "AlgoKind",
+    "CollectorConfig",
+    "ConfigError",
+    "DQNConfig",
+    "EpsilonConfig",
+    "NetworkConfig",
+    "ShapingConfig",
+]

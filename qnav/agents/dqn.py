@@ -1,5 +1,6 @@
 """DQN from TorchRL parts: the env, QValueActor, scheduled epsilon-greedy, DQNLoss, target updater, optimizer,
-replay memory and collector, each built by one function (as TorchRL's sota-implementations do)."""
+replay memory and collector, each built by one function under its section (as TorchRL's sota-implementations'
+utils modules do), shared by `qnav train`'s loop (`qnav.training.loop`) and `qnav bench-train`."""
 
 from __future__ import annotations
 
@@ -15,14 +16,16 @@ from torchrl.data.postprocs import MultiStep
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
-from qnav.agents.config import DQNConfig, EpsilonConfig, NetworkConfig, Optimizer, TargetUpdate
+from qnav.agents.config import CollectorConfig, DQNConfig, EpsilonConfig, NetworkConfig, Optimizer, TargetUpdate
 from qnav.agents.exploration import ScheduledEGreedy
 from qnav.agents.networks import QNetwork
 from qnav.envs.torchrl_env import NavigationEnv
 from qnav.sim import ScenarioConfig
 
-# What a transition keeps in the replay memory
-STORED_KEYS = (
+# ====================================================================
+# Transitions
+# --------------------------------------------------------------------
+STORED_KEYS = (  # what a transition keeps in the replay memory
     "observation",
     "action",
     ("next", "observation"),
@@ -59,7 +62,9 @@ def make_transitions(algo: DQNConfig) -> Callable[[TensorDictBase], TensorDictBa
     return lambda batch: n_step(batch).reshape(-1).select(*STORED_KEYS, "steps_to_next_obs")
 
 
-# ---- environment ----
+# ====================================================================
+# Environment
+# --------------------------------------------------------------------
 def make_env(
     scenario: ScenarioConfig,
     num_envs: int,
@@ -69,7 +74,7 @@ def make_env(
     waypoints: tuple[float, float] | None = None,
     threads: int | None = None,
 ) -> NavigationEnv:
-    """The batched TorchRL env; `waypoints=(resolution, lookahead)` attaches the goal task's planner (the
+    """The batched TorchRL env; `waypoints=(resolution, lookahead)` attaches the goal task's guide (the
     robot chases its waypoints). Module-level and picklable through `functools.partial`, so a collector
     process can build its own copy; `threads` sets that process's torch threads."""
     if threads is not None:
@@ -87,7 +92,9 @@ def env_factories(workers: int, *args, seed: int = 0, **kwargs) -> list[Callable
     return [functools.partial(make_env, *args, seed=seed + i, **kwargs) for i in range(workers)]
 
 
-# ---- model ----
+# ====================================================================
+# Model and exploration
+# --------------------------------------------------------------------
 def make_actor(env: NavigationEnv, spec: NetworkConfig) -> QValueActor:
     """Greedy Q-value actor: observation -> action_value -> action (categorical)."""
     network = QNetwork(spec, env.world.obs_dim, env.action_spec_unbatched.n).to(env.device)
@@ -100,7 +107,9 @@ def make_exploration(actor: QValueActor, env: NavigationEnv, schedule: EpsilonCo
     return TensorDictSequential(actor, egreedy), egreedy
 
 
-# ---- loss, optimizer, replay memory ----
+# ====================================================================
+# Loss, optimizer, replay memory
+# --------------------------------------------------------------------
 def make_loss(actor: QValueActor, algo: DQNConfig):
     """DQNLoss with a delayed (target) network and its updater; terminal transitions bootstrap nothing."""
     loss = DQNLoss(
@@ -142,32 +151,50 @@ def load_replay_state(replay: TensorDictReplayBuffer, state: dict) -> None:
     replay.writer._cursor = state["cursor"]
 
 
-# ---- collector ----
+# ====================================================================
+# Collector
+# --------------------------------------------------------------------
 def make_collector(
-    env: NavigationEnv | list[Callable[[], NavigationEnv]],
+    env: NavigationEnv,
     policy: TensorDictModuleBase,
-    frames_per_batch: int,
+    settings: CollectorConfig,
     total_frames: int,
-    device: str | torch.device = "cpu",
-):
-    """Batches of `frames_per_batch` frames. Given an env: a `Collector` stepping it in this process, between
-    updates. Given env factories (`functools.partial(make_env, ...)`, one per worker): a `MultiAsyncCollector`
-    whose processes each build their env and collect while this process updates, so collection and learning
-    use separate cores; its batches come from weights at most a batch old: call
-    `collector.update_policy_weights_()` after each round of updates."""
+    seed: int = 0,
+    waypoints: tuple[float, float] | None = None,
+) -> Collector | MultiAsyncCollector:
+    """Batches of `settings.frames_per_batch` frames on `env`'s device, `total_frames` in all.
+
+    `settings.workers=0`: a `Collector` stepping `env` in this process, between updates. Otherwise a
+    `MultiAsyncCollector` whose processes each build their own copy of `env` (`make_env`: same scenario and
+    size, worker i seeds its worlds `seed + i`, compiled if `settings.compile_sim`, one torch thread) and collect
+    while this process updates, so collection and learning use separate cores; `env` then only gave the specs.
+    Its batches come from weights at most a batch old: call `collector.update_policy_weights_()` after each round
+    of updates."""
     common = dict(
-        frames_per_batch=frames_per_batch,
+        frames_per_batch=settings.frames_per_batch,
         total_frames=total_frames,
-        device=device,
+        device=env.device,
         auto_register_policy_transforms=False,
         split_trajs=False,
     )
-    if isinstance(env, NavigationEnv):
+    if not settings.workers:
         return Collector(env, policy, trust_policy=True, **common)
-    return MultiAsyncCollector(list(env), policy, **common)
+    factories = env_factories(
+        settings.workers,
+        env.scenario,
+        env.world.num_worlds,
+        env.device,
+        seed=seed,
+        compile_sim=settings.compile_sim,
+        waypoints=waypoints,
+        threads=1,
+    )
+    return MultiAsyncCollector(factories, policy, **common)
 
 
-# ---- update ----
+# ====================================================================
+# Update
+# --------------------------------------------------------------------
 def update(loss: DQNLoss, optimizer: torch.optim.Optimizer, updater, sample, grad_clip: float | None) -> torch.Tensor:
     """One gradient step on a replay sample, then the target network's update; returns the detached loss."""
     loss_value = loss(sample)["loss"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import logging
 import math
@@ -10,14 +11,22 @@ import shutil
 import signal
 import sys
 import threading
+import types
+import typing
 from collections.abc import Callable
+from enum import Enum
 from pathlib import Path
 from typing import Any, NoReturn
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import ChoiceSweep
+from hydra.errors import HydraException
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
+from qnav.agents.config import choice_error
 from qnav.cli import schema
 from qnav.sim import ConfigError
 
@@ -49,6 +58,50 @@ def check_finite(node: Any, path: str = "") -> None:
 def run_dir() -> Path:
     """The Hydra run (or sweep job) directory of this job."""
     return Path(HydraConfig.get().runtime.output_dir)
+
+
+def multirun_job() -> tuple[list[str], int | None] | None:
+    """This job's command-line overrides and number when Hydra runs it as a multirun job; None in a single run."""
+    hydra_cfg = HydraConfig.get()
+    if hydra_cfg.mode != RunMode.MULTIRUN:
+        return None
+    return list(OmegaConf.to_container(hydra_cfg.overrides.task)), hydra_cfg.job.get("num")
+
+
+def choice_field(node_type: Any, key: str) -> type[Enum] | None:
+    """The enum of the field a dotted key names in a config dataclass (`algo.kind` -> `AlgoKind`), if it is one."""
+    for part in key.split("."):
+        if not dataclasses.is_dataclass(node_type):
+            return None
+        node_type = typing.get_type_hints(node_type).get(part)
+        if typing.get_origin(node_type) in (types.UnionType, typing.Union):  # X | None
+            present = [arg for arg in typing.get_args(node_type) if arg is not type(None)]
+            node_type = present[0] if len(present) == 1 else None
+    return node_type if isinstance(node_type, type) and issubclass(node_type, Enum) else None
+
+
+def check_choices(node_type: Any, args: list[str]) -> None:
+    """A command-line value that is none of a choice field's members (`policy=potentail_field`, also inside a
+    sweep) ends the command with one line naming the field and its choices, exit code 2, before Hydra composes
+    anything (its own message for it spans five lines)."""
+    parser = OverridesParser.create()
+    for arg in args:
+        if arg.startswith("-") or "=" not in arg:
+            continue
+        try:
+            override = parser.parse_override(arg)
+        except HydraException:
+            continue  # Hydra reports it
+        choices = choice_field(node_type, override.key_or_group)
+        if choices is None or override.is_delete() or override.package is not None:
+            continue
+        value = override.value()
+        for item in value.list if isinstance(value, ChoiceSweep) else [value]:
+            if not isinstance(item, str) or item.startswith("${"):
+                continue
+            if item.removeprefix(f"{choices.__name__}.") not in choices.__members__:
+                print(f"qnav: {choice_error(override.key_or_group, item, choices)}", file=sys.stderr)
+                raise SystemExit(2)
 
 
 def discard_run_dir() -> None:
@@ -109,6 +162,7 @@ def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[],
 
         def main() -> Any:
             schema.register(config_name)
+            check_choices(schema.SCHEMAS[config_name], sys.argv[1:])
             mark_started(False)
             try:
                 return hydra.main(version_base="1.3", config_path=schema.CONF_DIR, config_name=config_name)(job)()

@@ -12,7 +12,6 @@ import torch
 import torch.nn.functional as F
 
 from qnav.agents.dqn import (
-    env_factories,
     make_actor,
     make_collector,
     make_env,
@@ -33,19 +32,15 @@ def torchrl_pipeline(cfg: TrainConfig, batches: int) -> tuple[float, float]:
     """(frames/s, updates/s) of the training loop of `qnav train` (collector, replay, DQNLoss, updater) after
     warm-up, with `collector.workers` collector processes (0: collection and updates take turns)."""
     algo, workers = cfg.algo, cfg.collector.workers
-    compile_sim = cfg.collector.compile_sim
-    env = make_env(cfg.scenario, cfg.collector.num_envs, seed=cfg.seed, compile_sim=compile_sim and not workers)
+    compile_sim = cfg.collector.compile_sim and not workers  # with collector processes this env gives the specs
+    env = make_env(cfg.scenario, cfg.collector.num_envs, seed=cfg.seed, compile_sim=compile_sim)  # on the CPU
     actor = make_actor(env, cfg.network)
     policy, egreedy = make_exploration(actor, env, cfg.epsilon)
     loss, updater = make_loss(actor, algo)
     optimizer = make_optimizer(loss, algo)
     replay = make_replay(algo)
     fpb = cfg.collector.frames_per_batch
-    if workers:
-        env = env_factories(
-            workers, cfg.scenario, cfg.collector.num_envs, seed=cfg.seed, compile_sim=compile_sim, threads=1
-        )
-    collector = make_collector(env, policy, fpb, fpb * (batches + 3))
+    collector = make_collector(env, policy, cfg.collector, fpb * (batches + 3), cfg.seed)
     transitions = make_transitions(algo)
     start, updates = None, 0
     for i, batch in enumerate(collector):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import mlflow
 import torch
 from omegaconf import OmegaConf
@@ -11,44 +9,27 @@ from omegaconf import OmegaConf
 import qnav
 from qnav import tracking
 from qnav.agents.brain import BrainError, load_brain
-from qnav.baselines import BASELINES, make_baseline
+from qnav.baselines import make_baseline
 from qnav.baselines.tabular import TabularQ
-from qnav.cli.app import fail, hydra_app, log, run_dir
-from qnav.cli.schema import EvaluateConfig
-from qnav.cli.sweep import open_experiment
+from qnav.cli.app import fail, hydra_app, log, multirun_job, run_dir
+from qnav.cli.schema import EvaluateConfig, PolicyKind
 from qnav.eval import evaluate, random_policy
-from qnav.eval.plots import episode_pictures
 from qnav.eval.rollout import measurement_window
-from qnav.planning import Mode, Navigator, PlannerConfig
-from qnav.tracking.sweeps import job_name
-
-SUMMARY = (
-    "targets_per_1k",
-    "contacts_per_1k",
-    "reward_per_step",
-    "safety_rate",
-    "collision_index_mean",
-    "collision_index_p95",
-    "collision_index_max",
-    "collision_index_violation_rate",
-    "min_clearance",
-    "episode_return",
-    "episodes_without_contact",
-)
+from qnav.eval.summary import log_evaluation
+from qnav.planning import Mode, with_navigator
+from qnav.tracking.sweeps import job_name, open_experiment
 
 
 def make_policy(cfg: EvaluateConfig):
     """(policy, brain or None) for the config; a brain is checked against the scenario first."""
-    if cfg.policy == "tabular_q":
+    if cfg.policy is PolicyKind.tabular_q:
         if not cfg.brain:
             fail("policy=tabular_q needs brain=<folder holding tabular_q.safetensors>")
         try:
             return TabularQ.load(cfg.brain, cfg.scenario).act, None
         except (FileNotFoundError, BrainError) as error:
             fail(str(error))
-    if cfg.policy != "brain":
-        if cfg.policy not in BASELINES:
-            fail(f"policy: unknown policy {cfg.policy!r} (choose from brain, tabular_q, {', '.join(BASELINES)})")
+    if cfg.policy is not PolicyKind.brain:  # a baseline
         return make_baseline(cfg.policy, cfg.scenario, gains=cfg.potential_field), None
     if not cfg.brain:
         fail("policy=brain needs brain=<folder | runs:/<run id>/brain>")
@@ -70,47 +51,11 @@ def make_policy(cfg: EvaluateConfig):
     return act, brain
 
 
-def summary_table(figures: dict[str, float]) -> str:
-    """Markdown: each summary figure, its 95% t interval over evaluation seeds and n (extremes: no interval)."""
-    lines = ["| figure | value | 95% CI (±) | n |", "|---|---:|---:|---:|"]
-    for key in SUMMARY:
-        if key in figures:
-            interval = figures.get(f"{key}_ci95")
-            shown = "extreme" if interval is None else f"{interval:.2g}"
-            lines.append(f"| {key} | {figures[key]:.4g} | {shown} | {figures.get(f'{key}_n', 0):.0f} |")
-    return "\n".join(lines)
-
-
-def log_evaluation(result, scenario, policy: str, name: str, out_dir: Path) -> str:
-    """Figures, tables and pictures of an evaluation into `out_dir` and the active MLflow run; the summary."""
-    mlflow.log_metrics({k: v for k, v in result.figures.items() if v == v})
-    result.steps.to_parquet(out_dir / "steps.parquet")
-    result.episodes.to_csv(out_dir / "episodes.csv", index=False)
-    result.seed_table().to_csv(out_dir / "seeds.csv", index=False)
-    table = summary_table(result.figures)
-    window = f"burn-in {result.figures['burn_in']:.0f} ticks, {result.figures['robot_ticks']:,.0f} robot-ticks"
-    (out_dir / "summary.md").write_text(f"# {name}\n\n{window}; ± is a 95% t interval over seeds\n\n{table}\n")
-    files = [out_dir / f for f in ("steps.parquet", "episodes.csv", "seeds.csv", "summary.md")]
-    files += episode_pictures(result.recording, scenario, f"{policy} on {scenario.name}", out_dir)
-    for path in files:
-        mlflow.log_artifact(str(path))
-    return table
-
-
-def with_planner(cfg: PlannerConfig, policy, brain) -> tuple:
-    """(policy, navigator or None): the local policy combined with the global path as `planner.mode` says."""
-    if cfg.mode is Mode.none:
-        return policy, None
-    q_values = brain.network if brain is not None else None
-    navigator = Navigator.from_config(cfg, policy, q_values)
-    return navigator.act, navigator
-
-
-def method_name(policy: str, mode: Mode) -> str:
-    """How a run names its method: the policy, `+waypoint` / `+arbitration` with a planner, or path_follow."""
+def method_name(policy: PolicyKind, mode: Mode) -> str:
+    """How a run names its method: the policy, `+waypoint` / `+arbitration` with a path, or path_follow."""
     if mode is Mode.follow:
         return "path_follow"
-    return policy if mode is Mode.none else f"{policy}+{mode}"
+    return str(policy) if mode is Mode.none else f"{policy}+{mode}"
 
 
 @hydra_app("evaluate")
@@ -118,10 +63,10 @@ def main(cfg: EvaluateConfig) -> None:
     torch.set_num_threads(cfg.threads)
     mode = cfg.planner.mode
     policy, brain = make_policy(cfg) if mode is not Mode.follow else (None, None)
-    policy, navigator = with_planner(cfg.planner, policy, brain)
+    policy, navigator = with_navigator(cfg.planner, policy, brain.network if brain is not None else None)
     scenario = cfg.scenario
     trained_by = brain.spec.get("mlflow_run_id") if brain is not None else None
-    experiment_id, sweep_tags = open_experiment(cfg.tracking, scenario.name)
+    experiment_id, sweep_tags = open_experiment(cfg.tracking, scenario.name, multirun_job())
     parent = None
     # an evaluation folds under its brain's training run, unless it belongs to a sweep or a named experiment
     if trained_by and not sweep_tags and cfg.tracking.experiment is None:

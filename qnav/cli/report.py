@@ -16,10 +16,10 @@ from qnav.agents.brain import BrainError, load_brain
 from qnav.baselines import make_baseline
 from qnav.baselines.tabular import TabularQ
 from qnav.cli.app import fail, hydra_app, log
-from qnav.cli.evaluate import SUMMARY
 from qnav.cli.schema import ReportConfig
 from qnav.eval import evaluate
 from qnav.eval.plots import episode_pictures
+from qnav.eval.summary import SUMMARY
 from qnav.sim import make_scenario
 
 

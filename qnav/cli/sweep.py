@@ -4,7 +4,7 @@
 process that launches the jobs: before any job starts it creates the MLflow store, the experiment and the
 parent run (so parallel jobs never race on a fresh SQLite store) and exports the sweep to the environment that
 every launcher (basic, joblib, submitit local or SLURM) hands to its jobs; when the sweep ends it writes the
-summary into the parent run. Jobs call `job_tags()` to attach themselves.
+summary into the parent run. Jobs attach themselves with `qnav.tracking.sweeps.open_experiment`.
 """
 
 from __future__ import annotations
@@ -17,25 +17,19 @@ import time
 from pathlib import Path
 from typing import Any
 
-import mlflow
 from hydra import compose
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from hydra.experimental.callback import Callback
-from hydra.types import RunMode
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
 from qnav import tracking
 from qnav.cli.app import mark_started, to_object
 from qnav.sim import ConfigError
+from qnav.tracking import experiment_name
 from qnav.tracking.sweeps import ENV, Sweep, finish_parent, start_parent
-
-
-def experiment_name(tracking_cfg: Any, scenario_name: str) -> str:
-    return tracking_cfg.experiment or f"qnav-{scenario_name}"
 
 
 def _overrides(config: DictConfig) -> list[str]:
@@ -120,18 +114,3 @@ class SweepCallback(Callback):
             print("recipes pooled over training seeds (± a 95% t interval over them), best first:")
             print(pooled[shown].to_markdown(index=False, floatfmt=".4g"))
         print(f"qnav compare sweep={sweep.sweep_id}   # the whole table; the parent run holds the summary")
-
-
-def open_experiment(tracking_cfg: Any, scenario_name: str) -> tuple[str, dict[str, str]]:
-    """The experiment of this job's run, and the tags that make the run a child of its sweep (none outside one).
-
-    A multirun job goes into its sweep's experiment, whatever scenario it runs, so the jobs fold under the parent.
-    """
-    sweep = Sweep.current()
-    hydra_cfg = HydraConfig.get()
-    if sweep is None or hydra_cfg.mode != RunMode.MULTIRUN:
-        uri = tracking_cfg.tracking_uri
-        return tracking.setup_experiment(uri, experiment_name(tracking_cfg, scenario_name)), {}
-    mlflow.set_tracking_uri(sweep.tracking_uri)
-    overrides = list(OmegaConf.to_container(hydra_cfg.overrides.task))
-    return sweep.experiment_id, sweep.child_tags(overrides, hydra_cfg.job.get("num"))

@@ -20,10 +20,10 @@ from omegaconf import OmegaConf
 from qnav import tracking
 from qnav.cli.app import hydra_app, log, run_dir
 from qnav.cli.schema import ParamRange, TrainConfig, TuneConfig
-from qnav.cli.sweep import experiment_name
-from qnav.cli.train import run_training
 from qnav.eval.plots import study_history
+from qnav.tracking import experiment_name
 from qnav.tracking.sweeps import Sweep, finish_parent, start_parent
+from qnav.training.run import run_training
 
 PARENT_ATTR = "mlflow_parent_run_id"
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)  # heartbeats
@@ -146,9 +146,9 @@ def main(cfg: TuneConfig) -> None:
                 client.set_tag(run_id, "qnav.trial_state", "pruned")
                 client.set_terminated(run_id, "KILLED")
             raise
-        value = space.objective.value(result["figures"])
-        MlflowClient(uri).log_metric(result["run_id"], "objective", value)
-        MlflowClient(uri).set_tag(result["run_id"], "qnav.trial_state", "complete")
+        value = space.objective.value(result.figures)
+        MlflowClient(uri).log_metric(result.run_id, "objective", value)
+        MlflowClient(uri).set_tag(result.run_id, "qnav.trial_state", "complete")
         return value
 
     failed = True

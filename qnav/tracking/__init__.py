@@ -35,6 +35,11 @@ def point_at_store(tracking_uri: str | None, location: str | None) -> None:
         mlflow.set_tracking_uri(tracking_uri or default_tracking_uri())
 
 
+def experiment_name(tracking_cfg: Any, scenario_name: str) -> str:
+    """The experiment a command's run goes into: `tracking.experiment`, else one per scenario, `qnav-<scenario>`."""
+    return tracking_cfg.experiment or f"qnav-{scenario_name}"
+
+
 def setup_experiment(tracking_uri: str | None, experiment: str) -> str:
     """Point MLflow at the store, create the experiment once (artifacts under outputs/mlartifacts), return its id."""
     import mlflow

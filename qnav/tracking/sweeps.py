@@ -2,7 +2,7 @@
 
 A sweep is one parent run (tag `qnav.sweep_id`, the sweep's overrides as params) and one child run per job
 (tag `mlflow.parentRunId`), so MLflow's runs table folds the jobs under their sweep. Plain arguments only: the
-Hydra side lives in `qnav.cli.sweep`.
+Hydra side lives in `qnav.cli.sweep` (and `qnav.cli.app.multirun_job`, which tells a job its overrides).
 """
 
 from __future__ import annotations
@@ -12,11 +12,13 @@ import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 from mlflow.entities import Metric
 
 from qnav.eval.metrics import POOL_IGNORE
+from qnav.tracking import experiment_name, setup_experiment
 
 ENV = "QNAV_SWEEP"  # how a sweep's jobs, in whatever process a launcher starts, find their parent run
 SUMMARY_COLUMNS = ("run_id", "tags.mlflow.runName", "tags.qnav.job_overrides", "status")
@@ -54,6 +56,25 @@ class Sweep:
             return None
         fields = json.loads(raw)
         return Sweep(**{**fields, "swept": tuple(fields.get("swept", ()))})
+
+
+def open_experiment(
+    tracking_cfg: Any, scenario_name: str, job: tuple[list[str], int | str | None] | None
+) -> tuple[str, dict[str, str]]:
+    """The experiment of this job's run, and the tags that make the run a child of its sweep (none outside one).
+
+    `job`: the multirun job's overrides and number (None: not a multirun job). A multirun job goes into its
+    sweep's experiment, whatever scenario it runs, so the jobs fold under the parent.
+    """
+    import mlflow
+
+    sweep = Sweep.current()
+    if sweep is None or job is None:
+        uri = tracking_cfg.tracking_uri
+        return setup_experiment(uri, experiment_name(tracking_cfg, scenario_name)), {}
+    mlflow.set_tracking_uri(sweep.tracking_uri)
+    overrides, number = job
+    return sweep.experiment_id, sweep.child_tags(overrides, number)
 
 
 def job_name(name: str, tags: dict[str, str]) -> str:
