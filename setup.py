@@ -1,4 +1,4 @@
-"""The build ships the top-level conf/ and sweeps/ (the design card keeps them there) inside the package, as
+"""The build ships the repository's top-level conf/ and sweeps/ inside the package, as
 qnav/_data/conf and qnav/_data/sweeps, so an installed qnav (not editable) has its configs."""
 
 import shutil

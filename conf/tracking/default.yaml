@@ -1,4 +1,4 @@
-# MLflow on the embedded store (sqlite:///outputs/mlflow.db) unless MLFLOW_TRACKING_URI or tracking_uri is set.
+# MLflow on the embedded store (sqlite:///outputs/mlflow.db) unless MLFLOW_TRACKING_URI or tracking.tracking_uri is set.
 defaults:
   - schema
   - _self_
