@@ -56,8 +56,8 @@ def reference_ray(p, u, max_range, segments, objects, radius, waterworld):
         hits.sort(key=lambda h: (h[0], h[1] != 0))  # walls first on ties
         if len(hits) > 1 and hits[1][0] - hits[0][0] < EPS:
             ambiguous = True
-        key, kind, rng, vx, vy = hits[0]
-        values[kind] = rng / max_range
+        key, kind, distance, vx, vy = hits[0]
+        values[kind] = distance / max_range
         values[3], values[4] = vx, vy
     return values, ambiguous
 
@@ -150,8 +150,8 @@ def test_unrolled_cast_matches_the_batched_cast(slots):
     centres = origin[:, None] + (torch.rand(B, N, 2, generator=gen) - 0.5) * torch.linspace(60, 900, B)[:, None, None]
     alive = torch.rand(B, N, generator=gen) < 0.8
     dirs = World.ray_directions(make_scenario("dynamic"))
-    key, rng, index, none = geometry.cast_circles(origin, dirs, max_range, centres, radius, alive, False)
-    got, got_rng, got_index, overflow = geometry.cast_circles(
+    key, distance, index, none = geometry.cast_circles(origin, dirs, max_range, centres, radius, alive, False)
+    got, got_distance, got_index, overflow = geometry.cast_circles(
         origin, dirs, max_range, centres, radius, alive, False, unroll=True, slots=slots
     )
     assert none is None and (overflow is None) == (slots is None)
@@ -162,4 +162,4 @@ def test_unrolled_cast_matches_the_batched_cast(slots):
     hit = torch.isfinite(key) & ok[:, None]
     assert hit.sum() > 100
     assert torch.equal(got[ok], key[ok])
-    assert torch.equal(got_rng[hit], rng[hit]) and torch.equal(got_index[hit], index[hit])
+    assert torch.equal(got_distance[hit], distance[hit]) and torch.equal(got_index[hit], index[hit])
