@@ -57,7 +57,100 @@ def _info(out: StepOutput, i: int | slice) -> dict[str, Any]:
 
 
 class NavigationGymEnv(gym.Env):
-    """One robot in one world of a scenario preset (or config) with field overrides as kwargs."""
+    """One robot in one world of a qnav scenario: `gym.make("qnav/Navigation-v0", scenario="dynamic")`.
+
+    ## Description
+
+    A holonomic robot in a 2D world (700 x 500 px; the `office` layout adds two three-walled rooms) among red
+    obstacles and blue targets, both moving in the `dynamic` preset. It senses them with a 360° laser and should
+    catch targets and keep its distance from obstacles: the task of *An efficient navigation framework for
+    autonomous mobile robots in dynamic environments using learning algorithms*. The env steps one world of
+    `qnav.sim.World`, the simulator every qnav tool uses; docs/world.md gives all its rules. Units: px and ticks
+    (one step is one tick); y grows downwards, as on a screen. Numbers below are the presets' defaults.
+
+    ## Action Space
+
+    `Discrete(4)`. An action changes the robot's velocity by `accel` (1 px/tick) along one axis; the velocity is
+    then multiplied by `damping` (0.95) and the robot moves. Holding an action settles that component at the
+    terminal speed accel * damping / (1 - damping) = 19 px/tick.
+
+    | Num | Action   | Velocity change         |
+    |-----|----------|-------------------------|
+    | 0   | left     | vx -= accel             |
+    | 1   | right    | vx += accel             |
+    | 2   | forward  | vy -= accel (up)        |
+    | 3   | backward | vy += accel (down)      |
+
+    ## Observation Space
+
+    `Box(low, high, (5 * n_rays + 2,), float32)`: 152 values with the presets' 30 rays. Ray k (at k * 12° from
+    +x towards +y) gives the five values at indices 5k to 5k + 4; the robot's own velocity takes the last two.
+    A ray reports only the first thing it meets within `sensor.max_range` (120 px): a wall, a target or an
+    obstacle (a wall wins a tie); with nothing in range its three ranges are 1.
+
+    | Index    | Observation    | Min  | Max | Value                                                            |
+    |----------|----------------|------|-----|------------------------------------------------------------------|
+    | 5k       | wall_range     | 0    | 1   | distance / max_range if the ray's first hit is a wall, else 1    |
+    | 5k + 1   | target_range   | 0    | 1   | distance / max_range if it is a target, else 1                   |
+    | 5k + 2   | obstacle_range | 0    | 1   | distance / max_range if it is an obstacle, else 1                |
+    | 5k + 3   | sensed_vx      | -√2  | √2  | the hit object's vx / object_speed; 0 for a wall or nothing      |
+    | 5k + 4   | sensed_vy      | -√2  | √2  | the hit object's vy / object_speed; 0 for a wall or nothing      |
+    | 150      | robot vx       | -1   | 1   | the robot's vx / terminal speed (19 px/tick)                     |
+    | 151      | robot vy       | -1   | 1   | the robot's vy / terminal speed                                  |
+
+    The velocities are scaled so with `sensor.normalize_velocity=True` (the default): an object's components
+    start within [-1, 1], and a bounce off a corner can turn one up to √2; still objects (`object_speed=0`)
+    read 0. With `normalize_velocity=False` (the `waterworld` preset) they are raw px/tick, within √2 x
+    object_speed and the terminal speed. Ranges are exact distances to a circle's surface (0 from inside it);
+    with `sensor.circle_range="waterworld"` (the demo's item test) a target or obstacle range can pass 1 a
+    little. `observation_space` holds the exact bounds of the scenario given.
+
+    ## Rewards
+
+    Each step pays `reward.target` (+1) per target caught and `reward.obstacle` (-1) per obstacle touched (the
+    robot touches an object when their surfaces overlap), `reward.step` (0) every tick and `reward.wall` (0) in a
+    tick with a wall contact, less a safety penalty k * (1 - max(c, 0) / safety_distance) while the clearance c to
+    the nearest obstacle is below `safety_distance` (15 px); k is `reward.safety_penalty` (0.1 in the paper's
+    presets, 0 in `waterworld`). The goal task adds `reward.goal` (+1) on reaching the goal and `reward.progress`
+    (0.002) per px gained towards the point shown (lost when moving away). A caught target respawns (`respawn`).
+
+    ## Starting State
+
+    The robot at rest, at a uniformly random position at least `robot_radius + spawn_margin` (20 px) from every
+    wall (`robot_start`: a fixed one). Each object at a uniformly random position whose centre keeps 20 px from
+    every wall and whose surface keeps `spawn_margin` (10 px) from the robot's (objects may overlap each other),
+    each velocity component uniform in [-object_speed, object_speed] (2.5 px/tick in `dynamic`). In the goal
+    task, a goal at least `goal_min_distance` (250 px) away, behind an inner wall (`goal_behind_wall`).
+    `reset(seed=...)` seeds the world's own generator from the env's `np_random`.
+
+    ## Episode End
+
+    - Termination: an obstacle contact where `obstacle_contact` is `terminate` (the paper's presets; in
+      `waterworld` the obstacle respawns and the episode goes on), or reaching the goal in the goal task.
+    - Truncation: the episode reaches `max_steps` ticks (1000; 500 in the goal presets) without terminating in
+      that tick. With `max_steps=None` (`waterworld`) it never ends: a continuing task. The world keeps the time
+      limit itself; the id is registered without Gymnasium's `TimeLimit`.
+
+    `info` holds the ground truth the metrics use: after `reset`, `clearance` (px); after `step`, `caught` and
+    `contacts` (counts this tick), `clearance` (px, at the event check) and `wall_contact`.
+
+    ## Arguments
+
+    ```python
+    gym.make("qnav/Navigation-v0", scenario="dynamic", render_mode=None, device="cpu", compile_sim=False, **overrides)
+    ```
+
+    - `scenario`: a preset (`stationary`, `dynamic`, `waterworld`, `office_goal_static`, `office_goal_dynamic`)
+      or a `qnav.sim.ScenarioConfig`.
+    - `render_mode`: `"rgb_array"`: `render()` returns a top-down RGB picture of the world.
+    - `device`: the torch device the world's tensors live on.
+    - `compile_sim`: run the simulator's tick as `torch.compile`d graphs (built once, then cached; faster steps).
+    - `**overrides`: scenario fields, e.g. `n_obstacles=40`, nested ones as dicts (`sensor={"n_rays": 16}`);
+      a keyword that is no field raises `TypeError`.
+
+    `gym.make_vec("qnav/Navigation-v0", num_envs=B, vectorization_mode="vector_entry_point")` steps B worlds as
+    one batch: `NavigationVectorEnv`.
+    """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
