@@ -63,7 +63,7 @@ def test_every_sweep_composes_and_expands_to_valid_jobs(name):
     expected = 1
     for values in cfg.hydra.sweeper.params.values():
         expected *= len(str(values).split(","))
-    assert jobs == expected >= 4
+    assert jobs == expected >= 3  # a sweep compares (seeds: the fewest that give a t interval its meaning)
     first_line = (schema.SWEEPS_DIR / f"{name}.yaml").read_text().splitlines()[:2]
     assert first_line[0] == "# @package _global_" and first_line[1].startswith("# ") and "?" in first_line[1]
 
