@@ -248,11 +248,20 @@ def test_shaping_changes_the_reward_trained_on_not_the_one_evaluated(tmp_path):
     assert load_brain(tmp_path / "run" / "brain").spec["scenario"]["reward"]["safety_penalty"] == 0.1
 
 
-@pytest.mark.parametrize("when", ["between checkpoints", pytest.param("while writing one", marks=pytest.mark.slow)])
-def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when):
-    """One collector in this process (`collector.workers=0`): the checkpoint holds the replay memory, the worlds,
-    the collector's carried step, every generator and counter, so the resumed run is the uninterrupted one."""
-    budget = ["algo.total_frames=8192", "tracking.checkpoint_every=1024"]
+@pytest.mark.parametrize(
+    "when, workers",
+    [
+        ("between checkpoints", 0),
+        ("between checkpoints", 1),
+        pytest.param("while writing one", 0, marks=pytest.mark.slow),
+        pytest.param("while writing one", 2, marks=pytest.mark.slow),
+    ],
+)
+def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when, workers):
+    """The checkpoint holds the replay memory, the worlds (in this process, or in the collector processes), the
+    collector's carried step and batches asked for, every generator and counter: the resumed run is the
+    uninterrupted one."""
+    budget = ["algo.total_frames=8192", "tracking.checkpoint_every=1024", f"collector.workers={workers}"]
     result = train_cli(tmp_path, *budget, f"hydra.run.dir={tmp_path / 'whole'}")
     assert result.returncode == 0, result.stderr[-3000:]
 

@@ -192,7 +192,7 @@ class CollectorConfig:
     frames_per_batch: int = 2048  # frames per collector batch (num_envs x steps per world)
     compile_sim: bool = True  # torch.compile the simulator's tick (built once, cached after: BENCHMARKS.md)
     device: str = "cpu"
-    workers: int = 1  # n processes collect while this one updates (one core each); 0: collect between updates
+    workers: int = 1  # n processes collect while this one updates (qnav/agents/pipeline.py); 0: collect between updates
 
     def __post_init__(self) -> None:
         check_positive(self, "collector.", "num_envs", "frames_per_batch")

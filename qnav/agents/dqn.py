@@ -10,7 +10,7 @@ from collections.abc import Callable
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
-from torchrl.collectors import Collector, MultiAsyncCollector
+from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.postprocs import MultiStep
 from torchrl.modules import QValueActor
@@ -19,6 +19,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 from qnav.agents.config import CollectorConfig, DQNConfig, EpsilonConfig, NetworkConfig, Optimizer, TargetUpdate
 from qnav.agents.exploration import ScheduledEGreedy
 from qnav.agents.networks import QNetwork
+from qnav.agents.pipeline import PipelinedCollector
 from qnav.envs.torchrl_env import NavigationEnv
 from qnav.sim import ScenarioConfig
 
@@ -161,24 +162,27 @@ def make_collector(
     total_frames: int,
     seed: int = 0,
     waypoints: tuple[float, float] | None = None,
-) -> Collector | MultiAsyncCollector:
+    state: dict | None = None,
+) -> Collector | PipelinedCollector:
     """Batches of `settings.frames_per_batch` frames on `env`'s device, `total_frames` in all.
 
     `settings.workers=0`: a `Collector` stepping `env` in this process, between updates. Otherwise a
-    `MultiAsyncCollector` whose processes each build their own copy of `env` (`make_env`: same scenario and
+    `PipelinedCollector` whose processes each build their own copy of `env` (`make_env`: same scenario and
     size, worker i seeds its worlds `seed + i`, compiled if `settings.compile_sim`, one torch thread) and collect
     while this process updates, so collection and learning use separate cores; `env` then only gave the specs.
-    Its batches come from weights at most a batch old: call `collector.update_policy_weights_()` after each round
-    of updates."""
-    common = dict(
-        frames_per_batch=settings.frames_per_batch,
-        total_frames=total_frames,
-        device=env.device,
-        auto_register_policy_transforms=False,
-        split_trajs=False,
-    )
+    Batch k + 2 comes from the weights after the updates on batch k: call `collector.update_policy_weights_()`
+    after each round of updates. `state`: a `PipelinedCollector.state_dict()` to carry on from."""
     if not settings.workers:
-        return Collector(env, policy, trust_policy=True, **common)
+        return Collector(
+            env,
+            policy,
+            frames_per_batch=settings.frames_per_batch,
+            total_frames=total_frames,
+            device=env.device,
+            auto_register_policy_transforms=False,
+            split_trajs=False,
+            trust_policy=True,
+        )
     factories = env_factories(
         settings.workers,
         env.scenario,
@@ -189,7 +193,7 @@ def make_collector(
         waypoints=waypoints,
         threads=1,
     )
-    return MultiAsyncCollector(factories, policy, **common)
+    return PipelinedCollector(factories, policy, settings.frames_per_batch, total_frames, seed, state)
 
 
 # ====================================================================

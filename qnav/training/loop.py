@@ -132,21 +132,22 @@ def train(
     remaining = -(-(algo.total_frames - frames) // fpb) * fpb  # whole collector batches
     if remaining <= 0:
         log.info("nothing left to train: %d of %d frames done", frames, algo.total_frames)
-    if workers:  # worker i seeds its worlds seed + i (afresh on resume)
+    if workers:  # worker i seeds its worlds seed + i
         log.info("collecting in %d process(es) beside the learner", workers)
-    collector = make_collector(env, policy, cfg.collector, max(remaining, fpb), cfg.seed, waypoints)
+    carried = state.get("collector") if state is not None and workers else None  # the processes' worlds and batches
+    collector = make_collector(env, policy, cfg.collector, max(remaining, fpb), cfg.seed, waypoints, carried)
     transitions = make_transitions(algo)
     if state is not None:  # after the collector, whose start reset the worlds and may have drawn random numbers
-        if workers:
-            log.info("collector processes start their worlds afresh: the run differs from an uninterrupted one")
-        elif "world" in state:  # the worlds and the collector's carried step (TorchRL has no public setter)
+        if workers and carried is None:
+            log.info("the checkpoint holds no collector processes' state: the run differs from an uninterrupted one")
+        elif not workers and "world" in state:  # the worlds and the collector's carried step (no public setter)
             env.world.restore(state["world"])
             collector._carrier.update(TensorDict.from_dict(state["carrier"], batch_size=env.batch_size))
         torch.set_rng_state(state["torch_rng"])
         log.info("resumed from %s at %d frames", checkpoint_path, frames)
 
     def checkpoint() -> None:
-        """Everything an uninterrupted run would carry on with (one collector in this process: bit for bit)."""
+        """Everything an uninterrupted run would carry on with, bit for bit (the collector's worlds included)."""
         saved = {
             "loss": loss.state_dict(),
             "optimizer": optimizer.state_dict(),
@@ -162,7 +163,9 @@ def train(
             saved["target_counter"] = updater.counter
         if cfg.tracking.checkpoint_replay:
             saved["replay"] = replay_state(replay)
-        if not workers:
+        if workers:
+            saved["collector"] = collector.state_dict()
+        else:
             saved |= {"world": env.world.snapshot(), "carrier": collector._carrier.to_dict()}
         save_checkpoint(checkpoint_path, saved)
 
