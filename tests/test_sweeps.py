@@ -202,6 +202,28 @@ def test_tune_runs_trials_as_child_runs_prunes_and_resumes(tmp_path):
     assert len(pd.read_csv(tmp_path / "tune2" / "trials.csv")) == 4
 
 
+def test_tune_workers_share_one_study_on_a_journal_file(tmp_path):
+    """Two workers as joblib jobs: one study, its n_trials (not more), every trial a child of one parent run."""
+    train = ",".join(f"'{o}'" for o in TINY)
+    args = ["tune", "-m", "hydra/launcher=joblib", "worker=range(2)", "n_trials=4", "interim_every=0"]
+    args += [f"train=[{train}]", f"tracking.tracking_uri={store(tmp_path)}", f"hydra.sweep.dir={tmp_path / 'tune'}"]
+    refused = qnav(tmp_path, *args, f"storage=sqlite:///{tmp_path / 'optuna.db'}")
+    assert refused.returncode == 2 and "SQLite file takes one writer" in refused.stderr
+    assert "Traceback" not in refused.stderr and not all_runs(store(tmp_path))
+
+    result = qnav(tmp_path, *args, f"storage=journal:{tmp_path / 'study.journal'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "2 workers share it" in result.stdout
+    parent, children = split(all_runs(store(tmp_path)))
+    assert parent.info.status == "FINISHED" and len(children) == 4
+    assert sorted(int(c.data.tags["qnav.trial"]) for c in children) == [0, 1, 2, 3]
+    assert {c.data.tags["qnav.trial_state"] for c in children} == {"complete"}
+    trials = pd.read_csv(tmp_path / "tune" / "trials.csv")
+    assert len(trials) == 4 and set(trials["state"]) == {"COMPLETE"}
+    ran = {w.name: len(list(w.glob("trial_*"))) for w in (tmp_path / "tune").glob("worker_*")}
+    assert sorted(ran) == ["worker_0", "worker_1"] and sum(ran.values()) == 4 and min(ran.values()) >= 1
+
+
 def free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

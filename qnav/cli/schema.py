@@ -255,13 +255,17 @@ class TuneConfig:
     train: list[str] = field(default_factory=list)  # more `qnav train` overrides for every trial
     interim_every: int = 250_000  # frames between the interim evaluations the pruner judges
     pruner: PrunerConfig = field(default_factory=PrunerConfig)
-    storage: str | None = None  # null: sqlite:///outputs/optuna.db
+    storage: str | None = None  # null: sqlite:///outputs/optuna.db (workers: journal:outputs/optuna.journal)
     seed: int = 0  # the sampler's
+    worker: int = 0  # which worker this is: `qnav tune -m worker='range(4)'` runs 4 on one study (see tune.py)
+    progress: bool = True  # Optuna's progress bar over the trials
     eval_seeds: list[int] = field(default_factory=lambda: list(TUNE_SEEDS))  # trials are scored on these
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
     def __post_init__(self) -> None:
         check_positive(self, "", "n_trials")
+        if self.worker < 0:
+            raise ConfigError(f"worker: must be >= 0, got {self.worker}")
         if self.interim_every < 0:
             raise ConfigError(f"interim_every: must be >= 0, got {self.interim_every}")
         if not self.eval_seeds:

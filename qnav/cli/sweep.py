@@ -52,17 +52,24 @@ def sweep_definition(config: DictConfig) -> tuple[dict[str, str], tuple[str, ...
 def check_jobs(config: DictConfig, config_name: str) -> int:
     """Compose and validate every job's config before any job runs: a bad value in job 7 stops the sweep before
     job 0 has spent anything. Returns the number of jobs."""
+    jobs = job_configs(config, config_name)
+    return -1 if jobs is None else len(jobs)
+
+
+def job_configs(config: DictConfig, config_name: str) -> list[Any] | None:
+    """Every job's config, typed and checked (exit code 2 on the first bad one); None: another sweeper than
+    Hydra's basic one expands the jobs its own way."""
     if config.hydra.sweeper._target_ != "hydra._internal.core_plugins.basic_sweeper.BasicSweeper":
-        return -1  # another sweeper expands its jobs its own way
+        return None
     parsed = OverridesParser.create().parse_overrides(_overrides(config))
-    jobs = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+    jobs, typed = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch], []
     for number, job in enumerate(jobs):
         try:
-            to_object(compose(config_name, overrides=job))
+            typed.append(to_object(compose(config_name, overrides=job)))
         except (ConfigError, HydraException, OmegaConfBaseException) as error:
             print(f"qnav: sweep job #{number} ({' '.join(job)}) is invalid: {error}", file=sys.stderr)
             raise SystemExit(2) from None
-    return len(jobs)
+    return typed
 
 
 class SweepCallback(Callback):

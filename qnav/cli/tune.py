@@ -1,25 +1,39 @@
 """`qnav tune`: an Optuna study over a search space from `sweeps/tune/`, each trial a `qnav train` run.
 
-Optuna is driven directly (the Hydra Optuna sweeper pins optuna<3). The study is stored in SQLite under
-outputs/ and resumed by name; the MLflow side is a sweep: one parent run per study, a child run per trial (its
-sampled overrides as `qnav.job_overrides`, its objective as the metric `objective`). A trial reports each interim
+Optuna is driven directly (the Hydra Optuna sweeper pins optuna<3). The study is stored under outputs/ and
+resumed by name; the MLflow side is a sweep: one parent run per study, a child run per trial (its sampled
+overrides as `qnav.job_overrides`, its objective as the metric `objective`). A trial reports each interim
 evaluation (`interim_every` frames) to the median pruner, which stops trials that trail the study's median.
+
+Several workers share one study as the jobs of a multirun, `qnav tune -m worker='range(4)'` with any Hydra
+launcher (joblib on this machine, `hydra/launcher=slurm` on a cluster): `StudyCallback` creates the study and
+its parent run before they start and sums the study up after, and each worker runs trials until the study
+holds `n_trials`. Their storage must take concurrent writers: Optuna's journal file (the default then) or a
+database server, not a SQLite file.
 """
 
 from __future__ import annotations
 
+import atexit
+import sys
 import warnings
+from pathlib import Path
+from typing import Any
 
 import mlflow
 import optuna
 import pandas as pd
 from hydra import compose
+from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
+from hydra.types import RunMode
 from mlflow import MlflowClient
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from qnav import tracking
-from qnav.cli.app import hydra_app, log, run_dir
+from qnav.cli.app import fail, hydra_app, log, mark_started, run_dir
 from qnav.cli.schema import ParamRange, TrainConfig, TuneConfig
+from qnav.cli.sweep import job_configs
 from qnav.eval.plots import study_history
 from qnav.tracking import experiment_name
 from qnav.tracking.sweeps import Sweep, finish_parent, start_parent
@@ -45,21 +59,36 @@ def trial_config(cfg: TuneConfig, sampled: dict) -> tuple[TrainConfig, list[str]
     return OmegaConf.to_object(compose("train", overrides=overrides)), overrides
 
 
-def storage_url(cfg: TuneConfig) -> str:
+JOURNAL = "journal:"  # storage=journal:<path>: Optuna's journal file, which takes many writers
+
+
+def storage_url(cfg: TuneConfig, shared: bool = False) -> str:
+    """The study's storage; `shared`: written by several workers at once (the default is then a journal file)."""
     if cfg.storage:
+        if shared and cfg.storage.startswith("sqlite:"):
+            raise ValueError(
+                f"storage={cfg.storage}: a SQLite file takes one writer, and tune workers write together: use "
+                f"{JOURNAL}<path> (Optuna's journal file; null: outputs/optuna.journal) or a database server"
+            )
         return cfg.storage
     tracking.OUTPUTS.mkdir(exist_ok=True)
+    if shared:
+        return f"{JOURNAL}{(tracking.OUTPUTS / 'optuna.journal').resolve()}"
     return f"sqlite:///{(tracking.OUTPUTS / 'optuna.db').resolve()}"
 
 
-def make_study(cfg: TuneConfig) -> optuna.Study:
-    # Heartbeats let a rerun fail (and retry once) a trial whose process died.
-    storage = optuna.storages.RDBStorage(
-        storage_url(cfg),
-        heartbeat_interval=60,
-        grace_period=180,
-        heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1),
-    )
+def make_study(cfg: TuneConfig, shared: bool = False) -> optuna.Study:
+    url = storage_url(cfg, shared)
+    if url.startswith(JOURNAL):
+        path = url.removeprefix(JOURNAL)
+        storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(path))
+    else:  # heartbeats let a rerun fail (and retry once) a trial whose process died
+        storage = optuna.storages.RDBStorage(
+            url,
+            heartbeat_interval=60,
+            grace_period=180,
+            heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1),
+        )
     pruner = (
         optuna.pruners.MedianPruner(cfg.pruner.n_startup_trials, cfg.pruner.n_warmup_steps)
         if cfg.pruner.kind == "median"
@@ -72,8 +101,8 @@ def make_study(cfg: TuneConfig) -> optuna.Study:
         pruner=pruner,
         load_if_exists=True,
     )
-    # Seeded, but not the same stream again when a rerun resumes the study
-    study.sampler = optuna.samplers.TPESampler(seed=cfg.seed + len(study.trials))
+    # Seeded, but not the same stream again when a rerun resumes the study, nor in two workers
+    study.sampler = optuna.samplers.TPESampler(seed=cfg.seed + 1000 * cfg.worker + len(study.trials))
     return study
 
 
@@ -107,23 +136,29 @@ def trials_frame(study: optuna.Study) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["number", "state", "value", *names])
 
 
-@hydra_app("tune")
-def main(cfg: TuneConfig) -> None:
-    space, out_dir = cfg.space, run_dir()
-    base, _ = trial_config(cfg, {})  # the fixed overrides are checked before anything is created
-    for name, value_range in space.params.items():  # and each dimension at its bounds or choices
+FINISHED = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+
+
+def check(cfg: TuneConfig) -> TrainConfig:
+    """The trials' fixed overrides and each dimension at its bounds or choices, before anything is created."""
+    base, _ = trial_config(cfg, {})
+    for name, value_range in cfg.space.params.items():
         for value in value_range.choices or [value_range.low, value_range.high]:
             trial_config(cfg, {name: int(value) if value_range.type == "int" else value})
+    return base
+
+
+def open_study(cfg: TuneConfig, shared: bool) -> tuple[optuna.Study, Sweep]:
+    """The study (created or resumed) and its MLflow parent run."""
     uri = cfg.tracking.tracking_uri or tracking.default_tracking_uri()
-    experiment_id = tracking.setup_experiment(uri, experiment_name(cfg.tracking, base.scenario.name))
-    study = make_study(cfg)
-    sweep = open_parent(cfg, study, uri, experiment_id)
-    finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
-    remaining = cfg.n_trials - len(study.get_trials(deepcopy=False, states=finished))
-    print(
-        f"qnav: study {space.study} in {storage_url(cfg)}: {cfg.n_trials - remaining} trials done, "
-        f"{max(remaining, 0)} to run; MLflow parent run {sweep.parent_run_id}"
-    )
+    experiment_id = tracking.setup_experiment(uri, experiment_name(cfg.tracking, check(cfg).scenario.name))
+    study = make_study(cfg, shared)
+    return study, open_parent(cfg, study, uri, experiment_id)
+
+
+def run_trials(cfg: TuneConfig, study: optuna.Study, sweep: Sweep, out_dir: Path) -> None:
+    """Run trials until the study holds `cfg.n_trials` finished ones (counting those other workers run now)."""
+    space, uri = cfg.space, sweep.tracking_uri
 
     def objective(trial: optuna.Trial) -> float:
         sampled = {name: suggest(trial, name, value_range) for name, value_range in space.params.items()}
@@ -151,22 +186,91 @@ def main(cfg: TuneConfig) -> None:
         MlflowClient(uri).set_tag(result.run_id, "qnav.trial_state", "complete")
         return value
 
-    failed = True
-    try:
-        if remaining > 0:
-            study.optimize(objective, n_trials=remaining, catch=(), show_progress_bar=True)
-        failed = False
-    finally:
-        frame = trials_frame(study)
-        frame.to_csv(out_dir / "trials.csv", index=False)
-        picture = study_history(frame, out_dir / "study_history.png", str(space.direction) == "maximize", space.study)
-        client = MlflowClient(uri)
-        client.log_artifact(sweep.parent_run_id, str(out_dir / "trials.csv"))
-        client.log_artifact(sweep.parent_run_id, str(picture))
-        shown = ["objective", "targets_per_1k", "contacts_per_1k"]
-        finish_parent(sweep, out_dir, "objective", str(space.direction), shown, failed)
+    counted = (*FINISHED, optuna.trial.TrialState.RUNNING)  # the trials other workers run count: no overshoot
+    if len(study.get_trials(deepcopy=False, states=FINISHED)) < cfg.n_trials:
+        enough = optuna.study.MaxTrialsCallback(cfg.n_trials, states=counted)
+        study.optimize(objective, callbacks=[enough], catch=(), show_progress_bar=cfg.progress)
+
+
+def summarise(cfg: TuneConfig, study: optuna.Study, sweep: Sweep, out_dir: Path, failed: bool) -> None:
+    """The trials' table and history into the parent run, which ends; the best trial on the terminal."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frame = trials_frame(study)
+    frame.to_csv(out_dir / "trials.csv", index=False)
+    maximize = str(cfg.space.direction) == "maximize"
+    picture = study_history(frame, out_dir / "study_history.png", maximize, cfg.space.study)
+    client = MlflowClient(sweep.tracking_uri)
+    client.log_artifact(sweep.parent_run_id, str(out_dir / "trials.csv"))
+    client.log_artifact(sweep.parent_run_id, str(picture))
+    shown = ["objective", "targets_per_1k", "contacts_per_1k"]
+    finish_parent(sweep, out_dir, "objective", str(cfg.space.direction), shown, failed)
     print(frame.to_markdown(index=False, floatfmt=".4g"))
     if any(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials):
         best = study.best_trial
         print(f"best: trial {best.number}, objective {best.value:.4g}, {best.params}")
     print(f"qnav compare sweep={sweep.sweep_id}   # the trials' MLflow runs")
+
+
+def announce(cfg: TuneConfig, study: optuna.Study, sweep: Sweep, shared: bool) -> None:
+    done = len(study.get_trials(deepcopy=False, states=FINISHED))
+    print(
+        f"qnav: study {cfg.space.study} in {storage_url(cfg, shared)}: {done} trials done, "
+        f"{max(cfg.n_trials - done, 0)} to run; MLflow parent run {sweep.parent_run_id}"
+    )
+
+
+@hydra_app("tune")
+def main(cfg: TuneConfig) -> None:
+    shared = HydraConfig.get().mode == RunMode.MULTIRUN
+    if shared:  # one worker of several: `StudyCallback` opened the study and its parent run, and sums up
+        sweep = Sweep.current()
+        if sweep is None:
+            fail("tune workers (qnav tune -m worker=...) need the study's callback: hydra.callbacks.study")
+        run_trials(cfg, make_study(cfg, shared), sweep, run_dir())
+        return
+    try:
+        study, sweep = open_study(cfg, shared)
+    except ValueError as error:
+        fail(str(error))
+    announce(cfg, study, sweep, shared)
+    failed = True
+    try:
+        run_trials(cfg, study, sweep, run_dir())
+        failed = False
+    finally:
+        summarise(cfg, study, sweep, run_dir(), failed)
+
+
+class StudyCallback(Callback):
+    """`qnav tune -m worker=...`: before the workers start, the study and its parent run (exported to the jobs as
+    a sweep); when they end, the summary, in the launching process."""
+
+    def __init__(self) -> None:
+        self.opened: tuple[TuneConfig, optuna.Study, Sweep] | None = None
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        mark_started()
+        jobs = job_configs(config, "tune") or []
+        if len({(c.space.study, c.storage) for c in jobs}) > 1:
+            print("qnav: tune workers share one study: sweep `worker` only", file=sys.stderr)
+            raise SystemExit(2)
+        try:
+            cfg = jobs[0]
+            study, sweep = open_study(cfg, shared=True)
+        except ValueError as error:
+            print(f"qnav: {error}", file=sys.stderr)
+            raise SystemExit(2) from None
+        sweep.export()
+        announce(cfg, study, sweep, shared=True)
+        print(f"qnav: {len(jobs)} workers share it")
+        self.opened = (cfg, study, sweep)
+        atexit.register(self._finish, config, True)  # a failed worker ends the multirun before on_multirun_end
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        self._finish(config, failed=False)
+
+    def _finish(self, config: DictConfig, failed: bool) -> None:
+        if self.opened is None:
+            return
+        (cfg, study, sweep), self.opened = self.opened, None
+        summarise(cfg, study, sweep, Path(str(config.hydra.sweep.dir)), failed)
