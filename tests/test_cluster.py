@@ -163,3 +163,20 @@ def test_a_cancelled_or_killed_job_ends_its_run_and_the_parent_says_so(cluster, 
     assert tags(children[2])["qnav.error"].startswith(f"SLURM job {array}_2 ended")
     assert parent["info"]["status"] == "FAILED" and tags(parent)["qnav.failed_jobs"] == "#1 #2"
     assert "sweep_summary.csv" in artifacts(cluster, parent)
+
+
+def test_tune_workers_as_slurm_jobs_share_one_study(cluster, tmp_path):
+    """Two workers, each a SLURM job, on Optuna's journal file: the study's trials, each a child of its parent."""
+    train = ",".join(f"'{o}'" for o in TINY)
+    args = ["tune", "-m", *SLURM, "worker=range(2)", "n_trials=4", "interim_every=0", f"train=[{train}]"]
+    args += [f"storage=journal:{tmp_path / 'study.journal'}", "tracking.experiment=c-tune", "progress=false"]
+    done = cluster.qnav(*args, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stderr.count("COMPLETED") == 2 and "sacct" not in done.stdout + done.stderr
+    runs = cluster.search_runs([experiment_id(cluster, "c-tune")])
+    (parent,) = [r for r in runs if tags(r).get("qnav.sweep_command") == "tune"]
+    children = [r for r in runs if tags(r).get("mlflow.parentRunId") == parent["info"]["run_id"]]
+    assert parent["info"]["status"] == "FINISHED"
+    assert sorted(int(tags(r)["qnav.trial"]) for r in children) == [0, 1, 2, 3]
+    assert all(r["info"]["status"] == "FINISHED" and "objective" in metrics(r) for r in children)
+    assert {"trials.csv", "study_history.png"} <= artifacts(cluster, parent)
