@@ -202,7 +202,7 @@ def _summarise(
     markdown = frame.to_markdown(index=False, floatfmt=".4g") if len(frame) else "(no jobs logged)"
     (out_dir / "sweep_summary.md").write_text(f"# sweep {sweep.sweep_id}\n\n{markdown}\n")
     files = [out_dir / "sweep_summary.csv", out_dir / "sweep_summary.md"]
-    # the recipes: jobs that differ only in their training seed pooled, ranked by the pooled figure
+    # the recipes: finished jobs that differ only in their training seed pooled, ranked by the pooled figure
     recipe, seed = recipes(frame) if len(frame) else (pd.Series(dtype=str), pd.Series(dtype=str))
     labels = {"job", *(_label(c) for c in SUMMARY_COLUMNS)}
     metric_names = [  # the figures themselves: their intervals over evaluation seeds give way to the pooled ones
@@ -210,7 +210,8 @@ def _summarise(
         for c in frame.columns
         if c not in labels and pd.api.types.is_numeric_dtype(frame[c]) and not c.endswith(("_ci95", "_n"))
     ]
-    pooled = pool_seeds(frame, recipe, metric_names, seed) if len(frame) else pd.DataFrame()
+    done = frame["status"] == "FINISHED" if "status" in frame.columns else pd.Series(True, index=frame.index)
+    pooled = pool_seeds(frame[done], recipe[done], metric_names, seed[done]) if done.any() else pd.DataFrame()
     if metric in pooled.columns:
         pooled = pooled.sort_values(metric, ascending=goal != "maximize", kind="stable")
     pooled.to_csv(out_dir / "sweep_recipes.csv", index=False)
