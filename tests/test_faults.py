@@ -19,7 +19,7 @@ TINY = [
     "collector.num_envs=8",
     "collector.frames_per_batch=256",
     "collector.compile_sim=false",
-    "collector.workers=0",  # exact resume: one collector in the training process
+    # the default collector.workers=1: the worlds are stepped in a collector process, which dies with each kill
     "eval.steps=50",
     "eval.num_envs=4",
     "eval.seeds=[0,1]",
@@ -34,7 +34,7 @@ def train(tmp_path, *overrides) -> subprocess.Popen:
     return subprocess.Popen([*args, *overrides], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
-@pytest.mark.slow  # eleven starts of `qnav train` and an uninterrupted one: about three minutes
+@pytest.mark.slow  # eleven starts of `qnav train` and an uninterrupted one: about two to four minutes
 def test_ten_sigkills_at_random_moments_leave_one_run_and_the_uninterrupted_brain(tmp_path):
     whole = train(tmp_path, f"hydra.run.dir={tmp_path / 'whole'}", "tracking.experiment=whole")
     assert whole.wait(timeout=600) == 0, whole.stderr.read()[-3000:]
