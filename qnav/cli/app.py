@@ -19,12 +19,15 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 import hydra
+from hydra import compose
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import ChoiceSweep
 from hydra.errors import HydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from qnav.agents.config import choice_error
 from qnav.cli import schema
@@ -177,3 +180,25 @@ def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[],
         return main
 
     return decorate
+
+
+def sweep_overrides(config: DictConfig) -> list[str]:
+    """What the basic sweeper expands: `hydra.sweeper.params` first, then the command line's overrides."""
+    params = [f"{k}={v}" for k, v in (config.hydra.sweeper.get("params") or {}).items()]
+    return params + [str(o) for o in config.hydra.overrides.task]
+
+
+def job_configs(config: DictConfig, config_name: str) -> list[Any] | None:
+    """Every job's config, typed and checked (exit code 2 on the first bad one); None: another sweeper than
+    Hydra's basic one expands the jobs its own way."""
+    if config.hydra.sweeper._target_ != "hydra._internal.core_plugins.basic_sweeper.BasicSweeper":
+        return None
+    parsed = OverridesParser.create().parse_overrides(sweep_overrides(config))
+    jobs, typed = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch], []
+    for number, job in enumerate(jobs):
+        try:
+            typed.append(to_object(compose(config_name, overrides=job)))
+        except (ConfigError, HydraException, OmegaConfBaseException) as error:
+            print(f"qnav: sweep job #{number} ({' '.join(job)}) is invalid: {error}", file=sys.stderr)
+            raise SystemExit(2) from None
+    return typed

@@ -17,30 +17,19 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hydra import compose
-from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.errors import HydraException
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
-from omegaconf.errors import OmegaConfBaseException
 
 from qnav import tracking
-from qnav.cli.app import mark_started, to_object
-from qnav.sim import ConfigError
+from qnav.cli.app import job_configs, mark_started, sweep_overrides
 from qnav.tracking import experiment_name
 from qnav.tracking.sweeps import ENV, Sweep, finish_parent, start_parent
 
 
-def _overrides(config: DictConfig) -> list[str]:
-    """What the basic sweeper expands: `hydra.sweeper.params` first, then the command line's overrides."""
-    params = [f"{k}={v}" for k, v in (config.hydra.sweeper.get("params") or {}).items()]
-    return params + [str(o) for o in config.hydra.overrides.task]
-
-
 def sweep_definition(config: DictConfig) -> tuple[dict[str, str], tuple[str, ...]]:
     """The sweep's overrides as params (the command line's win) and the keys it varies."""
-    params, swept, texts = {}, set(), _overrides(config)
+    params, swept, texts = {}, set(), sweep_overrides(config)
     for text, override in zip(texts, OverridesParser.create().parse_overrides(texts), strict=True):
         key = override.get_key_element().lstrip("+~")
         params[f"sweep.{key}"] = text.partition("=")[2]
@@ -54,22 +43,6 @@ def check_jobs(config: DictConfig, config_name: str) -> int:
     job 0 has spent anything. Returns the number of jobs."""
     jobs = job_configs(config, config_name)
     return -1 if jobs is None else len(jobs)
-
-
-def job_configs(config: DictConfig, config_name: str) -> list[Any] | None:
-    """Every job's config, typed and checked (exit code 2 on the first bad one); None: another sweeper than
-    Hydra's basic one expands the jobs its own way."""
-    if config.hydra.sweeper._target_ != "hydra._internal.core_plugins.basic_sweeper.BasicSweeper":
-        return None
-    parsed = OverridesParser.create().parse_overrides(_overrides(config))
-    jobs, typed = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch], []
-    for number, job in enumerate(jobs):
-        try:
-            typed.append(to_object(compose(config_name, overrides=job)))
-        except (ConfigError, HydraException, OmegaConfBaseException) as error:
-            print(f"qnav: sweep job #{number} ({' '.join(job)}) is invalid: {error}", file=sys.stderr)
-            raise SystemExit(2) from None
-    return typed
 
 
 class SweepCallback(Callback):

@@ -31,9 +31,8 @@ from mlflow import MlflowClient
 from omegaconf import DictConfig, OmegaConf
 
 from qnav import tracking
-from qnav.cli.app import fail, hydra_app, log, mark_started, run_dir
+from qnav.cli.app import fail, hydra_app, job_configs, log, mark_started, run_dir
 from qnav.cli.schema import ParamRange, TrainConfig, TuneConfig
-from qnav.cli.sweep import job_configs
 from qnav.eval.plots import study_history
 from qnav.tracking import experiment_name
 from qnav.tracking.sweeps import Sweep, finish_parent, start_parent
