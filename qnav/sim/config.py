@@ -1,4 +1,4 @@
-"""Typed scenario settings for the simulator: every number of world.md is a field here.
+"""Typed scenario settings for the simulator: every number of docs/world.md is a field here.
 
 The dataclasses are plain Python (no Hydra import) so `qnav.sim` stays usable alone; `qnav.cli` registers
 them in Hydra's ConfigStore, where the `str` enums make a typo in an override fail with the list of choices.
@@ -13,11 +13,7 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from enum import StrEnum
 from typing import Any
 
-
-class Layout(StrEnum):
-    open = "open"
-    office = "office"
-    custom = "custom"
+from qnav.sim.layouts import Layout, object_capacity
 
 
 class Boundary(StrEnum):
@@ -49,7 +45,7 @@ class Respawn(StrEnum):
 
 class CircleRange(StrEnum):
     surface = "surface"  # true ray-circle intersection distance
-    waterworld = "waterworld"  # the demo's item test, quirk included (world.md)
+    waterworld = "waterworld"  # the demo's item test, quirk included (docs/world.md)
 
 
 class RayDirection(StrEnum):
@@ -96,7 +92,7 @@ class SensorConfig:
 
 @dataclass
 class RewardConfig:
-    """Reward terms of world.md; the paper's +1 / -1, a safety penalty and optional shaping."""
+    """Reward terms of docs/world.md; the paper's +1 / -1, a safety penalty and optional shaping."""
 
     target: float = 1.0
     obstacle: float = -1.0
@@ -112,7 +108,7 @@ class RewardConfig:
 
 @dataclass
 class ScenarioConfig:
-    """A world of world.md. Defaults are the `dynamic` preset's but for the object counts and speed."""
+    """A world of docs/world.md. Defaults are the `dynamic` preset's but for its safety penalty (0 here)."""
 
     name: str = "custom"
     width: float = 700.0
@@ -153,7 +149,7 @@ class ScenarioConfig:
     max_age: int = 5000
     age_check_every: int = 100
     age_removal_prob: float = 0.1
-    random_initial_age: bool = False  # desynchronise worlds' ageing waves (metrics.md): ages uniform in [0, max_age)
+    random_initial_age: bool = False  # desynchronise worlds' ageing waves (docs/metrics.md): ages in [0, max_age)
     sensor: SensorConfig = field(default_factory=SensorConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
 
@@ -220,7 +216,7 @@ class ScenarioConfig:
             _check(self.width >= 600 and self.height >= 400, "layout", "office needs a world of at least 600 x 400")
         if self.boundary is Boundary.clamp:
             _check(self.layout is Layout.open, "boundary", "clamp (the WaterWorld rule) needs layout open")
-        capacity = self.object_capacity()
+        capacity = object_capacity(self)
         _check(
             self.total_objects <= capacity,
             "n_objects" if self.n_objects is not None else "n_targets + n_obstacles",
@@ -237,15 +233,6 @@ class ScenarioConfig:
     def terminal_speed(self) -> float:
         """Speed the robot reaches holding one action: a * damping / (1 - damping)."""
         return self.accel * self.damping / (1 - self.damping)
-
-    def object_capacity(self) -> int:
-        """Most objects the free space holds: their footprints may cover at most half of it."""
-        from qnav.sim.layouts import wall_length
-
-        reach = self.object_radius + self.spawn_margin
-        free_area = self.width * self.height - wall_length(self) * 2 * reach
-        footprint = math.pi * reach**2
-        return max(0, int(0.5 * free_area / footprint))
 
 
 def _merge(base: Any, overrides: dict[str, Any], prefix: str = "") -> Any:
