@@ -81,10 +81,10 @@ def cast_circles(
     qx = centres[..., 0] - origin[:, 0, None]  # (B, N) robot -> centre
     qy = centres[..., 1] - origin[:, 1, None]
     if not unroll:
-        key, rng = _ray_circle(qx[..., None], qy[..., None], ux, uy, max_range, radius, waterworld)  # (B, N, K)
+        key, hit_range = _ray_circle(qx[..., None], qy[..., None], ux, uy, max_range, radius, waterworld)  # (B, N, K)
         key = torch.where(alive[..., None], key, INF)
         best, index = key.min(dim=1)
-        return best, torch.gather(rng, 1, index[:, None, :]).squeeze(1), index, None
+        return best, torch.gather(hit_range, 1, index[:, None, :]).squeeze(1), index, None
     # Per circle, (B, 1) values hoisted out of the ray loop; a dead circle gets an infinite squared distance,
     # so no ray hits it. The loop keeps the running minimum and the index of its circle.
     dist2 = torch.where(alive, qx * qx + qy * qy, INF)
@@ -104,11 +104,11 @@ def cast_circles(
         dist2 = torch.where(used, torch.gather(dist2, 1, slot_index), INF)
         qx, qy = torch.gather(qx, 1, slot_index), torch.gather(qy, 1, slot_index)
     best = origin.new_full((origin.shape[0], dirs.shape[0]), INF)
-    best_rng, best_index = best, torch.zeros_like(best)
+    best_range, best_index = best, torch.zeros_like(best)
     for n in range(qx.shape[1]):
         cx, cy = qx[:, n, None], qy[:, n, None]
         if waterworld:
-            key, rng = _ray_circle(cx, cy, ux, uy, max_range, radius, waterworld)  # (B, K)
+            key, hit_range = _ray_circle(cx, cy, ux, uy, max_range, radius, waterworld)  # (B, K)
             key = torch.where(alive[:, n, None], key, INF)
         else:  # `_ray_circle`'s surface mode, the same float ops; sqrt of a miss is nan, and nan compares false
             along = cx * ux + cy * uy
@@ -118,12 +118,12 @@ def cast_circles(
         closer = key < best
         best = torch.where(closer, key, best)
         if waterworld:  # in surface mode the range is the key: `best` itself
-            best_rng = torch.where(closer, rng, best_rng)
+            best_range = torch.where(closer, hit_range, best_range)
         best_index = torch.where(closer, float(n), best_index)
     index = best_index.long()
     if slot_index is not None:
         index = torch.gather(slot_index, 1, index)
-    return best, best_rng if waterworld else best, index, overflow
+    return best, best_range if waterworld else best, index, overflow
 
 
 def segment_push(pos: Tensor, prev: Tensor, radius: float, seg_a: Tensor, seg_e: Tensor) -> Tensor:
