@@ -33,7 +33,7 @@ def test_compiled_reading_of_crowded_worlds_matches_eager():
     world.obj_pos[:3] = crowd.clamp(15, 485)  # worlds 0-2: about 40 objects in reach, more than the slots
     world.obj_alive[:] = True
     robot_pos, robot_vel, pos, vel, target, alive = world._sensed_objects()
-    overflow = world._sense_graphs(robot_pos, robot_vel, pos, vel, target, alive)[0]
+    overflow = world.graphs.sense(robot_pos, robot_vel, pos, vel, target, alive)[0]
     assert overflow[:3].all() and not overflow[3:].any()
     assert torch.allclose(world._sense_fused(robot_pos, robot_vel, pos, vel, target, alive), world.sense(), atol=1e-5)
 
@@ -54,7 +54,7 @@ def test_compiled_world_matches_eager_at_the_training_batch(name):
             crowd = eager.robot_pos[rows, None] + (torch.rand(4, eager.num_objects, 2, generator=gen) - 0.5) * 200
             for world in (eager, fused):
                 world.obj_pos[rows] = crowd.clamp(15, 485)
-            overflow = fused._sense_graphs(*fused._sensed_objects())[0]
+            overflow = fused.graphs.sense(*fused._sensed_objects())[0]
             crowded += int(overflow[rows].sum())  # more in reach than the slots: these are read again eagerly
         action = torch.randint(0, 4, (batch,), generator=gen)
         a, b = eager.step(action), fused.step(action)

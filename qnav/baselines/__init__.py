@@ -12,7 +12,8 @@ import torch
 from torch import Tensor
 
 from qnav.sim import ScenarioConfig
-from qnav.sim.world import ACTION_DELTAS, World
+from qnav.sim.physics import ACTION_DELTAS
+from qnav.sim.world import World
 
 Policy = Callable[[Tensor], Tensor]  # observations (B, D) -> actions (B,): a baseline, a brain, a navigator
 

@@ -1,4 +1,4 @@
-"""The batched tensor world of world.md: layouts, physics, laser, scenarios. Imports torch only."""
+"""The batched tensor world of docs/world.md: layouts, physics, laser, spawning, scenarios. Imports torch only."""
 
 from qnav.sim.config import (
     PRESETS,
@@ -8,7 +8,9 @@ from qnav.sim.config import (
     SensorConfig,
     make_scenario,
 )
-from qnav.sim.world import ACTION_NAMES, VALUES_PER_RAY, StepOutput, World
+from qnav.sim.physics import ACTION_NAMES
+from qnav.sim.sensing import VALUES_PER_RAY
+from qnav.sim.world import StepOutput, World
 
 __all__ = [
     "ACTION_NAMES",

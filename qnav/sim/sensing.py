@@ -1,0 +1,135 @@
+"""The laser: rays cast against the walls and the live objects, and the observation read from the hits.
+
+Pure tensor functions of a frozen record (`Laser`). A reading is `cast` (the nearest wall and object along
+each ray), then `reading` (5 values per ray and the robot's own velocity: docs/world.md's 152); compiled, the
+two are separate graphs for many worlds, as the casting loop vectorises only without the payload's gathers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from qnav.sim import geometry
+from qnav.sim.config import CircleRange, RayDirection, ScenarioConfig, Task
+from qnav.sim.graphs import as_mask
+
+VALUES_PER_RAY = ("wall_range", "target_range", "obstacle_range", "sensed_vx", "sensed_vy")
+
+
+def ray_directions(config: ScenarioConfig) -> Tensor:
+    """Unit vectors (K, 2) of the laser's rays, in observation order."""
+    angles = torch.tensor(config.sensor.ray_angles(), dtype=torch.float64)
+    first, second = torch.cos(angles), torch.sin(angles)
+    if config.sensor.direction is RayDirection.sin_cos:
+        first, second = second, first
+    return torch.stack((first, second), dim=-1).to(torch.float32)
+
+
+def slot_count(config: ScenarioConfig) -> int | None:
+    """How many objects in the laser's reach the compiled casting loop visits per world (None: all of them).
+
+    The expected count plus four standard deviations (Poisson) plus 4, a multiple of 4; worlds with more are
+    read again eagerly (see `geometry.cast_circles`). Not in waterworld's sensor mode, whose quirk has no such
+    simple bound on the reach.
+    """
+    c, sensor = config, config.sensor
+    sensed = c.total_objects + (c.task is Task.goal and c.goal_visible)
+    reach = sensor.max_range + c.object_radius + 1
+    expected = sensed * min(1.0, math.pi * reach * reach / (c.width * c.height))
+    slots = 4 * math.ceil((expected + 4 * math.sqrt(expected) + 4) / 4)
+    return slots if slots < sensed and sensor.circle_range is not CircleRange.waterworld else None
+
+
+@dataclass(frozen=True, eq=False)
+class Laser:
+    """One scenario's laser and the walls it sees."""
+
+    ray_dirs: Tensor  # (K, 2) with columns contiguous (a transposed (2, K)): graphs load ux and uy as vectors
+    max_range: float
+    seg_a: Tensor  # (S, 2) wall starts
+    seg_e: Tensor  # (S, 2) wall end - start
+    object_radius: float
+    waterworld: bool  # the demo's item and wall tests (`sensor.circle_range: waterworld`)
+    slots: int | None  # see `slot_count`
+    obj_vel_scale: float  # sensed object velocities are multiplied by this (1 / object_speed when normalised)
+    own_vel_scale: float  # the robot's own velocity likewise (1 / terminal speed)
+
+    @classmethod
+    def of(cls, config: ScenarioConfig, seg_a: Tensor, seg_e: Tensor) -> Laser:
+        c, sensor = config, config.sensor
+        return cls(
+            ray_dirs=ray_directions(c).T.contiguous().to(seg_a.device).T,
+            max_range=sensor.max_range,
+            seg_a=seg_a,
+            seg_e=seg_e,
+            object_radius=c.object_radius,
+            waterworld=sensor.circle_range is CircleRange.waterworld,
+            slots=slot_count(c),
+            obj_vel_scale=1.0 / c.object_speed if sensor.normalize_velocity and c.object_speed > 0 else 1.0,
+            own_vel_scale=1.0 / c.terminal_speed if sensor.normalize_velocity else 1.0,
+        )
+
+
+def sense(laser: Laser, robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, unroll: bool = False):
+    """(overflow, reading) of the state: `cast`, then `reading`."""
+    overflow, *hits = cast(laser, robot_pos, obj_pos, obj_alive, unroll)
+    return overflow, reading(laser, robot_vel, obj_vel, obj_target, *hits)
+
+
+def cast(laser: Laser, robot_pos, obj_pos, obj_alive, unroll: bool = False) -> tuple[Tensor | None, ...]:
+    """(overflow, the rays' nearest wall (B, K), and their nearest live object's key, range, index (B, K)).
+
+    `unroll` is the compiled form: an unrolled loop over the objects in reach (`Laser.slots`); `overflow`
+    (B,) flags the worlds with more (see `geometry.cast_circles`), None without slots."""
+    wall_t = geometry.cast_segments(
+        robot_pos, laser.ray_dirs, laser.max_range, laser.seg_a, laser.seg_e, laser.waterworld
+    )
+    if not obj_pos.shape[1]:
+        return None, wall_t
+    alive = as_mask(obj_alive)  # bool or the graphs' uint8
+    *hits, overflow = geometry.cast_circles(
+        robot_pos,
+        laser.ray_dirs,
+        laser.max_range,
+        obj_pos,
+        laser.object_radius,
+        alive,
+        laser.waterworld,
+        unroll,
+        laser.slots if unroll else None,
+    )
+    return overflow, wall_t, *hits
+
+
+def reading(laser: Laser, robot_vel, obj_vel, obj_target, wall_t, key=None, hit_range=None, index=None) -> Tensor:
+    """The (B, 152) observation from the casting's results: 5 values per ray, then the robot's velocity."""
+    max_range = laser.max_range
+    B, K = wall_t.shape
+    if key is not None:
+        item = key < wall_t  # walls win ties (tested first in the demo)
+        is_target = torch.gather(as_mask(obj_target), 1, index)
+        sensed_vx = torch.gather(obj_vel[..., 0], 1, index) * laser.obj_vel_scale
+        sensed_vy = torch.gather(obj_vel[..., 1], 1, index) * laser.obj_vel_scale
+    else:
+        item = torch.zeros_like(wall_t, dtype=torch.bool)
+        is_target, hit_range = item, wall_t
+        sensed_vx, sensed_vy = torch.zeros_like(wall_t), torch.zeros_like(wall_t)
+    ones = torch.ones_like(wall_t)
+    wall_val = torch.where(~item & (wall_t <= max_range), wall_t / max_range, ones)
+    target_val = torch.where(item & is_target, hit_range / max_range, ones)
+    obstacle_val = torch.where(item & ~is_target, hit_range / max_range, ones)
+    sensed_vx, sensed_vy = torch.where(item, sensed_vx, 0.0), torch.where(item, sensed_vy, 0.0)
+    rays = torch.stack((wall_val, target_val, obstacle_val, sensed_vx, sensed_vy), dim=-1)
+    return torch.cat((rays.reshape(B, K * 5), robot_vel * laser.own_vel_scale), dim=-1)
+
+
+def with_beacon(robot_pos, robot_vel, pos, vel, target, alive, beacon) -> tuple[Tensor, ...]:
+    """The sensed objects with the goal task's beacon (B, 2) appended as one more live, still target."""
+    b = robot_pos.shape[0]
+    one = torch.ones(b, 1, dtype=torch.uint8, device=robot_pos.device)
+    pos, vel = torch.cat((pos, beacon[:, None]), 1), torch.cat((vel, vel.new_zeros(b, 1, 2)), 1)
+    return robot_pos, robot_vel, pos, vel, torch.cat((target, one), 1), torch.cat((alive, one), 1)

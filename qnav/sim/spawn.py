@@ -1,0 +1,176 @@
+"""Free positions by rejection sampling: robot starts, goals, object spawns and respawns (docs/world.md).
+
+Free space is `reach` away from every wall and clear of the robot; the WaterWorld rule (`boundary: clamp`)
+checks neither, as the demo does not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from qnav.sim import geometry
+from qnav.sim.config import Boundary, ConfigError, ScenarioConfig
+from qnav.sim.graphs import dynamic_batch
+
+
+@dataclass(frozen=True, eq=False)
+class FreeSpace:
+    """What decides where a scenario's robot, goal and objects may be placed."""
+
+    width: float
+    height: float
+    seg_a: Tensor  # (S, 2) wall starts
+    seg_e: Tensor  # (S, 2) wall end - start
+    inner_a: Tensor  # (S - 4, 2) starts of the walls inside the border box (a goal lies behind one)
+    inner_b: Tensor  # (S - 4, 2) their ends
+    clamp: bool  # the WaterWorld rule: every point is free
+    robot_radius: float
+    robot_reach: float  # a robot's or goal's centre keeps this far from walls: robot_radius + spawn_margin
+    object_reach: float  # an object's likewise: object_radius + spawn_margin
+    goal_min_distance: float
+    goal_behind_wall: bool
+
+    @classmethod
+    def of(cls, config: ScenarioConfig, segments: Tensor) -> FreeSpace:
+        c = config
+        inner = segments[4:]  # the border box comes first
+        return cls(
+            width=c.width,
+            height=c.height,
+            seg_a=segments[:, :2].contiguous(),
+            seg_e=(segments[:, 2:] - segments[:, :2]).contiguous(),
+            inner_a=inner[:, :2].contiguous(),
+            inner_b=inner[:, 2:].contiguous(),
+            clamp=c.boundary is Boundary.clamp,
+            robot_radius=c.robot_radius,
+            robot_reach=c.robot_radius + c.spawn_margin,
+            object_reach=c.object_radius + c.spawn_margin,
+            goal_min_distance=c.goal_min_distance,
+            goal_behind_wall=c.goal_behind_wall,
+        )
+
+
+def at_least(fast: Tensor, bound: float, exact) -> tuple[Tensor, Tensor | None]:
+    """`exact() >= bound` read from `fast` (equal to `exact()` up to float32 rounding, well below 1e-3),
+    unless some value lies within 2e-3 of the bound: then `exact()` decides (the very same answers), or,
+    when `exact` is None, the second value (a 0-dim bool, else None) says so."""
+    close = ((fast - bound).abs() < 2e-3).any()
+    if exact is None:
+        return fast >= bound, close
+    return (exact() if bool(close) else fast) >= bound, None
+
+
+def is_free(
+    space: FreeSpace, points: Tensor, reach: float, robot: Tensor | None, exact: bool = True
+) -> tuple[Tensor, Tensor | None]:
+    """Whether `points` (n, M, 2) are free: `reach` away from every wall and clear of the robot.
+
+    `robot` is (n, 2), or (n, P, 2) robot-sized places to keep clear (the goal task adds the goal). Returns
+    (free, close): without `exact`, `close` (0-dim bool) says whether some answer came within float32
+    rounding of its bound (see `at_least`); with it, the answers are exact and `close` is None."""
+    if space.clamp:
+        free = torch.ones(points.shape[:-1], dtype=torch.bool, device=points.device)
+        return free, None if exact else points.new_zeros((), dtype=torch.bool)
+    px, py = points[..., 0], points[..., 1]
+    wall = geometry.segment_distance_xy(px, py, space.seg_a, space.seg_e)
+    ok, close = at_least(
+        wall, reach, (lambda: geometry.segment_distance(points, space.seg_a, space.seg_e)) if exact else None
+    )
+    if robot is not None:
+        places = robot if robot.dim() == 3 else robot[:, None, :]
+        dx, dy = px[:, :, None] - places[:, None, :, 0], py[:, :, None] - places[:, None, :, 1]
+        gap = (dx * dx + dy * dy).amin(-1).sqrt()
+        exact_gap = lambda: torch.linalg.vector_norm(points[:, :, None, :] - places[:, None], dim=-1).amin(-1)
+        clear, near = at_least(gap, space.robot_radius + reach, exact_gap if exact else None)
+        ok = ok & clear
+        close = None if exact else close | near
+    return ok, close
+
+
+def free_pick(
+    space: FreeSpace, unit: Tensor, lo: Tensor, span: Tensor, reach: float, robot: Tensor | None, exact=False
+):
+    """One round of rejection sampling: candidates `lo + unit * span` (n, count, tries, 2), each position's first
+    free one (n, count, 2), whether it has one (n, count), and `close` (see `is_free`)."""
+    n, count, tries = unit.shape[:3]
+    cand = lo + unit * span
+    ok, close = is_free(space, cand.reshape(n, count * tries, 2), reach, robot, exact)
+    ok = ok.reshape(n, count, tries)
+    first = ok.to(torch.uint8).argmax(dim=-1)  # the first free candidate of each position
+    pick = torch.gather(cand, 2, first[..., None, None].expand(n, count, 1, 2)).squeeze(2)
+    return pick, ok.any(dim=-1), close
+
+
+class Spawner:
+    """Free positions drawn from a world's generator.
+
+    `pick_graph` is `free_pick` compiled on float32 distances with its batch dimension dynamic (one graph for
+    any number of worlds or respawns); a round where a distance lies within float32 rounding of its bound is
+    redone eagerly, so the answers are always the exact ones. Without it every round runs eagerly, exactly.
+    """
+
+    def __init__(self, space: FreeSpace, generator: torch.Generator, pick_graph=None) -> None:
+        self.space, self.generator, self.pick_graph = space, generator, pick_graph
+        self.device = space.seg_a.device
+        self._boxes: dict[float, tuple[Tensor, Tensor]] = {}
+
+    def uniform(self, *shape: int) -> Tensor:
+        return torch.rand(*shape, generator=self.generator, device=self.device)
+
+    def box(self, reach: float) -> tuple[Tensor, Tensor]:
+        """(lo, hi - lo) of the box of centres `reach` inside the world, made once per reach."""
+        box = self._boxes.get(reach)
+        if box is None:
+            lo = torch.tensor([reach, reach], device=self.device)
+            hi = torch.tensor([self.space.width - reach, self.space.height - reach], device=self.device)
+            box = self._boxes[reach] = (lo, hi - lo)
+        return box
+
+    def free(self, n: int, count: int, reach: float, robot: Tensor | None, tries: int = 4) -> Tensor:
+        """`count` free positions in each of `n` worlds: `tries` candidates per position at once, the first free
+        one taken, the rare remainder drawn again until every position is free."""
+        out = todo = None
+        for _ in range(250):
+            pick, found = self._pick(self.uniform(n, count, tries, 2), *self.box(reach), reach, robot)
+            if out is None:  # the first round: its picks stand where found, the rest are drawn again
+                out, todo = pick, ~found
+            else:
+                found &= todo
+                out = torch.where(found[..., None], pick, out)
+                todo &= ~found
+            if not todo.any():
+                return out
+        raise ConfigError("spawn: no free position found in 1000 tries; the layout leaves too little free space")
+
+    def goal(self, robot: Tensor, tries: int = 16) -> Tensor:
+        """A goal per start (n, 2): free, `goal_min_distance` away and, when `goal_behind_wall` and the layout
+        has inner walls, out of the start's line of sight (so the way leads around a wall, through a doorway)."""
+        space = self.space
+        n = robot.shape[0]
+        out, todo = robot.clone(), torch.ones(n, dtype=torch.bool, device=self.device)
+        lo, span = self.box(space.robot_reach)
+        for _ in range(250):
+            cand = lo + self.uniform(n, tries, 2) * span
+            ok, _ = is_free(space, cand, space.robot_reach, None)
+            ok &= torch.linalg.vector_norm(cand - robot[:, None], dim=-1) >= space.goal_min_distance
+            if space.goal_behind_wall and len(space.inner_a):
+                ok &= geometry.segments_cross(robot[:, None].expand_as(cand), cand, space.inner_a, space.inner_b)
+            first = ok.to(torch.uint8).argmax(-1)
+            found = ok.any(-1) & todo
+            out = torch.where(found[:, None], cand[torch.arange(n, device=self.device), first], out)
+            todo &= ~found
+            if not todo.any():
+                return out
+        raise ConfigError("goal_min_distance: no goal found that far from the start in 4000 tries")
+
+    def _pick(self, unit: Tensor, lo: Tensor, span: Tensor, reach: float, robot: Tensor | None):
+        if self.pick_graph is not None:
+            n = unit.shape[0]
+            args = dynamic_batch(unit, *(() if robot is None else (robot,)))
+            pick, found, close = self.pick_graph(args[0], lo, span, reach, args[1] if len(args) > 1 else None)
+            if not bool(close):
+                return pick[:n], found[:n]
+        return free_pick(self.space, unit, lo, span, reach, robot, exact=True)[:2]
