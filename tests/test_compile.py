@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from qnav.sim import World, make_scenario
+from qnav.sim import World, aot, make_scenario
 
 
 @pytest.mark.slow
@@ -21,6 +21,32 @@ def test_compiled_world_matches_eager(name):
         done = a.terminated | a.truncated
         eager.reset(done)
         fused.reset(done)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["dynamic", "waterworld"])
+def test_single_world_ahead_of_time_tick_matches_eager(name):
+    """A single world on the CPU ticks as an AOTInductor package (`qnav.sim.aot`), respawns and resets included."""
+    eager = World(make_scenario(name), 1, seed=0)
+    fused = World(make_scenario(name), 1, seed=0, compile=True)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(200):
+        action = torch.randint(0, 4, (1,), generator=gen)
+        a, b = eager.step(action), fused.step(action)
+        assert torch.allclose(a.obs, b.obs, atol=1e-4)
+        assert torch.equal(a.caught, b.caught) and torch.equal(a.contacts, b.contacts)
+        assert torch.equal(a.terminated, b.terminated) and torch.equal(a.truncated, b.truncated)
+        assert torch.allclose(eager.obj_pos, fused.obj_pos, atol=1e-3)
+        if bool(a.terminated | a.truncated):
+            eager.reset()
+            fused.reset()
+
+
+def test_the_ahead_of_time_ticks_results_are_nested_as_the_ticks():
+    leaves = [torch.tensor(i) for i in range(5)]
+    results = ((leaves[0], leaves[1]), leaves[2], None, (leaves[3],), leaves[4])
+    rebuilt = aot.rebuilder(results)(leaves)
+    assert rebuilt == results and rebuilt[0][1] is leaves[1] and isinstance(rebuilt[3], tuple)
 
 
 @pytest.mark.slow

@@ -15,7 +15,7 @@ from functools import partial
 import torch
 from torch import Tensor
 
-from qnav.sim import geometry, sensing
+from qnav.sim import aot, geometry, sensing
 from qnav.sim.config import ConfigError, ScenarioConfig, Task
 from qnav.sim.graphs import dynamic_batch
 from qnav.sim.layouts import wall_segments
@@ -62,8 +62,19 @@ def tick(physics: Physics, laser: Laser, show_beacon: bool, robot_pos, robot_vel
     return state, need, events, *sensing.sense(laser, *sensed, unroll=True)
 
 
+def tick_example(physics: Physics, num_worlds: int) -> tuple[Tensor | None, ...]:
+    """Inputs of `tick` (zeros) in the shapes, dtypes and layout `World.step` gives it."""
+    B, N, device = num_worlds, physics.num_objects, physics.action_deltas.device
+    zeros = lambda *shape, dtype=torch.float32: torch.zeros(*shape, dtype=dtype, device=device)
+    masks = zeros(B, N, dtype=torch.uint8), zeros(B, N, dtype=torch.uint8)
+    rand = zeros(B, 1 + N) if physics.waterworld_respawn else None
+    objects = (zeros(B, N, 2), zeros(B, N, 2), *masks, zeros(B, N, dtype=torch.int64))
+    clocks = (zeros(B, dtype=torch.int64), zeros(B, dtype=torch.int64))
+    return zeros(B, 2), zeros(B, 2), zeros(B, dtype=torch.int64), *objects, *clocks, rand, zeros(B, 2)
+
+
 def compile_plan(
-    physics: Physics, laser: Laser, space: FreeSpace, show_beacon: bool, num_worlds: int, compile: bool
+    config: ScenarioConfig, physics: Physics, laser: Laser, space: FreeSpace, num_worlds: int, compile: bool
 ) -> Graphs:
     """How the tick runs: the pure functions of `physics`, `sensing` and `spawn`, as `torch.compile`d graphs
     when `compile` (else eagerly, the same functions).
@@ -78,6 +89,8 @@ def compile_plan(
     rounds run `free_pick`, both with their batch dimension dynamic (one graph for any count; see
     `graphs.dynamic_batch`). The robot and object graphs read the (B, N, 2) state on x and y apart (stride 2):
     inductor's tiling heuristic would leave such loops scalar, without it they vectorise (gathered loads).
+    A single world on the CPU (the Gymnasium env) runs its tick as an AOTInductor package (`qnav.sim.aot`):
+    the same graph without dynamo's and the Python wrapper's cost per call, which is most of its tick.
     """
     if compile:  # each World (scenario, B) is a specialisation of the same code: allow many in one process
         torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 256)
@@ -88,11 +101,19 @@ def compile_plan(
         fn = partial(fn, *bound, **keywords)
         return torch.compile(fn, dynamic=False, options=options) if compile else fn
 
+    show_beacon = config.task is Task.goal and config.goal_visible
     if num_worlds <= FEW_WORLDS:  # the tick is overhead-bound: fewer, larger graphs
+        if not compile:
+            whole_tick = None
+        elif num_worlds == 1 and physics.action_deltas.device.type == "cpu":
+            example = tick_example(physics, num_worlds)
+            whole_tick = aot.compile_tick(partial(tick, physics, laser, show_beacon), example, repr(config), strided)
+        else:
+            whole_tick = graph(tick, physics, laser, show_beacon, options=strided)
         return Graphs(
             advance=graph(advance, physics, options=strided),
             sense=graph(sensing.sense, laser, unroll=compile),
-            tick=graph(tick, physics, laser, show_beacon, options=strided) if compile else None,
+            tick=whole_tick,
             free_pick=graph(free_pick, space) if compile else None,
         )
     # compute-bound: graphs that inductor fuses without recomputing
@@ -149,7 +170,7 @@ class World:
         self.laser = Laser.of(c, self.seg_a, self.seg_e)
         self.ray_dirs = self.laser.ray_dirs
         self.compiled = compile
-        self.graphs = compile_plan(self.physics, self.laser, space, self.show_beacon, num_worlds, compile)
+        self.graphs = compile_plan(c, self.physics, self.laser, space, num_worlds, compile)
         self.spawn = Spawner(space, self.generator, self.graphs.free_pick)
 
         B, N = num_worlds, self.num_objects
