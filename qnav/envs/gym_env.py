@@ -47,13 +47,11 @@ def scenario_of(scenario: str | ScenarioConfig, overrides: dict[str, Any]) -> Sc
     return make_scenario(scenario, **overrides)
 
 
+INFO = ("caught", "contacts", "clearance", "wall_contact")  # a step's info: StepOutput's events
+
+
 def _info(out: StepOutput, i: int | slice) -> dict[str, Any]:
-    return {
-        "caught": out.caught[i].cpu().numpy(),
-        "contacts": out.contacts[i].cpu().numpy(),
-        "clearance": out.clearance[i].cpu().numpy(),
-        "wall_contact": out.wall_contact[i].cpu().numpy(),
-    }
+    return {key: getattr(out, key)[i].cpu().numpy() for key in INFO}
 
 
 class NavigationGymEnv(gym.Env):
@@ -167,6 +165,7 @@ class NavigationGymEnv(gym.Env):
         self.observation_space = observation_space(self.scenario)
         self.action_space = spaces.Discrete(4)
         self.world = World(self.scenario, 1, device=device, seed=0, compile=compile_sim)
+        self._action = torch.zeros(1, dtype=torch.long)  # refilled each step: a step's Python costs count at B = 1
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -175,15 +174,9 @@ class NavigationGymEnv(gym.Env):
         return obs[0].cpu().numpy(), {"clearance": float(self.world.clearance()[0])}
 
     def step(self, action):
-        out = self.world.step(torch.tensor([int(action)]))
-        info = {k: v.item() for k, v in _info(out, slice(0, 1)).items()}
-        return (
-            out.obs[0].cpu().numpy(),
-            float(out.reward[0]),
-            bool(out.terminated[0]),
-            bool(out.truncated[0]),
-            info,
-        )
+        out = self.world.step(self._action.fill_(int(action)))
+        info = {key: getattr(out, key).item() for key in INFO}
+        return out.obs[0].cpu().numpy(), out.reward.item(), out.terminated.item(), out.truncated.item(), info
 
     def render(self):
         return render_world(self.world, 0)
