@@ -43,10 +43,11 @@ def test_single_world_ahead_of_time_tick_matches_eager(name):
 
 
 def test_the_ahead_of_time_ticks_results_are_nested_as_the_ticks():
-    leaves = [torch.tensor(i) for i in range(5)]
-    results = ((leaves[0], leaves[1]), leaves[2], None, (leaves[3],), leaves[4])
+    """The package's flat results keep their Nones in place (waterworld's tick reports no overflow)."""
+    leaves = [torch.tensor(0), torch.tensor(1), torch.tensor(2), None, torch.tensor(3), torch.tensor(4)]
+    results = ((leaves[0], leaves[1]), leaves[2], None, (leaves[4],), leaves[5])
     rebuilt = aot.rebuilder(results)(leaves)
-    assert rebuilt == results and rebuilt[0][1] is leaves[1] and isinstance(rebuilt[3], tuple)
+    assert rebuilt == results and rebuilt[0][1] is leaves[1] and rebuilt[4] is leaves[5]
 
 
 @pytest.mark.slow

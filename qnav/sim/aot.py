@@ -70,7 +70,12 @@ def compile_tick(tick: Callable, example: tuple[Tensor | None, ...], key: str, o
             torch._inductor.aoti_compile_and_package(program, package_path=part.name, inductor_configs=options)
         os.replace(part.name, path)  # whole or not at all: another process may be loading it
     run = torch._inductor.aoti_load_package(str(path)).loader.run
-    rebuild = rebuilder(tick(*example))  # which results are None: from one eager call
+    results = tick(*example)  # the results' nesting, from one eager call
+    rebuild = rebuilder(results)
+    # the package's flat results keep the Nones in their places, which `rebuild` relies on: checked once
+    flat = run([x for x in example if x is not None])
+    leaves = torch.utils._pytree.tree_leaves(results, is_leaf=lambda x: x is None)
+    assert [x is None for x in flat] == [x is None for x in leaves], "unexpected layout of the package's results"
 
     def call(*args: Tensor | None):
         return rebuild(run([x for x in args if x is not None]))
@@ -78,22 +83,21 @@ def compile_tick(tick: Callable, example: tuple[Tensor | None, ...], key: str, o
     return call
 
 
-def rebuilder(results: tuple) -> Callable[[list[Tensor]], tuple]:
-    """A function that nests a flat list of tensors as `results` is nested: a tuple of tensors, Nones and
-    tuples of tensors (pytree's general unflatten is slow next to the package's call)."""
+def rebuilder(results: tuple) -> Callable[[list[Tensor | None]], tuple]:
+    """A function that nests the package's flat results (tensors, and Nones in their places) as `results` is
+    nested: a tuple of tensors, Nones and tuples of tensors (pytree's general unflatten is slow next to the
+    package's call)."""
     places, start = [], 0
     for item in results:
-        if item is None:
-            places.append((None, 0, 0))
-        elif isinstance(item, Tensor):
-            places.append((Tensor, start, start + 1))
+        if item is None or isinstance(item, Tensor):
+            places.append((None, start, start + 1))
             start += 1
         else:
             assert all(isinstance(x, Tensor) for x in item), "tuples of tensors only"
             places.append((tuple, start, start + len(item)))
             start += len(item)
 
-    def rebuild(flat: list[Tensor]) -> tuple:
-        return tuple(flat[a] if kind is Tensor else None if kind is None else tuple(flat[a:b]) for kind, a, b in places)
+    def rebuild(flat: list[Tensor | None]) -> tuple:
+        return tuple(flat[a] if kind is None else tuple(flat[a:b]) for kind, a, b in places)
 
     return rebuild
