@@ -65,6 +65,9 @@ def compile_tick(tick: Callable, example: tuple[Tensor | None, ...], key: str, o
         with (
             tempfile.NamedTemporaryFile(dir=path.parent, suffix=".pt2", delete=False) as part,
             warnings.catch_warnings(),
+            # the build writes into this setting's dict, which is part of inductor's cache keys: without a dict of
+            # its own, the process's later graphs would miss the cache that other processes fill
+            torch._inductor.config.patch({"aot_inductor.metadata": {}}),
         ):
             warnings.simplefilter("ignore", FutureWarning)  # torch's packaging uses its own deprecated pytree API
             torch._inductor.aoti_compile_and_package(program, package_path=part.name, inductor_configs=options)
