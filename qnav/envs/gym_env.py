@@ -142,7 +142,9 @@ class NavigationGymEnv(gym.Env):
       or a `qnav.sim.ScenarioConfig`.
     - `render_mode`: `"rgb_array"`: `render()` returns a top-down RGB picture of the world.
     - `device`: the torch device the world's tensors live on.
-    - `compile_sim`: run the simulator's tick as `torch.compile`d graphs (built once, then cached; faster steps).
+    - `compile_sim`: run the simulator's tick compiled, on the CPU as an AOTInductor package (built once per
+      scenario, about a minute, then cached: later starts take seconds) and its resets as `torch.compile`d
+      graphs; several times faster steps.
     - `**overrides`: scenario fields, e.g. `n_obstacles=40`, nested ones as dicts (`sensor={"n_rays": 16}`);
       a keyword that is no field raises `TypeError`.
 
