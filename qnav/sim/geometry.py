@@ -40,7 +40,7 @@ def _ray_circle(qx: Tensor, qy: Tensor, ux: Tensor, uy: Tensor, max_range: float
 
     Returns (key, range): `key` orders hits (inf: no hit); `range` is what the sensor reports.
     """
-    if waterworld:  # the demo's line_point_intersect, quirk included (world.md)
+    if waterworld:  # the demo's line_point_intersect, quirk included (docs/world.md)
         perp = (ux * qy - uy * qx).abs()  # distance of the centre to the ray line
         up_x, up_y = qx + perp * uy, qy - perp * ux  # up = p0 + d * (D.y, -D.x) / |D|, robot-relative
         ua = torch.where(ux.abs() > uy.abs(), up_x / ux, up_y / uy)  # the demo's ua, times max_range
