@@ -202,6 +202,7 @@ def test_tune_runs_trials_as_child_runs_prunes_and_resumes(tmp_path):
     assert len(pd.read_csv(tmp_path / "tune2" / "trials.csv")) == 4
 
 
+@pytest.mark.slow  # two workers' trials: about a minute and a half (the cluster test runs them as SLURM jobs)
 def test_tune_workers_share_one_study_on_a_journal_file(tmp_path):
     """Two workers as joblib jobs: one study, its n_trials (not more), every trial a child of one parent run."""
     train = ",".join(f"'{o}'" for o in TINY)
