@@ -56,7 +56,7 @@ def render_world(world: World, index: int = 0, rays: bool = True) -> np.ndarray:
             _disc(image, x, y, c.object_radius, TARGET if is_target else OBSTACLE)
     if world.goal_task:  # the goal (amber) and, when a guide moves it, the waypoint shown as the target
         goal, beacon = world.goal[index].cpu().numpy(), world.beacon[index].cpu().numpy()
-        if world.planner is not None and not np.allclose(goal, beacon):
+        if world.guide is not None and not np.allclose(goal, beacon):
             _disc(image, beacon[0], beacon[1], 4, WAYPOINT)
         _disc(image, goal[0], goal[1], c.goal_tolerance, GOAL)
     _disc(image, robot[0], robot[1], c.robot_radius, ROBOT)

@@ -85,7 +85,7 @@ def compile_plan(
     object and the objects' moves per ray, and it leaves the casting loop scalar next to the reading's gathers
     (indirect loads). A few worlds (up to `FEW_WORLDS`) tick as one graph (`tick`), since there each graph's
     call costs more than its loops; they are read again (`sense`, one graph) only after respawns or with a
-    planner, which moves the beacon between the move and the reading. Resets read with `sense` and spawn
+    guide, which moves the beacon between the move and the reading. Resets read with `sense` and spawn
     rounds run `free_pick`, both with their batch dimension dynamic (one graph for any count; see
     `graphs.dynamic_batch`). The robot and object graphs read the (B, N, 2) state on x and y apart (stride 2):
     inductor's tiling heuristic would leave such loops scalar, without it they vectorise (gathered loads).
@@ -137,7 +137,7 @@ class World:
     `obj_pos`, `obj_vel` (B, N, 2); `obj_target`, `obj_alive` (B, N) bool; `obj_age` (B, N); `steps` (B,)
     ticks since the episode began; `clock` (B,) ticks since reset (the demo's clock). The goal task adds `goal`
     (B, 2) and `beacon` (B, 2), the point the laser shows as the target to reach: the goal itself, or the
-    waypoint an attached planner (`attach`) puts there before each reading.
+    waypoint an attached guide (`attach`) puts there before each reading.
     """
 
     ray_directions = staticmethod(sensing.ray_directions)
@@ -184,7 +184,7 @@ class World:
         self.steps = zeros(B, dtype=torch.int64)
         self.clock = zeros(B, dtype=torch.int64)
         self.goal, self.beacon = zeros(B, 2), zeros(B, 2)
-        self.planner = None  # e.g. qnav.planning.Guide: `update(world)` moves the beacon before each reading
+        self.guide = None  # e.g. qnav.planning.Guide: `update(world)` moves the beacon before each reading
         self.reset()
 
     # ----------------------------------------------------------------------------------------------- state
@@ -269,19 +269,19 @@ class World:
         self.obj_age.index_copy_(0, index, age)
         self.steps.index_fill_(0, index, 0)
         self.clock.index_fill_(0, index, 0)
-        if self.planner is not None:
-            self.planner.update(self)
+        if self.guide is not None:
+            self.guide.update(self)
         # a fresh tensor (out-of-place index_copy): earlier readings handed out stay as they were
         reading = self._sense_fused(*self._sensed_objects(index)) if self.compiled else self.sense(index)
         self.obs = self.obs.index_copy(0, index, reading)
         return self.obs
 
-    def attach(self, planner) -> None:
-        """Let `planner.update(world)` place the beacon (the waypoint shown as the target) before every reading."""
+    def attach(self, guide) -> None:
+        """Let `guide.update(world)` place the beacon (the waypoint shown as the target) before every reading."""
         if not self.goal_task:
-            raise ConfigError("task: a planner guides the robot to a goal; this scenario's task is chase")
-        self.planner = planner
-        planner.update(self)
+            raise ConfigError("task: a guide leads the robot to a goal; this scenario's task is chase")
+        self.guide = guide
+        guide.update(self)
         self.obs = self.sense()
 
     # ------------------------------------------------------------------------------------------------ step
@@ -291,7 +291,7 @@ class World:
         rand = self._uniform(self.num_worlds, 1 + self.num_objects) if self.physics.waterworld_respawn else None
         action = action.to(self.device).long().reshape(-1)
         before, inputs = self.robot_pos, (self.robot_pos, self.robot_vel, action, *self._graph_state(), rand)
-        if self.graphs.tick is not None and self.planner is None:  # one graph, read again only after respawns
+        if self.graphs.tick is not None and self.guide is None:  # one graph, read again only after respawns
             state, need, events, overflow, obs = self.graphs.tick(*inputs, self.beacon)
         else:
             (state, need, events), obs = self.graphs.advance(*inputs), None
@@ -304,8 +304,8 @@ class World:
             reached = goal_events(self.physics, before, self.robot_pos, self.goal, self.beacon, events)
         else:
             reached = torch.zeros_like(events[1])
-        if self.planner is not None:
-            self.planner.update(self)
+        if self.guide is not None:
+            self.guide.update(self)
         if obs is None:
             self.obs = self._sense_fused(*self._sensed_objects())
         else:
