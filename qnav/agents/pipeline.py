@@ -27,20 +27,12 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 
 AHEAD = 2  # batches asked for before the first update: the workers run one batch ahead of the learner
-
-
 SLOTS = AHEAD + 1  # shared batch buffers per worker: the one the learner reads, and those asked for after it
 
 
-def send(connection, message) -> None:
-    """torch's reduction sends a tensor as a handle to shared memory, so only tensors that no side changes
-    afterwards are sent (weights: copies); batches go through buffers shared once. Messages stay small, so
-    neither side blocks on a full pipe while the other does."""
-    connection.send(message)
-
-
-def receive(connection):
-    return connection.recv()
+# Messages: torch's reduction sends a tensor as a handle to shared memory, so only tensors that no side changes
+# afterwards are sent (weights: copies); batches go through buffers shared once (`SLOTS`). Messages stay small,
+# so neither side blocks on a full pipe while the other does.
 
 
 def collect_in_worker(connection, make_env: Callable, policy: TensorDictModuleBase, frames: int, seed: int) -> None:
@@ -55,25 +47,25 @@ def collect_in_worker(connection, make_env: Callable, policy: TensorDictModuleBa
     batches, slots = iter(collector), None
     try:
         while True:
-            kind, payload = receive(connection)
+            kind, payload = connection.recv()
             if kind == "collect":  # the weights and epsilon to act with, then one batch into the slot named
                 weights, slot = payload
                 policy.load_state_dict(weights)
                 batch = next(batches)
                 if slots is None:  # the first batch: the buffers, shared with the learner once
                     slots = [batch.clone().share_memory_() for _ in range(SLOTS)]
-                    send(connection, (slot, slots))
+                    connection.send((slot, slots))
                 slots[slot].update_(batch)
-                send(connection, (slot, None))
+                connection.send((slot, None))
             elif kind == "snapshot":
                 carrier = collector._carrier.clone().to_dict()  # TorchRL has no public getter for the carried step
                 snapshot = {"world": env.world.snapshot(), "carrier": carrier, "rng": torch.get_rng_state()}
-                send(connection, snapshot)
+                connection.send(snapshot)
             elif kind == "restore":
                 env.world.restore(payload["world"])
                 collector._carrier.update(TensorDict.from_dict(payload["carrier"], batch_size=env.batch_size))
                 torch.set_rng_state(payload["rng"])
-                send(connection, True)
+                connection.send(True)
             else:
                 break
     except (EOFError, BrokenPipeError, ConnectionResetError):
@@ -124,7 +116,7 @@ class PipelinedCollector:
     def _ask(self) -> None:
         weights = {name: value.detach().clone() for name, value in self.policy.state_dict().items()}
         for connection in self.connections:
-            send(connection, ("collect", (weights, self.asked % SLOTS)))
+            connection.send(("collect", (weights, self.asked % SLOTS)))
         self.asked += 1
         self.in_flight += 1
 
@@ -132,10 +124,10 @@ class PipelinedCollector:
         parts = []
         for i, connection in enumerate(self.connections):
             try:
-                slot, slots = receive(connection)
+                slot, slots = connection.recv()
                 if slots is not None:
                     self.slots[i] = slots
-                    slot, _ = receive(connection)
+                    slot, _ = connection.recv()
                 parts.append(self.slots[i][slot])  # read before SLOTS - 1 further batches are asked for
             except (EOFError, ConnectionResetError):
                 self.processes[i].join(timeout=5)
@@ -160,22 +152,22 @@ class PipelinedCollector:
         while self.in_flight:
             self.pending.append(self._receive().clone())  # out of the shared buffers, which later batches reuse
         for connection in self.connections:
-            send(connection, ("snapshot", None))
-        workers = [receive(connection) for connection in self.connections]
+            connection.send(("snapshot", None))
+        workers = [connection.recv() for connection in self.connections]
         pending = [{"data": batch.to_dict(), "batch_size": list(batch.batch_size)} for batch in self.pending]
         return {"pending": pending, "workers": workers}
 
     def load_state_dict(self, state: dict) -> None:
         for connection, worker in zip(self.connections, state["workers"], strict=True):
-            send(connection, ("restore", worker))
+            connection.send(("restore", worker))
         for connection in self.connections:
-            receive(connection)
+            connection.recv()
         self.pending = deque(TensorDict.from_dict(b["data"], batch_size=b["batch_size"]) for b in state["pending"])
 
     def shutdown(self) -> None:
         for connection in self.connections:
             with contextlib.suppress(OSError):
-                send(connection, ("stop", None))
+                connection.send(("stop", None))
         for process in self.processes:
             process.join(timeout=10)
             if process.is_alive():
