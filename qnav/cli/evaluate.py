@@ -16,7 +16,7 @@ from qnav.cli.schema import EvaluateConfig, PolicyKind
 from qnav.eval import evaluate, random_policy
 from qnav.eval.rollout import measurement_window
 from qnav.eval.summary import log_evaluation
-from qnav.planning import Mode, with_navigator
+from qnav.planning import PLANNERS, Mode, with_navigator
 from qnav.tracking.sweeps import job_name, open_experiment
 
 
@@ -51,10 +51,13 @@ def make_policy(cfg: EvaluateConfig):
     return act, brain
 
 
+PLANNER_NAMES = {Mode.follow: "path_follow", Mode.dwa: "astar+dwa", Mode.oracle: "oracle"}
+
+
 def method_name(policy: PolicyKind, mode: Mode) -> str:
-    """How a run names its method: the policy, `+waypoint` / `+arbitration` with a path, or path_follow."""
-    if mode is Mode.follow:
-        return "path_follow"
+    """How a run names its method: the policy, `+waypoint` / `+arbitration` with a path, or the planner's name."""
+    if mode in PLANNER_NAMES:
+        return PLANNER_NAMES[mode]
     return str(policy) if mode is Mode.none else f"{policy}+{mode}"
 
 
@@ -62,7 +65,7 @@ def method_name(policy: PolicyKind, mode: Mode) -> str:
 def main(cfg: EvaluateConfig) -> None:
     torch.set_num_threads(cfg.threads)
     mode = cfg.planner.mode
-    policy, brain = make_policy(cfg) if mode is not Mode.follow else (None, None)
+    policy, brain = make_policy(cfg) if mode not in PLANNERS else (None, None)
     policy, navigator = with_navigator(cfg.planner, policy, brain.network if brain is not None else None)
     scenario = cfg.scenario
     trained_by = brain.spec.get("mlflow_run_id") if brain is not None else None

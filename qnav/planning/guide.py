@@ -35,11 +35,13 @@ class Guide:
             torch.meshgrid(torch.arange(-reach, reach + 1), torch.arange(-reach, reach + 1), indexing="ij"), -1
         ).reshape(-1, 2)
         self.offsets = offsets[(offsets.float() * resolution).norm(dim=-1) <= lookahead].to(world.device)
+        self.around = offsets[offsets.abs().amax(-1) <= 1].to(world.device)  # the 3 x 3 cells around a cell
         b = world.num_worlds
         self.goal = torch.full((b, 2), float("nan"), device=world.device)
         self.field = torch.full((b, self.grid.free.numel()), float("inf"), device=world.device)
         self.waypoint = torch.zeros(b, 2, device=world.device)
         self.direction = torch.zeros(b, 2, device=world.device)
+        self.position = torch.zeros(b, 2, device=world.device)
         self.velocity = torch.zeros(b, 2, device=world.device)
 
     def path_distance(self, points: Tensor) -> Tensor:
@@ -47,6 +49,19 @@ class Guide:
         cells = self.grid.nearest_free(self.grid.cell(points))
         flat = cells[:, 0] * self.grid.shape[1] + cells[:, 1]
         return self.field.gather(1, flat[:, None])[:, 0]
+
+    def geodesic(self, points: Tensor) -> Tensor:
+        """Geodesic distance to the goal from (B, ..., 2) points, continuous in the point (what a local planner
+        scores trajectories by): the least field value plus straight distance over the 3 x 3 cells around it.
+        Inf where all nine are walls; a robot clear of the walls never sees through one (the cells the grid
+        inflates are farther than the next cell's centre)."""
+        b, rows, cols = points.shape[0], *self.grid.shape
+        flat = points.reshape(b, -1, 1, 2)
+        cells = self.grid.cell(flat) + self.around
+        cells = torch.stack([cells[..., 0].clamp(0, rows - 1), cells[..., 1].clamp(0, cols - 1)], -1)
+        field = self.field.gather(1, (cells[..., 0] * cols + cells[..., 1]).reshape(b, -1)).reshape(cells.shape[:-1])
+        distance = field + (self.grid.point(cells) - flat).norm(dim=-1)
+        return distance.amin(-1).reshape(points.shape[:-1])
 
     def update(self, world) -> None:
         changed = ~(world.goal == self.goal).all(-1)
@@ -73,6 +88,6 @@ class Guide:
         self.waypoint = torch.where(goal_visible[:, None], world.goal, waypoint)
         offset = self.waypoint - pos
         self.direction = offset / offset.norm(dim=-1, keepdim=True).clamp_min(1e-6)
-        self.velocity = world.robot_vel.clone()
+        self.position, self.velocity = pos.clone(), world.robot_vel.clone()
         if self.beacon:
             world.beacon = self.waypoint

@@ -6,19 +6,24 @@ A `Navigator` is both the guide factory a rollout (or env) calls per batch of wo
 - `arbitration`: argmax_a Q(s, a) + weight * (e_a . path direction), e_a the action's push, with a brain
   trained in the chase task (no waypoint shown);
 - `follow`: path following alone, no learned part: the action whose velocity after damping is nearest the
-  terminal speed along the path direction.
+  terminal speed along the path direction;
+- `dwa`: A* + a dynamic-window local planner on the laser alone (`qnav.planning.dwa`), the classic anchor;
+- `oracle`: model-predictive control on the simulator's true state (`qnav.planning.oracle`): privileged, an
+  upper bound, not a robot method.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 
 import torch
 from torch import Tensor
 
+from qnav.planning.dwa import DWAConfig, DynamicWindow, track
 from qnav.planning.guide import Guide
+from qnav.planning.oracle import Oracle, OracleConfig
 
 ACTIONS = torch.tensor([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])  # world.md: left, right, up, down
 
@@ -28,16 +33,23 @@ class Mode(StrEnum):
     waypoint = "waypoint"
     arbitration = "arbitration"
     follow = "follow"
+    dwa = "dwa"  # A* + dynamic window, laser only
+    oracle = "oracle"  # privileged: plans on the simulator's state
+
+
+PLANNERS = (Mode.follow, Mode.dwa, Mode.oracle)  # the modes that choose the action themselves, with no policy
 
 
 @dataclass
 class PlannerConfig:
     """How `qnav train` / `qnav evaluate` combine the global path with the local action (`planner.*`)."""
 
-    mode: Mode = Mode.none  # none, waypoint (a), arbitration (b), follow (c: the path alone, no policy)
+    mode: Mode = Mode.none  # none, waypoint (a), arbitration (b), follow (c: the path alone), dwa, oracle
     weight: float = 0.05  # arbitration: weight of the path alignment against Q (about a chase brain's action gap)
     resolution: float = 10.0  # grid cell size (world units)
     lookahead: float = 40.0  # how far ahead on the path the waypoint is
+    dwa: DWAConfig = field(default_factory=DWAConfig)  # mode dwa: the local planner's prediction and score
+    oracle: OracleConfig = field(default_factory=OracleConfig)  # mode oracle: the privileged planner's search
 
     def __post_init__(self) -> None:
         from qnav.sim import ConfigError
@@ -60,27 +72,35 @@ class Navigator:
         weight: float = 0.05,
         resolution: float = 10.0,
         lookahead: float = 40.0,
+        dwa: DWAConfig | None = None,
+        oracle: OracleConfig | None = None,
     ) -> None:
         self.mode = Mode(mode)
         if self.mode is Mode.none:
-            raise ValueError("a navigator needs a mode: waypoint, arbitration or follow")
+            raise ValueError("a navigator needs a mode: waypoint, arbitration, follow, dwa or oracle")
         if self.mode is Mode.waypoint and policy is None:
             raise ValueError("mode waypoint needs the local policy that chases the waypoint")
         if self.mode is Mode.arbitration and q_values is None:
             raise ValueError("mode arbitration needs a brain's Q-values")
         self.policy, self.q_values, self.weight = policy, q_values, weight
         self.resolution, self.lookahead = resolution, lookahead
+        self.dwa, self.oracle = dwa, oracle
         self.guide: Guide | None = None
+        self.planner: DynamicWindow | Oracle | None = None
 
     @classmethod
     def from_config(cls, cfg: PlannerConfig, policy=None, q_values=None) -> Navigator:
-        return cls(cfg.mode, policy, q_values, cfg.weight, cfg.resolution, cfg.lookahead)
+        return cls(cfg.mode, policy, q_values, cfg.weight, cfg.resolution, cfg.lookahead, cfg.dwa, cfg.oracle)
 
     def __call__(self, world) -> Guide:
         """The guide for a new batch of worlds (what `rollout(guide=...)` and the env call)."""
         beacon = self.mode is Mode.waypoint
         self.guide = Guide(world, self.resolution, self.lookahead, beacon=beacon)
         self.accel, self.damping = world.config.accel, world.config.damping
+        if self.mode is Mode.dwa:
+            self.planner = DynamicWindow(world.config, world.laser, self.guide, self.dwa, world.compiled)
+        elif self.mode is Mode.oracle:
+            self.planner = Oracle(world, self.guide, self.oracle)
         return self.guide
 
     def act(self, observation: Tensor) -> Tensor:
@@ -88,14 +108,14 @@ class Navigator:
             raise RuntimeError("the navigator has no worlds yet: pass it as the rollout's guide")
         if self.mode is Mode.waypoint:
             return self.policy(observation)
+        if self.planner is not None:
+            return self.planner(observation)
         pushes = ACTIONS.to(observation.device)
         if self.mode is Mode.arbitration:
             alignment = self.guide.direction @ pushes.T  # (B, 4)
             return (self.q_values(observation) + self.weight * alignment).argmax(-1)
         terminal = self.accel * self.damping / (1 - self.damping)
-        wanted = terminal * self.guide.direction  # (B, 2)
-        after = (self.guide.velocity[:, None, :] + self.accel * pushes[None]) * self.damping
-        return (after - wanted[:, None, :]).norm(dim=-1).argmin(-1)
+        return track(self.guide.velocity, terminal * self.guide.direction, self.accel * pushes, self.damping)
 
 
 def with_navigator(
