@@ -11,6 +11,7 @@ import pytest
 import qnav.cli
 
 NAN_REWARD = "scenario.reward.target=nan"
+GOAL = "scenario=office_goal_static"
 CASES = [
     # train: collector, threads, devices, non-finite floats, replay vs batch, tracking, counts
     ("train", ["collector.num_envs=0"], "collector.num_envs: must be > 0"),
@@ -53,6 +54,14 @@ CASES = [
     ("evaluate", ["policy=potentail_field"], "policy: unknown policy 'potentail_field' (choose from brain, tabular_q,"),
     ("evaluate", ["-m", "policy=random,potentail_field"], "policy: unknown policy 'potentail_field'"),
     ("evaluate", ["policy=random", "planner.mode=folow"], "planner.mode: unknown mode 'folow'"),
+    # the local planners' settings (planner.dwa.*, planner.oracle.*)
+    ("evaluate", [GOAL, "planner.mode=dwa", "planner.dwa.horizon=0"], "planner.dwa.horizon: must be > 0"),
+    ("evaluate", [GOAL, "planner.mode=dwa", "planner.dwa.margin=-1"], "planner.dwa.margin: must be >= 0"),
+    ("evaluate", [GOAL, "planner.mode=dwa", "planner.dwa.commit=50"], "planner.dwa.commit: must be <= planner.dwa"),
+    ("evaluate", [GOAL, "planner.mode=dwa", "planner.dwa.max_speed=1.5"], "planner.dwa.max_speed: must be <= 1"),
+    ("evaluate", [GOAL, "planner.mode=oracle", "planner.oracle.samples=0"], "planner.oracle.samples: must be > 0"),
+    ("evaluate", [GOAL, "planner.mode=oracle", "planner.oracle.clearance=-1"], "planner.oracle.clearance: must be"),
+    ("evaluate", ["planner.mode=dwa"], "planner: path planning needs a goal scenario, 'dynamic' is a chase task"),
     ("train", ["algo.kind=tabular"], "algo.kind: unknown kind 'tabular' (choose from dqn, tabular_q)"),
     ("train", ["network.activation=relux"], "network.activation: unknown activation 'relux'"),
     ("train", ["tracking.sweep_goal=max"], "tracking.sweep_goal: unknown sweep_goal 'max' (choose from maximize,"),

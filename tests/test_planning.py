@@ -170,6 +170,8 @@ def test_every_combination_mode_runs_end_to_end(tmp_path):
         "brain+arbitration": ["policy=brain", f"brain={tmp_path / 'chase'}", "planner.mode=arbitration"],
         "path_follow": ["planner.mode=follow"],
         "potential_field+waypoint": ["policy=potential_field", "planner.mode=waypoint"],
+        "astar+dwa": ["planner.mode=dwa"],
+        "oracle": ["planner.mode=oracle", "planner.oracle.samples=8", "planner.oracle.horizon=10"],
     }
     for label, overrides in methods.items():
         main(["evaluate", "scenario=office_goal_dynamic", *tiny, *overrides, f"hydra.run.dir={tmp_path / label}"])

@@ -54,7 +54,7 @@ def split(runs):
 
 @pytest.mark.parametrize("name", SWEEPS)
 def test_every_sweep_composes_and_expands_to_valid_jobs(name):
-    command = "evaluate" if name == "brain_robustness" else "train"
+    command = "evaluate" if name in ("brain_robustness", "dwa_goal") else "train"
     schema.register(command)
     with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
         cfg = compose(command, overrides=[f"+sweep={name}"], return_hydra_config=True)
