@@ -60,7 +60,8 @@ paper-report: $(STAMP)
 		compile_sim=true $(ARGS)
 
 # The goal task: a chase brain (the default run) and a goal brain trained on waypoints, then every way of
-# combining the path with the action, on both goal presets, into docs/results/goal.md (+ a GIF per method).
+# combining the path with the action, the A* + DWA anchor and the privileged oracle (an upper bound, it reads
+# the simulator's state), on both goal presets, into docs/results/goal.md (+ a GIF per method).
 GOAL := outputs/goal
 CHASE_BRAIN ?= $(GOAL)/chase/brain
 GOAL_BRAIN ?= $(GOAL)/dqn_waypoint/brain
@@ -78,6 +79,10 @@ goal-report: $(STAMP)
 			hydra.run.dir=$(GOAL)/$$scenario/path_follow && \
 		$(BIN)/qnav evaluate scenario=$$scenario policy=potential_field planner.mode=waypoint $(GOAL_EVAL) \
 			hydra.run.dir=$(GOAL)/$$scenario/potential_field+waypoint && \
+		$(BIN)/qnav evaluate scenario=$$scenario planner.mode=dwa $(GOAL_EVAL) \
+			hydra.run.dir=$(GOAL)/$$scenario/astar+dwa && \
+		$(BIN)/qnav evaluate scenario=$$scenario planner.mode=oracle $(GOAL_EVAL) \
+			hydra.run.dir=$(GOAL)/$$scenario/oracle && \
 		$(BIN)/qnav evaluate scenario=$$scenario brain=$(GOAL_BRAIN) planner.mode=waypoint $(GOAL_EVAL) \
 			hydra.run.dir=$(GOAL)/$$scenario/brain+waypoint && \
 		$(BIN)/qnav evaluate scenario=$$scenario brain=$(CHASE_BRAIN) planner.mode=arbitration $(GOAL_EVAL) \

@@ -32,17 +32,22 @@ from qnav.sim.sensing import Laser
 
 @dataclass
 class DWAConfig:
-    """The dynamic window's candidates, prediction and score (`planner.dwa.*`); see docs/results/dwa_tuning.md."""
+    """The dynamic window's candidates, prediction and score (`planner.dwa.*`).
+
+    heading, margin and max_speed tuned by a 3 x 2 x 2 grid (+ margins 0.5, 1) on both goal presets, seeds
+    100-102 (not the reports'): best mean success at (2, 2, 0.7), margins 0.5-2 within noise; see
+    docs/results/dwa_tuning.md.
+    """
 
     horizon: int = 20  # ticks each candidate is predicted over: `commit` holding its velocity, then braking
     commit: int = 6  # ticks the candidate's velocity is held before the brake
     directions: int = 16  # headings of the candidate velocities
     speeds: int = 3  # speed levels per heading, evenly up to max_speed
-    max_speed: float = 1.0  # the fastest candidate, as a fraction of the terminal speed
-    margin: float = 4.0  # clearance (world units) a trajectory keeps from every predicted obstacle
+    max_speed: float = 0.7  # the fastest candidate, as a fraction of the terminal speed
+    margin: float = 2.0  # clearance (world units) a trajectory keeps from every predicted obstacle
     wall_margin: float = 1.0  # and from every wall point the laser sees
     progress: float = 1.0  # weight of the rate made good along the path (geodesic), over terminal speed
-    heading: float = 1.0  # weight of the candidate's velocity toward the guide's waypoint, over terminal speed
+    heading: float = 2.0  # weight of the candidate's velocity toward the guide's waypoint, over terminal speed
     clearance: float = 0.2  # weight of the smallest predicted clearance, over clearance_cap
     clearance_cap: float = 30.0  # clearance beyond this earns nothing more (world units)
     speed: float = 0.0  # weight of the candidate's speed, over terminal speed
