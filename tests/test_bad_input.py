@@ -57,7 +57,10 @@ CASES = [
     ("train", ["network.activation=relux"], "network.activation: unknown activation 'relux'"),
     ("train", ["tracking.sweep_goal=max"], "tracking.sweep_goal: unknown sweep_goal 'max' (choose from maximize,"),
     # compare and tune
-    ("compare", ["tracking_uri=bogus://x"], "tracking_uri: 'bogus://x' is not an MLflow tracking URI"),
+    ("compare", ["tracking.tracking_uri=bogus://x"], "tracking.tracking_uri: 'bogus://x' is not an MLflow"),
+    ("compare", ["tracking_uri=bogus://x"], "tracking_uri: 'bogus://x' is not an MLflow tracking URI"),  # the alias
+    ("ui", ["tracking_uri=sqlite:///a.db", "tracking.tracking_uri=sqlite:///b.db"], "tracking_uri: the deprecated"),
+    ("report", ["baselines=[random,potentail_field]"], "baselines: unknown baselines 'potentail_field' (choose from"),
     ("tune", ["space=dqn_dynamic", "n_trials=0"], "n_trials: must be > 0"),
     ("tune", ["space=dqn_dynamic", "eval_seeds=[0,1]"], "eval_seeds: [0, 1] are evaluation seeds of the reports"),
     ("tune", ["space=dqn_dynamic", "interim_every=-1"], "interim_every: must be >= 0"),

@@ -28,21 +28,25 @@ def make_runs(uri):
 def test_compare_filters_and_writes_table_and_chart(tmp_path, capsys):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     ids = make_runs(uri)
-    main(["compare", f"tracking_uri={uri}", "sweep=s1", f"hydra.run.dir={tmp_path / 'a'}"])
+    main(["compare", f"tracking.tracking_uri={uri}", "sweep=s1", f"hydra.run.dir={tmp_path / 'a'}"])
     frame = pd.read_csv(tmp_path / "a" / "comparison.csv")
     assert sorted(frame["qnav.policy"]) == ["greedy", "random"]
     assert set(frame["targets_per_1k"]) == {30.0, 7.0} and "targets_per_1k_ci95" in frame
     assert (tmp_path / "a" / "comparison.png").stat().st_size > 1000
     assert "eval-greedy" in (tmp_path / "a" / "comparison.md").read_text()
 
-    main(["compare", f"tracking_uri={uri}", f"run_ids=[{ids['brain']}]", f"hydra.run.dir={tmp_path / 'b'}"])
+    main(["compare", f"tracking.tracking_uri={uri}", f"run_ids=[{ids['brain']}]", f"hydra.run.dir={tmp_path / 'b'}"])
     assert pd.read_csv(tmp_path / "b" / "comparison.csv")["run_id"].tolist() == [ids["brain"]]
 
-    main(["compare", f"tracking_uri={uri}", "+tags={qnav.policy: random}", f"hydra.run.dir={tmp_path / 'c'}"])
+    main(["compare", f"tracking.tracking_uri={uri}", "+tags={qnav.policy: random}", f"hydra.run.dir={tmp_path / 'c'}"])
     assert pd.read_csv(tmp_path / "c" / "comparison.csv")["qnav.policy"].tolist() == ["random"]
     capsys.readouterr()
-    main(["compare", f"tracking_uri={uri}", "sweep=none", f"hydra.run.dir={tmp_path / 'd'}"])
+    main(["compare", f"tracking.tracking_uri={uri}", "sweep=none", f"hydra.run.dir={tmp_path / 'd'}"])
     assert "no runs match" in capsys.readouterr().out
+
+    with pytest.warns(FutureWarning, match="tracking_uri= is deprecated"):  # the old spelling still reads the store
+        main(["compare", f"tracking_uri={uri}", "sweep=s1", f"hydra.run.dir={tmp_path / 'e'}"])
+    assert len(pd.read_csv(tmp_path / "e" / "comparison.csv")) == 2
 
 
 def test_compare_pools_runs_that_differ_only_in_their_training_seed(tmp_path):
@@ -53,7 +57,7 @@ def test_compare_pools_runs_that_differ_only_in_their_training_seed(tmp_path):
         with mlflow.start_run(experiment_id=experiment, run_name=f"g{gamma}-s{seed}"):
             mlflow.log_params({"algo.gamma": gamma, "seed": seed, "scenario.name": "dynamic"})
             mlflow.log_metrics({"reward_per_step": reward, "targets_per_1k": 10 * float(gamma)})
-    main(["compare", f"tracking_uri={uri}", "metrics=[reward_per_step]", f"hydra.run.dir={tmp_path / 'p'}"])
+    main(["compare", f"tracking.tracking_uri={uri}", "metrics=[reward_per_step]", f"hydra.run.dir={tmp_path / 'p'}"])
     assert len(pd.read_csv(tmp_path / "p" / "comparison.csv")) == 4  # the runs, one by one
     pooled = pd.read_csv(tmp_path / "p" / "comparison_pooled.csv").set_index("recipe")
     assert sorted(pooled.index) == ["algo.gamma=0.9", "algo.gamma=0.99"]

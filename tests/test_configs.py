@@ -69,3 +69,12 @@ def test_training_shapes_the_safety_penalty_and_the_paper_does_not():
     assert paper.shaping.apply(paper.scenario) is paper.scenario
     water = make("experiment=waterworld")
     assert water.shaping.apply(water.scenario).reward.safety_penalty == 0.0
+
+
+def test_search_spaces_and_report_baselines_are_choices():
+    space = make("space=dqn_dynamic", name="tune").space
+    assert {r.type for r in space.params.values()} == set(schema.ParamKind)
+    with pytest.raises(schema.ConfigError, match=r"type: unknown type 'flaot' \(choose from float, int, categorical\)"):
+        schema.ParamRange(type="flaot", low=0, high=1)
+    assert make(name="report").baselines == list(schema.Baseline)
+    assert make("baselines=[potential_field]", name="report").baselines == [schema.Baseline.potential_field]

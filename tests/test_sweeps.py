@@ -125,7 +125,11 @@ def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path):
     assert len(grandchildren) == 4
 
     compare = qnav(
-        tmp_path, "compare", f"sweep={sweep_id}", f"tracking_uri={store(tmp_path)}", f"hydra.run.dir={tmp_path / 'cmp'}"
+        tmp_path,
+        "compare",
+        f"sweep={sweep_id}",
+        f"tracking.tracking_uri={store(tmp_path)}",
+        f"hydra.run.dir={tmp_path / 'cmp'}",
     )
     assert compare.returncode == 0, compare.stderr[-2000:]
     table = pd.read_csv(tmp_path / "cmp" / "comparison.csv")
@@ -303,7 +307,7 @@ def test_qnav_ui_serves_the_projects_store_and_prints_the_runs_url(tmp_path):
             "qnav.cli",
             "ui",
             f"port={port}",
-            f"tracking_uri={store(tmp_path)}",
+            f"tracking.tracking_uri={store(tmp_path)}",
             f"hydra.run.dir={tmp_path / 'ui'}",
         ],
         stdout=subprocess.PIPE,

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import StrEnum
 
 import torch
 from torch import Tensor
@@ -89,17 +90,23 @@ def potential_field_policy(scenario: ScenarioConfig, gains: PotentialFieldConfig
     return act
 
 
-BASELINES = ("random", "greedy", "potential_field")
+class Baseline(StrEnum):
+    random = "random"
+    greedy = "greedy"
+    potential_field = "potential_field"
+
+
+BASELINES = tuple(Baseline)
 
 
 def make_baseline(
-    name: str, scenario: ScenarioConfig, seed: int = 0, gains: PotentialFieldConfig | None = None
+    name: Baseline | str, scenario: ScenarioConfig, seed: int = 0, gains: PotentialFieldConfig | None = None
 ) -> Policy:
     generator = torch.Generator().manual_seed(seed)
-    if name == "random":
+    if name == Baseline.random:
         return random_policy(generator)
-    if name == "greedy":
+    if name == Baseline.greedy:
         return greedy_policy(scenario, generator)
-    if name == "potential_field":
+    if name == Baseline.potential_field:
         return potential_field_policy(scenario, gains)
     raise ValueError(f"policy: unknown baseline {name!r} (choose from {', '.join(BASELINES)})")

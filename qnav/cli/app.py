@@ -80,6 +80,8 @@ def choice_field(node_type: Any, key: str) -> type[Enum] | None:
         if typing.get_origin(node_type) in (types.UnionType, typing.Union):  # X | None
             present = [arg for arg in typing.get_args(node_type) if arg is not type(None)]
             node_type = present[0] if len(present) == 1 else None
+        if typing.get_origin(node_type) is list:  # a list of choices: each item is checked
+            node_type = typing.get_args(node_type)[0]
     return node_type if isinstance(node_type, type) and issubclass(node_type, Enum) else None
 
 
@@ -99,7 +101,8 @@ def check_choices(node_type: Any, args: list[str]) -> None:
         if choices is None or override.is_delete() or override.package is not None:
             continue
         value = override.value()
-        for item in value.list if isinstance(value, ChoiceSweep) else [value]:
+        values = value.list if isinstance(value, ChoiceSweep) else [value]
+        for item in [part for v in values for part in (v if isinstance(v, list) else [v])]:
             if not isinstance(item, str) or item.startswith("${"):
                 continue
             if item.removeprefix(f"{choices.__name__}.") not in choices.__members__:

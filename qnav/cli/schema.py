@@ -26,11 +26,11 @@ from qnav.agents.config import (
     check_positive,
     choice,
 )
-from qnav.baselines import BASELINES, PotentialFieldConfig
+from qnav.baselines import BASELINES, Baseline, PotentialFieldConfig
 from qnav.eval.metrics import POOL_IGNORE
 from qnav.planning import Mode, PlannerConfig
 from qnav.sim.config import ConfigError, RewardConfig, ScenarioConfig
-from qnav.tracking.config import Direction, TrackingConfig, check_tracking_uri
+from qnav.tracking.config import Direction, StoreConfig, TrackingConfig
 from qnav.training.config import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -157,11 +157,12 @@ class CompareConfig:
     plot: bool = True  # a bar chart per metric, with 95% intervals when the runs have them
     pool: bool = True  # also a table of recipes: runs that differ only in `pool_ignore` params, pooled
     pool_ignore: list[str] = field(default_factory=lambda: list(POOL_IGNORE))  # params that leave the recipe
-    tracking_uri: str | None = None  # null: $MLFLOW_TRACKING_URI or outputs/mlflow.db (tracking.tracking_uri elsewhere)
+    tracking: StoreConfig = field(default_factory=StoreConfig)
+    tracking_uri: str | None = None  # deprecated alias of tracking.tracking_uri
     output: str = "comparison"  # file stem in the run dir: .csv, .md, .png
 
     def __post_init__(self) -> None:
-        check_tracking_uri("tracking_uri", self.tracking_uri)
+        self.tracking.take_alias(self.tracking_uri)
 
 
 @dataclass
@@ -172,7 +173,7 @@ class ReportConfig:
     overrides: dict[str, Any] = field(default_factory=dict)  # scenario fields on every preset: +overrides.max_steps=9
     brains: dict[str, str] = field(default_factory=dict)  # label -> brain folder or runs:/<id>/brain
     tables: dict[str, str] = field(default_factory=dict)  # label -> tabular_q folder (the paper's Algorithm 1)
-    baselines: list[str] = field(default_factory=lambda: ["random", "greedy", "potential_field"])
+    baselines: list[Baseline] = field(default_factory=lambda: list(Baseline))
     num_envs: int = 64
     steps: int = 1000
     seeds: list[int] = field(default_factory=lambda: list(REPORT_SEEDS))
@@ -190,11 +191,17 @@ class ReportConfig:
             raise ConfigError("seeds: a report needs at least one seed")
 
 
+class ParamKind(StrEnum):
+    float = "float"
+    int = "int"
+    categorical = "categorical"
+
+
 @dataclass
 class ParamRange:
     """One dimension of a search space: `float` / `int` (low, high, log, step) or `categorical` (choices)."""
 
-    type: str = "float"
+    type: ParamKind = ParamKind.float
     low: float | None = None
     high: float | None = None
     log: bool = False
@@ -202,9 +209,8 @@ class ParamRange:
     choices: list[Any] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        if self.type not in ("float", "int", "categorical"):
-            raise ConfigError(f"type: must be float, int or categorical, got {self.type!r}")
-        if self.type == "categorical":
+        self.type = choice(ParamKind, self.type, "type")
+        if self.type is ParamKind.categorical:
             if not self.choices:
                 raise ConfigError("choices: a categorical parameter needs at least one choice")
         elif self.low is None or self.high is None or not self.low < self.high:
@@ -280,11 +286,12 @@ class UIConfig:
     experiment: str | None = None  # its runs table is the URL printed; null: the qnav experiment updated last
     host: str = "127.0.0.1"
     port: int = 5000
-    tracking_uri: str | None = None  # null: $MLFLOW_TRACKING_URI or outputs/mlflow.db (tracking.tracking_uri elsewhere)
+    tracking: StoreConfig = field(default_factory=StoreConfig)
+    tracking_uri: str | None = None  # deprecated alias of tracking.tracking_uri
     startup_timeout: float = 60.0  # seconds to wait for the server to answer
 
     def __post_init__(self) -> None:
-        check_tracking_uri("tracking_uri", self.tracking_uri)
+        self.tracking.take_alias(self.tracking_uri)
         check_positive(self, "", "port", "startup_timeout")
 
 

@@ -32,7 +32,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from qnav import tracking
 from qnav.cli.app import fail, hydra_app, job_configs, log, mark_started, run_dir
-from qnav.cli.schema import ParamRange, TrainConfig, TuneConfig
+from qnav.cli.schema import ParamKind, ParamRange, TrainConfig, TuneConfig
 from qnav.eval.plots import study_history
 from qnav.tracking import experiment_name
 from qnav.tracking.sweeps import Sweep, finish_parent, start_parent
@@ -43,9 +43,9 @@ warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning
 
 
 def suggest(trial: optuna.Trial, name: str, space: ParamRange):
-    if space.type == "categorical":
+    if space.type is ParamKind.categorical:
         return trial.suggest_categorical(name, list(space.choices))
-    if space.type == "int":
+    if space.type is ParamKind.int:
         return trial.suggest_int(name, int(space.low), int(space.high), step=int(space.step or 1), log=space.log)
     return trial.suggest_float(name, space.low, space.high, step=space.step, log=space.log)
 
@@ -143,7 +143,7 @@ def check(cfg: TuneConfig) -> TrainConfig:
     base, _ = trial_config(cfg, {})
     for name, value_range in cfg.space.params.items():
         for value in value_range.choices or [value_range.low, value_range.high]:
-            trial_config(cfg, {name: int(value) if value_range.type == "int" else value})
+            trial_config(cfg, {name: int(value) if value_range.type is ParamKind.int else value})
     return base
 
 

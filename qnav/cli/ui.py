@@ -61,7 +61,7 @@ def wait_until_up(url: str, server: subprocess.Popen, timeout: float) -> None:
 
 @hydra_app("ui")
 def main(cfg: UIConfig) -> None:
-    uri = cfg.tracking_uri or tracking.default_tracking_uri()
+    uri = cfg.tracking.tracking_uri or tracking.default_tracking_uri()
     mlflow.set_tracking_uri(uri)
     experiment_id = pick_experiment(cfg.experiment)
     if uri.startswith(("http://", "https://")):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from enum import StrEnum
 from urllib.parse import urlparse
@@ -31,8 +32,27 @@ def check_tracking_uri(field_name: str, uri: str | None) -> None:
 
 
 @dataclass
-class TrackingConfig:
+class StoreConfig:
+    """The MLflow store a command reads or writes (`tracking.tracking_uri`, the same field in every command)."""
+
     tracking_uri: str | None = None  # null: $MLFLOW_TRACKING_URI, else sqlite:///outputs/mlflow.db
+
+    def __post_init__(self) -> None:
+        check_tracking_uri("tracking.tracking_uri", self.tracking_uri)
+
+    def take_alias(self, alias: str | None) -> None:
+        """`compare` and `ui` took a top-level `tracking_uri` before 2026-12-18: still honoured, with a warning."""
+        if alias is None:
+            return
+        check_tracking_uri("tracking_uri", alias)
+        if self.tracking_uri is not None and self.tracking_uri != alias:
+            raise ConfigError("tracking_uri: the deprecated alias and tracking.tracking_uri differ: pass the latter")
+        warnings.warn("tracking_uri= is deprecated: pass tracking.tracking_uri=", FutureWarning, stacklevel=2)
+        self.tracking_uri = alias
+
+
+@dataclass
+class TrackingConfig(StoreConfig):
     experiment: str | None = None  # null: qnav-<scenario name>
     run_name: str | None = None  # null: <scenario>-<network>-<epsilon>-s<seed>
     log_every: int = 1  # collector batches per logged metric row
@@ -43,5 +63,5 @@ class TrackingConfig:
     register: bool = False  # train: register the brain as MLflow model qnav-<scenario> (models:/qnav-<scenario>/<v>)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         check_positive(self, "tracking.", "log_every", "checkpoint_every")
-        check_tracking_uri("tracking.tracking_uri", self.tracking_uri)
