@@ -76,6 +76,7 @@ def test_command_help_says_what_it_does_with_examples_and_each_fields_comment(co
     if command == "train":  # the value as composed (overrides too) and the schema's comment
         assert "algo.replay_capacity = 200000" in out and "# replay memory D, transitions" in out
         assert "experiment: paper_dynamic, paper_stationary, waterworld" in out
+        assert "reward: paper, safety, sparse" in out  # a group whose default is null is listed too
     if command == "evaluate":
         assert "explore = 0.0" in out and "# epsilon while evaluating a brain" in out
 

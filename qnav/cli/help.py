@@ -71,9 +71,11 @@ def show(command: str, doc: str, overrides: list[str]) -> str:
     with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
         cfg = compose(config_name, overrides=overrides)
     groups, conf = [], Path(schema.CONF_DIR)
+    defaults = OmegaConf.to_container(OmegaConf.load(conf / f"{config_name}.yaml").defaults)
+    listed = {key for entry in defaults if isinstance(entry, dict) for key in entry}
     for group in sorted(p.name for p in conf.iterdir() if p.is_dir() and p.name != "hydra"):
         options = sorted(p.stem for p in (conf / group).glob("*.yaml"))
-        if group in cfg or (group == "experiment" and config_name == "train"):
+        if group in listed:  # the primary config's defaults list it (reward and experiment default to null)
             groups.append(f"  {group}: {', '.join(options)}")
     rows = fields_of(cfg)
     width = min(max(len(f"{n} = {v}") for n, v, _ in rows), 56)
