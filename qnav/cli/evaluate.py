@@ -83,7 +83,7 @@ def main(cfg: EvaluateConfig) -> None:
         "qnav.planner": str(mode),
         "qnav.scenario": scenario.name,
         "qnav.version": qnav.__version__,
-        "mlflow.source.git.commit": tracking.git_commit(),
+        **tracking.code_tags(),
     }
     if cfg.brain:
         tags["qnav.brain"] = cfg.brain

@@ -125,9 +125,27 @@ def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
-def git_commit() -> str:
+def _git(*args: str) -> str | None:
+    """A git command's output in qnav's own checkout (not the working directory's repository); None outside one."""
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=False)
-        return out.stdout.strip() or "unknown"
+        out = subprocess.run(
+            ["git", *args], capture_output=True, text=True, timeout=5, check=False, cwd=Path(__file__).parent
+        )
     except (OSError, subprocess.SubprocessError):
-        return "unknown"
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+def git_commit() -> str:
+    """The commit qnav's code is at ("unknown" for an installed wheel)."""
+    return _git("rev-parse", "HEAD") or "unknown"
+
+
+def git_dirty() -> bool:
+    """Whether qnav's tracked files differ from that commit (the run's code is then not the commit's)."""
+    return bool(_git("status", "--porcelain", "--untracked-files=no"))
+
+
+def code_tags() -> dict[str, str]:
+    """The MLflow tags that say which code made a run."""
+    return {"mlflow.source.git.commit": git_commit(), "qnav.git_dirty": str(git_dirty()).lower()}

@@ -134,13 +134,13 @@ def run_training(
     if run_id is None:
         OmegaConf.save(OmegaConf.structured(cfg), out_dir / "config.yaml")
     extra_tags = extra_tags or {}
-    commit = tracking.git_commit()  # the code this run started with (HEAD may move while it trains)
+    code = tracking.code_tags()  # the code this run started with (HEAD may move while it trains)
     tags = {
         "qnav.scenario": cfg.scenario.name,
         "qnav.network": cfg.network.name if cfg.algo.kind is AlgoKind.dqn else str(cfg.algo.kind),
         "qnav.epsilon": cfg.epsilon.name,
         "qnav.version": qnav.__version__,
-        "mlflow.source.git.commit": commit,
+        **code,
         "qnav.run_dir": str(out_dir.resolve()),
         "qnav.command": "train",
         **extra_tags,
@@ -177,7 +177,8 @@ def run_training(
         if cfg.algo.kind is AlgoKind.dqn:  # the brain carries where it came from and what it scored
             provenance = {
                 "config": OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True),
-                "commit": commit,
+                "commit": code["mlflow.source.git.commit"],
+                "dirty": code["qnav.git_dirty"] == "true",  # uncommitted changes to tracked files
                 "mlflow_run_id": run.info.run_id,
                 "trained_on": time.strftime("%Y-%m-%d"),
                 "train_seconds": round(result.seconds, 1),
