@@ -3,7 +3,8 @@ the baselines) under outputs/.
 
 Each training run's figure is its final evaluation (3 evaluation seeds x 64 worlds x 1000 steps, seeds.csv);
 a recipe's figure is the mean over its training seeds with a 95% Student's t interval over them (metrics.md:
-a brain is one draw). Usage: `.venv/bin/python docs/results/agent.py` (edit RECIPES to what was run).
+a brain is one draw). Usage: `.venv/bin/python docs/results/agent.py [scenario] [levers|ablation]` (edit
+RECIPES / ABLATION to what was run).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from qnav.eval.metrics import t_half_width
-from qnav.eval.plots import _save, subplots
+from qnav.eval.plots import save_figure, subplots
 
 OUT = Path(__file__).parent
 FIGURES = ["reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate"]
@@ -45,9 +46,24 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
         ["outputs/probe/five_min", "outputs/probe/five_min_s1", "outputs/probe/five_min_s2"],
     ),
 }
+# The ablation: each lever of the defaults turned off, one at a time, in the 2M-frame (5-minute) run, 3 seeds
+# each (outputs/ablation/<stem>_s<seed>; the defaults' seed 0 is session 7's check of the collector).
+ABLATION_RUNS = {
+    "the defaults in 2M frames (H)": ("algo.total_frames=2000000", "base"),
+    "one-step targets (n-step off)": ("algo.n_step=1", "n1"),
+    "the paper's network (dueling ReLU off)": ("network=paper_linear", "paperlin"),
+    "unshaped (safety shaping off)": ("shaping.safety_scale=1", "unshaped"),
+    "one sample per frame (8 x 256 per batch)": ("algo.batch_size=256 algo.updates_per_batch=8", "ratio1"),
+}
+ABLATION = {
+    label: (overrides, [f"outputs/ablation/{stem}_s{seed}" for seed in (0, 1, 2)])
+    for label, (overrides, stem) in ABLATION_RUNS.items()
+}
+ABLATION["the defaults in 2M frames (H)"][1][0] = "outputs/probe/pipelined_h_s0"
 CURVELESS = {"C: B + 3-step returns"}  # trained before the fix that logs per-tick rewards with n-step returns
 BASELINES = {  # `qnav evaluate` on the final evaluation's seeds [0, 1, 2], 64 worlds x 1000 steps
-    "random": "outputs/baselines/random_{scenario}",  # the potential field's row: results.md (5 seeds)
+    "random": "outputs/baselines/random_{scenario}",
+    "potential field": "outputs/baselines/potential_field_{scenario}",
 }
 
 
@@ -92,10 +108,11 @@ def wall_curves(runs: list[Path], ax, label: str) -> None:
     ax.fill_between(grid, np.nanmin(curves, axis=0), np.nanmax(curves, axis=0), color=line.get_color(), alpha=0.2)
 
 
-def main(scenario: str = "dynamic") -> None:
+def main(scenario: str = "dynamic", which: str = "levers") -> None:
+    """`levers`: RECIPES, one after another, and agent_curves_<scenario>.png; `ablation`: ABLATION."""
     rows = []
     fig, ax = subplots(figsize=(9, 4.5))
-    for label, (overrides, dirs) in RECIPES.items():
+    for label, (overrides, dirs) in (ABLATION if which == "ablation" else RECIPES).items():
         runs = [Path(d) for d in dirs if (Path(d) / f"eval_{scenario}" / "seeds.csv").exists()]
         if not runs:
             print(f"skipping {label}: no finished runs", file=sys.stderr)
@@ -105,7 +122,11 @@ def main(scenario: str = "dynamic") -> None:
         if label not in CURVELESS:
             wall_curves(runs, ax, label.split(":")[0])
     for label, folder in BASELINES.items():
-        seeds = pd.read_csv(Path(folder.format(scenario=scenario)) / "seeds.csv")
+        path = Path(folder.format(scenario=scenario)) / "seeds.csv"
+        if not path.exists():
+            print(f"skipping {label}: no {path}", file=sys.stderr)
+            continue
+        seeds = pd.read_csv(path)
         cells = {k: f"{seeds[k].mean():.4f} ± {t_half_width(seeds[k]):.4f} (eval seeds)" for k in FIGURES[:1]}
         cells |= {k: f"{seeds[k].mean():.3f}" for k in FIGURES[1:]}
         rows.append({"recipe": label, **cells})
@@ -113,7 +134,7 @@ def main(scenario: str = "dynamic") -> None:
     ax.set_ylabel("reward per step while training")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    _save(fig, OUT / f"agent_curves_{scenario}.png")
+    save_figure(fig, OUT / f"agent_curves_{scenario}{'_ablation' if which == 'ablation' else ''}.png")
     table = pd.DataFrame(rows).fillna("")
     print(table.to_markdown(index=False))
 
