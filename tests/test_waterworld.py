@@ -96,3 +96,10 @@ def test_old_items_removed_on_every_100th_tick_with_probability_a_tenth():
     removed = alive - world.obj_alive.sum().item()
     assert removed / alive == pytest.approx(0.1, abs=0.02)
     assert math.isclose(world.obj_age.max().item(), 6100)
+
+
+def test_terminated_and_truncated_are_separate_tensors():
+    out = one_item_world().step(torch.tensor([0]))  # continuing, contacts respawn: both all false
+    assert out.terminated.data_ptr() != out.truncated.data_ptr()
+    out.terminated[:] = True  # a consumer writing one flag leaves the other alone
+    assert not out.truncated.any()

@@ -168,9 +168,8 @@ def events_and_objects(
         near = clearance < p.safety_distance
         shortfall = 1 - clearance.clamp_min(0) / p.safety_distance
         reward = reward - torch.where(near, p.reward.safety_penalty * shortfall, 0.0)
-    no = torch.zeros_like(wall_contact)
-    terminated = contacts > 0 if p.terminate_on_contact else no
-    truncated = (steps >= p.max_steps) & ~terminated if p.max_steps is not None else no
+    terminated = contacts > 0 if p.terminate_on_contact else torch.zeros_like(wall_contact)
+    truncated = (steps >= p.max_steps) & ~terminated if p.max_steps is not None else torch.zeros_like(wall_contact)
 
     alive_flags = as_flags(obj_alive)
     state = (robot_pos, robot_vel, obj_pos, obj_vel, target_flags, alive_flags, obj_age, steps, clock)
