@@ -69,6 +69,10 @@ def test_training_shapes_the_safety_penalty_and_the_paper_does_not():
     assert paper.shaping.apply(paper.scenario) is paper.scenario
     water = make("experiment=waterworld")
     assert water.shaping.apply(water.scenario).reward.safety_penalty == 0.0
+    stepped = make("shaping.safety_step=0.05")
+    assert (
+        stepped.shaping.apply(stepped.scenario).reward.safety_step == 0.05 and stepped.scenario.reward.safety_step == 0
+    )
 
 
 def test_search_spaces_and_report_baselines_are_choices():

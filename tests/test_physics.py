@@ -155,6 +155,17 @@ def test_contact_terminates_with_minus_one_and_safety_penalty():
     assert out.reward[0].item() == pytest.approx(-1 - 0.5)  # clearance < 0 counts as 0 in the penalty
 
 
+def test_a_flat_safety_step_cost_inside_the_safety_distance_only():
+    scenario = make_scenario("stationary", n_targets=0, n_obstacles=1, reward={"safety_penalty": 0.0, "safety_step": 0.05})
+    world = World(scenario, 2, seed=0)
+    world.robot_pos[:] = torch.tensor([350.0, 50.0])
+    world.robot_vel[:] = 0.0
+    world.obj_pos[0, 0] = torch.tensor([350.0 + 35.0, 50.0])  # gap 14.05 after moving right: inside d_safe
+    world.obj_pos[1, 0] = torch.tensor([350.0 + 37.0, 50.0])  # gap 16.05: outside
+    out = world.step(torch.tensor([1, 1]))
+    assert out.reward.tolist() == pytest.approx([-0.05, 0.0])
+
+
 def test_truncation_at_max_steps():
     world = World(make_scenario("stationary", n_obstacles=0, max_steps=5), 3, seed=0)
     for i in range(5):

@@ -97,6 +97,7 @@ class RewardConfig:
     target: float = 1.0
     obstacle: float = -1.0
     safety_penalty: float = 0.0  # k in -k * (1 - c / d_safe) when the clearance c < d_safe
+    safety_step: float = 0.0  # a flat -k0 per step with c < d_safe (what safety_rate counts), beside the above
     wall: float = 0.0  # per step in wall contact
     step: float = 0.0  # per step
     goal: float = 1.0  # task goal: on reaching the goal
@@ -104,6 +105,7 @@ class RewardConfig:
 
     def __post_init__(self) -> None:
         _check(self.safety_penalty >= 0, "reward.safety_penalty", f"must be >= 0, got {self.safety_penalty}")
+        _check(self.safety_step >= 0, "reward.safety_step", f"must be >= 0, got {self.safety_step}")
 
 
 @dataclass

@@ -164,10 +164,10 @@ def events_and_objects(
 
     reward = p.reward.target * caught + p.reward.obstacle * contacts + p.reward.step
     reward = reward + p.reward.wall * wall_contact
-    if p.reward.safety_penalty > 0 and p.safety_distance > 0:
+    if (p.reward.safety_penalty > 0 or p.reward.safety_step > 0) and p.safety_distance > 0:
         near = clearance < p.safety_distance
         shortfall = 1 - clearance.clamp_min(0) / p.safety_distance
-        reward = reward - torch.where(near, p.reward.safety_penalty * shortfall, 0.0)
+        reward = reward - torch.where(near, p.reward.safety_penalty * shortfall + p.reward.safety_step, 0.0)
     terminated = contacts > 0 if p.terminate_on_contact else torch.zeros_like(wall_contact)
     truncated = (steps >= p.max_steps) & ~terminated if p.max_steps is not None else torch.zeros_like(wall_contact)
 
