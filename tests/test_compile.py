@@ -94,3 +94,27 @@ def test_compiled_world_matches_eager_at_the_training_batch(name):
         eager.reset(done)
         fused.reset(done)
     assert crowded >= 12  # most crowded worlds overflowed the slots (objects that died or left can spare one)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("batch", "guided"), [(1, False), (4, True), (32, False)])
+def test_compiled_goal_inputs_match_eager(batch, guided):
+    """The goal inputs join the compiled readings outside the graphs: one world (the AOT package), a few with a
+    guide (read after it moves the beacon), many (the separate graphs); resets included."""
+    from qnav.planning import Guide
+
+    scenario = make_scenario("office_goal_dynamic", sensor={"goal_inputs": True})
+    eager, fused = World(scenario, batch, seed=4), World(scenario, batch, seed=4, compile=True)
+    if guided:
+        for world in (eager, fused):
+            world.attach(Guide(world))
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(150):
+        action = torch.randint(0, 4, (batch,), generator=gen)
+        a, b = eager.step(action), fused.step(action)
+        assert b.obs.shape == (batch, 155) and torch.allclose(a.obs, b.obs, atol=1e-4)
+        assert torch.equal(a.terminated, b.terminated) and torch.equal(a.truncated, b.truncated)
+        done = a.terminated | a.truncated
+        eager.reset(done)
+        fused.reset(done)
+        assert torch.allclose(eager.obs, fused.obs, atol=1e-4)

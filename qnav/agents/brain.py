@@ -36,9 +36,10 @@ class BrainFormatError(BrainError):
 
 
 def observation_layout(scenario: ScenarioConfig) -> dict[str, Any]:
-    """What each input of the network means: the sensor settings that shape the observation."""
+    """What each input of the network means: the sensor settings that shape the observation, and the extras after
+    the laser's values (with the goal inputs, the diagonal their distance is divided by)."""
     sensor = scenario.sensor
-    return {
+    layout = {
         "obs_dim": sensor.obs_dim,
         "n_rays": sensor.n_rays,
         "ray_angles": [round(a, 6) for a in sensor.ray_angles()],
@@ -48,7 +49,16 @@ def observation_layout(scenario: ScenarioConfig) -> dict[str, Any]:
         "normalize_velocity": sensor.normalize_velocity,
         "values_per_ray": list(VALUES_PER_RAY),
         "own": ["vx", "vy"],
+        "extras": list(sensor.extras),
     }
+    if sensor.goal_inputs:
+        layout["distance_scale"] = round(scenario.diagonal, 6)
+    return layout
+
+
+def recorded_layout(observation: dict[str, Any]) -> dict[str, Any]:
+    """A saved layout with the fields that brains (and Q-tables) saved before them lack filled in: no extras."""
+    return {"extras": [], **observation}
 
 
 def _jsonable(value: Any) -> Any:
@@ -62,12 +72,15 @@ class Brain:
 
     def check_compatible(self, scenario: ScenarioConfig) -> None:
         """Raise `BrainMismatchError` naming every observation setting that differs from the brain's."""
-        mine, theirs = self.spec["observation"], observation_layout(scenario)
-        diffs = [f"{k}: brain {mine.get(k)!r} vs scenario {theirs[k]!r}" for k in theirs if mine.get(k) != theirs[k]]
+        mine, theirs = recorded_layout(self.spec["observation"]), observation_layout(scenario)
+        diffs = {k: f"{k}: brain {mine.get(k)!r} vs scenario {theirs[k]!r}" for k in theirs if mine.get(k) != theirs[k]}
+        if "extras" in diffs:  # name the setting the brain needs; the distance's scale goes with it
+            diffs.pop("distance_scale", None)
+            diffs["extras"] += f" (trained with scenario.sensor.goal_inputs={str(bool(mine['extras'])).lower()})"
         if diffs:
             trained = self.spec.get("scenario", {}).get("name", "?")
             raise BrainMismatchError(
-                f"brain trained on {trained!r} does not match scenario {scenario.name!r}: " + "; ".join(diffs)
+                f"brain trained on {trained!r} does not match scenario {scenario.name!r}: " + "; ".join(diffs.values())
             )
 
     @torch.no_grad()

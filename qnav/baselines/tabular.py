@@ -17,7 +17,7 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor
 from tqdm import tqdm
 
-from qnav.agents.brain import BrainMismatchError, observation_layout
+from qnav.agents.brain import BrainMismatchError, observation_layout, recorded_layout
 from qnav.agents.config import EpsilonConfig
 from qnav.sim import ScenarioConfig, World
 
@@ -88,7 +88,7 @@ class TabularQ:
             raise FileNotFoundError(f"no Q-table at {folder}: expected {TABLE} and {SPEC}")
         meta = json.loads((folder / SPEC).read_text())
         agent = cls(scenario, TabularSpec(**meta["spec"]), load_file(folder / TABLE)["table"])
-        if meta["observation"] != agent.observation:
+        if recorded_layout(meta["observation"]) != agent.observation:
             raise BrainMismatchError(
                 f"the Q-table at {folder} was made for another sensor layout than {scenario.name!r}"
             )

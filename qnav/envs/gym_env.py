@@ -17,7 +17,8 @@ from qnav.sim.config import CircleRange
 
 
 def observation_space(scenario: ScenarioConfig) -> spaces.Box:
-    """Ranges in [0, 1]; velocities bounded by the fastest they can be (x sqrt 2 for diagonal bounces).
+    """Ranges in [0, 1]; velocities bounded by the fastest they can be (x sqrt 2 for diagonal bounces); the goal
+    inputs' cos and sin in [-1, 1], their distance in [0, 1].
 
     The demo's item test reports |up - p1|, which can pass the ray's end by up to two radii sideways.
     """
@@ -31,9 +32,12 @@ def observation_space(scenario: ScenarioConfig) -> spaces.Box:
     sensed = math.sqrt(2) * (1.0 if normalise and scenario.object_speed > 0 else scenario.object_speed)
     own = 1.0 if normalise else scenario.terminal_speed
     per_ray = np.array([1, far, far, sensed, sensed], dtype=np.float32)
-    high = np.concatenate([np.tile(per_ray, scenario.sensor.n_rays), [own, own]]).astype(np.float32)
+    goal = [1.0, 1.0, 1.0] if sensor.goal_inputs else []
+    high = np.concatenate([np.tile(per_ray, sensor.n_rays), [own, own], goal]).astype(np.float32)
     low = -high
-    low[: 5 * scenario.sensor.n_rays].reshape(-1, 5)[:, :3] = 0
+    low[: 5 * sensor.n_rays].reshape(-1, 5)[:, :3] = 0
+    if sensor.goal_inputs:
+        low[-1] = 0  # the distance
     return spaces.Box(low, high, dtype=np.float32)
 
 
@@ -81,27 +85,33 @@ class NavigationGymEnv(gym.Env):
 
     ## Observation Space
 
-    `Box(low, high, (5 * n_rays + 2,), float32)`: 152 values with the presets' 30 rays. Ray k (at k * 12° from
-    +x towards +y) gives the five values at indices 5k to 5k + 4; the robot's own velocity takes the last two.
-    A ray reports only the first thing it meets within `sensor.max_range` (120 px): a wall, a target or an
-    obstacle (a wall wins a tie); with nothing in range its three ranges are 1.
+    `Box(low, high, (5 * n_rays + 2,), float32)`: 152 values with the presets' 30 rays (3 more with the goal
+    inputs, below). Ray k (at k * 12° from +x towards +y) gives the five values at indices 5k to 5k + 4; the
+    robot's own velocity takes the next two. A ray reports only the first thing it meets within
+    `sensor.max_range` (120 px): a wall, a target or an obstacle (a wall wins a tie); with nothing in range its
+    three ranges are 1.
 
-    | Index    | Observation    | Min  | Max | Value                                                            |
-    |----------|----------------|------|-----|------------------------------------------------------------------|
-    | 5k       | wall_range     | 0    | 1   | distance / max_range if the ray's first hit is a wall, else 1    |
-    | 5k + 1   | target_range   | 0    | 1   | distance / max_range if it is a target, else 1                   |
-    | 5k + 2   | obstacle_range | 0    | 1   | distance / max_range if it is an obstacle, else 1                |
-    | 5k + 3   | sensed_vx      | -√2  | √2  | the hit object's vx / object_speed; 0 for a wall or nothing      |
-    | 5k + 4   | sensed_vy      | -√2  | √2  | the hit object's vy / object_speed; 0 for a wall or nothing      |
-    | 150      | robot vx       | -1   | 1   | the robot's vx / terminal speed (19 px/tick)                     |
-    | 151      | robot vy       | -1   | 1   | the robot's vy / terminal speed                                  |
+    | Index  | Observation     | Min | Max | Value                                                          |
+    |--------|-----------------|-----|-----|----------------------------------------------------------------|
+    | 5k     | wall_range      | 0   | 1   | distance / max_range if the ray's first hit is a wall, else 1  |
+    | 5k + 1 | target_range    | 0   | 1   | distance / max_range if it is a target, else 1                 |
+    | 5k + 2 | obstacle_range  | 0   | 1   | distance / max_range if it is an obstacle, else 1              |
+    | 5k + 3 | sensed_vx       | -√2 | √2  | the hit object's vx / object_speed; 0 for a wall or nothing    |
+    | 5k + 4 | sensed_vy       | -√2 | √2  | the hit object's vy / object_speed; 0 for a wall or nothing    |
+    | 150    | robot vx        | -1  | 1   | the robot's vx / terminal speed (19 px/tick)                   |
+    | 151    | robot vy        | -1  | 1   | the robot's vy / terminal speed                                |
+    | 152    | beacon_cos      | -1  | 1   | goal inputs only: cos of the bearing to the goal (or waypoint) |
+    | 153    | beacon_sin      | -1  | 1   | goal inputs only: sin of that bearing (from +x towards +y)     |
+    | 154    | beacon_distance | 0   | 1   | goal inputs only: the distance to it / the world's diagonal    |
 
     The velocities are scaled so with `sensor.normalize_velocity=True` (the default): an object's components
     start within [-1, 1], and a bounce off a corner can turn one up to √2; still objects (`object_speed=0`)
     read 0. With `normalize_velocity=False` (the `waterworld` preset) they are raw px/tick, within √2 x
     object_speed and the terminal speed. Ranges are exact distances to a circle's surface (0 from inside it);
     with `sensor.circle_range="waterworld"` (the demo's item test) a target or obstacle range can pass 1 a
-    little. `observation_space` holds the exact bounds of the scenario given.
+    little. In the goal task, `sensor={"goal_inputs": True}` appends the last three (off by default): the
+    bearing and distance of the goal, or of the planner's waypoint when one guides (`World.attach`); on the
+    point itself the cos and sin read 0. `observation_space` holds the exact bounds of the scenario given.
 
     ## Rewards
 

@@ -53,6 +53,9 @@ class RayDirection(StrEnum):
     sin_cos = "sin_cos"  # the demo's eyes: (sin a_k, cos a_k)
 
 
+GOAL_INPUTS = ("beacon_cos", "beacon_sin", "beacon_distance")  # `sensor.goal_inputs`: after the laser's values
+
+
 class ConfigError(ValueError):
     """A setting that cannot describe a world; the message names the field."""
 
@@ -64,7 +67,7 @@ def _check(condition: bool, name: str, message: str) -> None:
 
 @dataclass
 class SensorConfig:
-    """The 360-degree laser: `n_rays` rays, 5 values each, then the robot's own vx, vy."""
+    """The 360-degree laser: `n_rays` rays, 5 values each, then the robot's own vx, vy (and any `extras`)."""
 
     n_rays: int = 30
     fov: float = 360.0  # degrees covered by the rays
@@ -73,6 +76,7 @@ class SensorConfig:
     max_range: float = 120.0
     circle_range: CircleRange = CircleRange.surface
     normalize_velocity: bool = True  # sensed object velocity / object_speed, own velocity / terminal speed
+    goal_inputs: bool = False  # goal task: append GOAL_INPUTS, the bearing and distance of the goal (or waypoint)
 
     def __post_init__(self) -> None:
         _check(self.n_rays > 0, "sensor.n_rays", f"must be > 0, got {self.n_rays}")
@@ -82,8 +86,13 @@ class SensorConfig:
             _check(self.angle_step > 0, "sensor.angle_step", f"must be > 0, got {self.angle_step}")
 
     @property
+    def extras(self) -> tuple[str, ...]:
+        """The inputs after the laser's 5 * n_rays + 2 values (docs/world.md): none unless `goal_inputs`."""
+        return GOAL_INPUTS if self.goal_inputs else ()
+
+    @property
     def obs_dim(self) -> int:
-        return self.n_rays * 5 + 2
+        return self.n_rays * 5 + 2 + len(self.extras)
 
     def ray_angles(self) -> list[float]:
         step = self.angle_step if self.angle_step is not None else math.radians(self.fov) / self.n_rays
@@ -190,12 +199,16 @@ class ScenarioConfig:
             _check(self.goal_min_distance >= 0, "goal_min_distance", f"must be >= 0, got {self.goal_min_distance}")
             _check(self.max_steps is not None, "max_steps", "the goal task needs episodes (a timeout), not null")
             _check(self.boundary is Boundary.walls, "boundary", "the goal task needs boundary: walls")
-            diagonal = math.hypot(self.width, self.height)
             _check(
-                self.goal_min_distance < 0.8 * diagonal,
+                self.goal_min_distance < 0.8 * self.diagonal,
                 "goal_min_distance",
                 f"{self.goal_min_distance} leaves no room in a {self.width} x {self.height} world",
             )
+        _check(
+            self.task is Task.goal or not self.sensor.goal_inputs,
+            "sensor.goal_inputs",
+            "needs task: goal (the inputs point at the goal or the planner's waypoint)",
+        )
         if self.robot_start is not None:
             _check(len(self.robot_start) == 2, "robot_start", f"must be [x, y], got {self.robot_start}")
             x, y = self.robot_start
@@ -228,6 +241,11 @@ class ScenarioConfig:
         if self.n_objects is not None:
             return self.n_objects
         return self.n_targets + self.n_obstacles
+
+    @property
+    def diagonal(self) -> float:
+        """The world's diagonal: the goal inputs' distance is divided by it (within [0, 1])."""
+        return math.hypot(self.width, self.height)
 
     @property
     def terminal_speed(self) -> float:

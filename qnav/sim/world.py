@@ -2,8 +2,8 @@
 
 `World` holds the state, starts episodes (`reset`) and ticks (`step`); the tick's physics is
 `qnav.sim.physics`, the laser `qnav.sim.sensing`, free positions `qnav.sim.spawn`, and `compile_plan` says how
-the tick runs as graphs. Every random number comes from the world's own `torch.Generator`, so a seed fixes the
-whole trajectory.
+the tick runs as graphs (the optional goal inputs join each reading after them). Every random number comes from
+the world's own `torch.Generator`, so a seed fixes the whole trajectory.
 """
 
 from __future__ import annotations
@@ -54,12 +54,16 @@ class Graphs:
     free_pick: Callable | None  # `spawn.free_pick` with the world's free space bound
 
 
-def tick(physics: Physics, laser: Laser, show_beacon: bool, robot_pos, robot_vel, action, *state_and_beacon):
-    """`advance`, then the reading of the new state (before any respawn): a few worlds' whole tick."""
-    *state, beacon = state_and_beacon
+def tick(
+    physics: Physics, laser: Laser, show_beacon: bool, diagonal: float | None, robot_pos, robot_vel, action, *rest
+):
+    """`advance`, then the reading of the new state (before any respawn) and, with `diagonal` (the goal inputs
+    on), the goal inputs toward the beacon (else None): a few worlds' whole tick."""
+    *state, beacon = rest
     state, need, events = advance(physics, robot_pos, robot_vel, action, *state)
     sensed = state[:6] if not show_beacon else sensing.with_beacon(*state[:6], beacon)
-    return state, need, events, *sensing.sense(laser, *sensed, unroll=True)
+    extras = None if diagonal is None else sensing.goal_inputs(state[0], beacon, diagonal)
+    return state, need, events, *sensing.sense(laser, *sensed, unroll=True), extras
 
 
 def tick_example(physics: Physics, num_worlds: int) -> tuple[Tensor | None, ...]:
@@ -80,7 +84,9 @@ def compile_plan(
     when `compile` (else eagerly, the same functions).
 
     A tick is `physics.advance` (the robot, then events and objects), the respawns (eager: few per tick,
-    placed exactly), then `sensing.sense` (casting, then reading). Many worlds tick as four graphs (robot,
+    placed exactly), then `sensing.sense` (casting, then reading); the goal inputs (`sensor.goal_inputs`) join the
+    reading eagerly, a few ops on (B, 2), but in a few worlds' tick graph, where each eager op would cost more
+    than they do inside it. Many worlds tick as four graphs (robot,
     events and objects, casting, reading): fused into one, inductor would recompute the robot's sub-steps per
     object and the objects' moves per ray, and it leaves the casting loop scalar next to the reading's gathers
     (indirect loads). A few worlds (up to `FEW_WORLDS`) tick as one graph (`tick`), since there each graph's
@@ -102,14 +108,16 @@ def compile_plan(
         return torch.compile(fn, dynamic=False, options=options) if compile else fn
 
     show_beacon = config.task is Task.goal and config.goal_visible
+    diagonal = config.diagonal if config.sensor.goal_inputs else None
     if num_worlds <= FEW_WORLDS:  # the tick is overhead-bound: fewer, larger graphs
+        bound = (physics, laser, show_beacon, diagonal)
         if not compile:
             whole_tick = None
         elif num_worlds == 1 and physics.action_deltas.device.type == "cpu":
             example = tick_example(physics, num_worlds)
-            whole_tick = aot.compile_tick(partial(tick, physics, laser, show_beacon), example, repr(config), strided)
+            whole_tick = aot.compile_tick(partial(tick, *bound), example, repr(config), strided)
         else:
-            whole_tick = graph(tick, physics, laser, show_beacon, options=strided)
+            whole_tick = graph(tick, *bound, options=strided)
         return Graphs(
             advance=graph(advance, physics, options=strided),
             sense=graph(sensing.sense, laser, unroll=compile),
@@ -136,8 +144,8 @@ class World:
     State tensors (public, read them freely, write through `reset`/`step`): `robot_pos`, `robot_vel` (B, 2);
     `obj_pos`, `obj_vel` (B, N, 2); `obj_target`, `obj_alive` (B, N) bool; `obj_age` (B, N); `steps` (B,)
     ticks since the episode began; `clock` (B,) ticks since reset (the demo's clock). The goal task adds `goal`
-    (B, 2) and `beacon` (B, 2), the point the laser shows as the target to reach: the goal itself, or the
-    waypoint an attached guide (`attach`) puts there before each reading.
+    (B, 2) and `beacon` (B, 2), the point the laser shows as the target to reach (and `sensor.goal_inputs`
+    points at): the goal itself, or the waypoint an attached guide (`attach`) puts there before each reading.
     """
 
     ray_directions = staticmethod(sensing.ray_directions)
@@ -163,6 +171,7 @@ class World:
         self.obs_dim = c.sensor.obs_dim
         self.goal_task = c.task is Task.goal
         self.show_beacon = self.goal_task and c.goal_visible
+        self.goal_inputs = c.sensor.goal_inputs  # the beacon's bearing and distance after the laser's values
 
         space = FreeSpace.of(c, torch.tensor(wall_segments(c), dtype=torch.float32, device=self.device))
         self.seg_a, self.seg_e = space.seg_a, space.seg_e
@@ -271,9 +280,10 @@ class World:
         self.clock.index_fill_(0, index, 0)
         if self.guide is not None:
             self.guide.update(self)
+        objects = self._sensed_objects(index)
+        reading = self._sense_fused(*objects) if self.compiled else self._sense_eager(*objects)
         # a fresh tensor (out-of-place index_copy): earlier readings handed out stay as they were
-        reading = self._sense_fused(*self._sensed_objects(index)) if self.compiled else self.sense(index)
-        self.obs = self.obs.index_copy(0, index, reading)
+        self.obs = self.obs.index_copy(0, index, self._with_extras(reading, index))
         return self.obs
 
     def attach(self, guide) -> None:
@@ -292,9 +302,9 @@ class World:
         action = action.to(self.device).long().reshape(-1)
         before, inputs = self.robot_pos, (self.robot_pos, self.robot_vel, action, *self._graph_state(), rand)
         if self.graphs.tick is not None and self.guide is None:  # one graph, read again only after respawns
-            state, need, events, overflow, obs = self.graphs.tick(*inputs, self.beacon)
+            state, need, events, overflow, obs, extras = self.graphs.tick(*inputs, self.beacon)
         else:
-            (state, need, events), obs = self.graphs.advance(*inputs), None
+            (state, need, events), obs, extras = self.graphs.advance(*inputs), None, None
         self._set_state(state[:4] + tuple(flags.view(torch.bool) for flags in state[4:6]) + state[6:])
         need = need.view(torch.bool)
         if self.num_objects and bool(need.any()):  # respawns are few per tick: placed eagerly, exactly
@@ -307,9 +317,10 @@ class World:
         if self.guide is not None:
             self.guide.update(self)
         if obs is None:
-            self.obs = self._sense_fused(*self._sensed_objects())
+            obs, extras = self._sense_fused(*self._sensed_objects()), None
         else:
-            self.obs = self._read_again_if_crowded(overflow, obs, self._sensed_objects)
+            obs = self._read_again_if_crowded(overflow, obs, self._sensed_objects)
+        self.obs = self._with_extras(obs, extras=extras)
         return StepOutput(self.obs, *events, reached)
 
     def _respawn(self, need: Tensor) -> None:
@@ -333,7 +344,19 @@ class World:
 
         `World.obs` holds the reading of the last step or reset; call this after changing the state by hand.
         """
-        return self._sense_eager(*self._sensed_objects(index))
+        return self._with_extras(self._sense_eager(*self._sensed_objects(index)), index)
+
+    def _with_extras(self, reading: Tensor, index: Tensor | None = None, extras: Tensor | None = None) -> Tensor:
+        """The observation of the worlds in `index` (all if None): the laser's `reading`, then the goal inputs
+        (`sensor.goal_inputs`) toward the beacon: `extras` when the tick's graph gave them, else computed here."""
+        if not self.goal_inputs:
+            return reading
+        if extras is None:
+            robot, beacon = self.robot_pos, self.beacon
+            if index is not None:
+                robot, beacon = robot.index_select(0, index), beacon.index_select(0, index)
+            extras = sensing.goal_inputs(robot, beacon, self.config.diagonal)
+        return torch.cat((reading, extras), -1)
 
     def _sense_eager(self, robot_pos, robot_vel, pos, vel, target, alive) -> Tensor:
         return sensing.sense(self.laser, robot_pos, robot_vel, pos, vel, target, alive)[1]
