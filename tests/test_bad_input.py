@@ -9,8 +9,13 @@ import pickle
 import pytest
 
 import qnav.cli
+from qnav.agents.brain import save_brain
+from qnav.agents.config import NetworkConfig
+from qnav.agents.networks import QNetwork
+from qnav.sim import make_scenario
 
 NAN_REWARD = "scenario.reward.target=nan"
+GOAL_INPUTS = ["scenario=office_goal_static", "scenario.sensor.goal_inputs=true"]
 CASES = [
     # train: collector, threads, devices, non-finite floats, replay vs batch, tracking, counts
     ("train", ["collector.num_envs=0"], "collector.num_envs: must be > 0"),
@@ -31,6 +36,8 @@ CASES = [
     ("train", ["eval.steps=0"], "eval.steps: must be > 0"),
     ("train", ["tracking.log_every=0"], "tracking.log_every: must be > 0"),
     ("train", ["tracking.tracking_uri=bogus://x"], "tracking.tracking_uri: 'bogus://x' is not an MLflow tracking URI"),
+    ("train", ["scenario.sensor.goal_inputs=true"], "sensor.goal_inputs: needs task: goal"),
+    ("train", [*GOAL_INPUTS, "eval.scenarios=[dynamic]"], "eval.scenarios: 'dynamic' is a chase task"),
     ("train", ["algo.lrr=0.1"], "lrr"),  # Hydra's own messages for names and types
     ("train", ["network=papper"], "papper"),
     ("train", ["algo.batch_size=many"], "many"),
@@ -49,6 +56,12 @@ CASES = [
     ("evaluate", ["brain=BRAINS/not_json"], "brain.json: not JSON"),
     ("evaluate", ["brain=BRAINS/bad_width"], "brain.json: network: network.hidden[0]: must be > 0"),
     ("evaluate", ["brain=BRAINS/pickled"], "not a safetensors file"),
+    (
+        "evaluate",
+        ["brain=BRAINS/goal_inputs", "scenario=office_goal_static"],
+        "trained with scenario.sensor.goal_inputs",
+    ),
+    ("evaluate", ["brain=BRAINS/laser_only", *GOAL_INPUTS], "extras: brain [] vs scenario ['beacon_cos'"),
     # choice fields (enums): a typo is one line listing the choices, also inside a sweep
     ("evaluate", ["policy=potentail_field"], "policy: unknown policy 'potentail_field' (choose from brain, tabular_q,"),
     ("evaluate", ["-m", "policy=random,potentail_field"], "policy: unknown policy 'potentail_field'"),
@@ -83,6 +96,9 @@ def brains(tmp_path_factory):
         for file, data in content.items():
             path = root / name / file
             path.write_bytes(data) if isinstance(data, bytes) else path.write_text(data)
+    goal = make_scenario("office_goal_static", sensor={"goal_inputs": True})  # sound brains, of another layout
+    save_brain(root / "goal_inputs", QNetwork(NetworkConfig(hidden=[8]), goal.sensor.obs_dim), goal)
+    save_brain(root / "laser_only", QNetwork(NetworkConfig(hidden=[8]), 152), make_scenario("office_goal_static"))
     return root
 
 

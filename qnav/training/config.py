@@ -15,7 +15,7 @@ from qnav.agents.config import (
     check_positive,
 )
 from qnav.planning import Mode, PlannerConfig
-from qnav.sim import ConfigError, ScenarioConfig
+from qnav.sim import PRESETS, ConfigError, ScenarioConfig
 from qnav.tracking.config import TrackingConfig
 
 
@@ -69,3 +69,10 @@ class TrainConfig:
             raise ConfigError(f"planner.mode: training takes none or waypoint, got {self.planner.mode}")
         if self.planner.mode is not Mode.none and self.scenario.task != "goal":
             raise ConfigError(f"planner.mode: a planner needs a goal scenario, {self.scenario.name!r} is a chase task")
+        if self.scenario.sensor.goal_inputs:  # the final evaluation gives the other goal presets the same inputs
+            for name in self.eval.scenarios:
+                if name != self.scenario.name and name in PRESETS and PRESETS[name].task != "goal":
+                    raise ConfigError(
+                        f"eval.scenarios: {name!r} is a chase task, and a brain trained with "
+                        "scenario.sensor.goal_inputs=true reads a goal's bearing"
+                    )

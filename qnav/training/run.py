@@ -70,7 +70,8 @@ def final_evaluation(
     cfg: TrainConfig, greedy: Policy, policy_name: str, out_dir: Path, experiment_id: str
 ) -> tuple[dict[str, dict[str, float]], dict[str, dict[str, float]]]:
     """The greedy policy on each of `cfg.eval.scenarios` (a child run each, with every figure and picture of
-    metrics.md), then on the training scenario if it was not among them, and a random policy there.
+    metrics.md), then on the training scenario if it was not among them, and a random policy there. The other
+    goal presets get the training scenario's planner and goal inputs.
 
     Returns ({algo kind: the policy's figures, "random": the random policy's}, {scenario: figures})."""
     ev = cfg.eval
@@ -78,9 +79,10 @@ def final_evaluation(
     # metrics.md's rules hold here too: continuing scenarios at steady state, whole episodes
     window = {"burn_in": ev.burn_in, "min_ticks": ev.min_ticks}
     compile_own = cfg.collector.compile_sim  # eager ticks cost tens of ms: compiled, a run-on is cheap
+    inputs = {"sensor": {"goal_inputs": True}} if cfg.scenario.sensor.goal_inputs else {}  # the brain's inputs
     figures, evaluated = {}, {}
     for name in ev.scenarios:
-        scenario = cfg.scenario if name == cfg.scenario.name else make_scenario(name)
+        scenario = cfg.scenario if name == cfg.scenario.name else make_scenario(name, **inputs)
         child_dir = out_dir / f"eval_{name}"
         child_dir.mkdir(exist_ok=True)
         planner = cfg.planner if scenario.task is Task.goal else PlannerConfig()
