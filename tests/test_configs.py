@@ -43,6 +43,14 @@ def test_paper_experiments_use_the_papers_settings():
     assert make("experiment=paper_stationary").scenario.n_obstacles == 30
 
 
+def test_the_goal_local_experiment_trains_on_waypoints_with_the_goal_inputs():
+    cfg = make("experiment=goal_local")
+    assert cfg.scenario.name == "office_goal_dynamic" and cfg.scenario.sensor.obs_dim == 155
+    assert cfg.planner.mode == "waypoint" and cfg.eval.scenarios == ["office_goal_static", "office_goal_dynamic"]
+    still = make("experiment=goal_local", "scenario=office_goal_static")
+    assert still.scenario.object_speed == 0 and still.scenario.sensor.goal_inputs  # the experiment's settings stay
+
+
 def test_reward_group_replaces_the_scenarios_reward():
     assert make("scenario=waterworld").scenario.reward.safety_penalty == 0.0
     assert make("scenario=waterworld", "reward=paper").scenario.reward.safety_penalty == 0.1
