@@ -3,7 +3,7 @@
 Pure tensor functions of a frozen record (`Laser`). A reading is `cast` (the nearest wall and object along
 each ray), then `reading` (5 values per ray and the robot's own velocity: docs/world.md's 152); compiled, the
 two are separate graphs for many worlds, as the casting loop vectorises only without the payload's gathers.
-`goal_inputs` are the optional extras after the reading (`sensor.goal_inputs`), a few ops outside the graphs.
+`goal_inputs` are the optional extras after the reading (`sensor.goal_inputs`), a few ops on (B, 2).
 """
 
 from __future__ import annotations
@@ -138,7 +138,7 @@ def with_beacon(robot_pos, robot_vel, pos, vel, target, alive, beacon) -> tuple[
 
 def goal_inputs(robot_pos: Tensor, beacon: Tensor, diagonal: float) -> Tensor:
     """(B, 3) `GOAL_INPUTS`: cos and sin of the bearing from the robot to the beacon (from +x towards +y, as the
-    rays; 0, 0 on the beacon itself) and their distance / the world's `diagonal`."""
+    rays; 0, 0 on the beacon itself) and the distance between them / the world's `diagonal`."""
     offset = beacon - robot_pos
     distance = offset.norm(dim=-1, keepdim=True)
     return torch.cat((offset / distance.clamp_min(1e-6), distance / diagonal), -1)

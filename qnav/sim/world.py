@@ -55,11 +55,18 @@ class Graphs:
 
 
 def tick(
-    physics: Physics, laser: Laser, show_beacon: bool, diagonal: float | None, robot_pos, robot_vel, action, *rest
+    physics: Physics,
+    laser: Laser,
+    show_beacon: bool,
+    diagonal: float | None,
+    robot_pos,
+    robot_vel,
+    action,
+    *state_and_beacon,
 ):
     """`advance`, then the reading of the new state (before any respawn) and, with `diagonal` (the goal inputs
     on), the goal inputs toward the beacon (else None): a few worlds' whole tick."""
-    *state, beacon = rest
+    *state, beacon = state_and_beacon
     state, need, events = advance(physics, robot_pos, robot_vel, action, *state)
     sensed = state[:6] if not show_beacon else sensing.with_beacon(*state[:6], beacon)
     extras = None if diagonal is None else sensing.goal_inputs(state[0], beacon, diagonal)
@@ -83,20 +90,20 @@ def compile_plan(
     """How the tick runs: the pure functions of `physics`, `sensing` and `spawn`, as `torch.compile`d graphs
     when `compile` (else eagerly, the same functions).
 
-    A tick is `physics.advance` (the robot, then events and objects), the respawns (eager: few per tick,
-    placed exactly), then `sensing.sense` (casting, then reading); the goal inputs (`sensor.goal_inputs`) join the
-    reading eagerly, a few ops on (B, 2), but in a few worlds' tick graph, where each eager op would cost more
-    than they do inside it. Many worlds tick as four graphs (robot,
-    events and objects, casting, reading): fused into one, inductor would recompute the robot's sub-steps per
-    object and the objects' moves per ray, and it leaves the casting loop scalar next to the reading's gathers
-    (indirect loads). A few worlds (up to `FEW_WORLDS`) tick as one graph (`tick`), since there each graph's
-    call costs more than its loops; they are read again (`sense`, one graph) only after respawns or with a
-    guide, which moves the beacon between the move and the reading. Resets read with `sense` and spawn
-    rounds run `free_pick`, both with their batch dimension dynamic (one graph for any count; see
-    `graphs.dynamic_batch`). The robot and object graphs read the (B, N, 2) state on x and y apart (stride 2):
-    inductor's tiling heuristic would leave such loops scalar, without it they vectorise (gathered loads).
-    A single world on the CPU (the Gymnasium env) runs its tick as an AOTInductor package (`qnav.sim.aot`):
-    the same graph without dynamo's and the Python wrapper's cost per call, which is most of its tick.
+    A tick is `physics.advance` (the robot, then events and objects), the respawns (eager: few per tick, placed
+    exactly), then `sensing.sense` (casting, then reading). The goal inputs (`sensor.goal_inputs`) join the reading
+    eagerly, a few ops on (B, 2), except in a few worlds' tick graph, where an eager op would cost more than the
+    whole of them inside it. Many worlds tick as four graphs (robot, events and objects, casting, reading): fused
+    into one, inductor would recompute the robot's sub-steps per object and the objects' moves per ray, and it
+    leaves the casting loop scalar next to the reading's gathers (indirect loads). A few worlds (up to `FEW_WORLDS`)
+    tick as one graph (`tick`), since there each graph's call costs more than its loops; they are read again
+    (`sense`, one graph) only after respawns or with a guide, which moves the beacon between the move and the
+    reading. Resets read with `sense` and spawn rounds run `free_pick`, both with their batch dimension dynamic (one
+    graph for any count; see `graphs.dynamic_batch`). The robot and object graphs read the (B, N, 2) state on x and
+    y apart (stride 2): inductor's tiling heuristic would leave such loops scalar, without it they vectorise
+    (gathered loads). A single world on the CPU (the Gymnasium env) runs its tick as an AOTInductor package
+    (`qnav.sim.aot`): the same graph without dynamo's and the Python wrapper's cost per call, which is most of its
+    tick.
     """
     if compile:  # each World (scenario, B) is a specialisation of the same code: allow many in one process
         torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 256)
