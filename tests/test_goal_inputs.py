@@ -137,8 +137,10 @@ def test_a_brain_trained_with_the_inputs_evaluates_with_them_and_is_refused_with
     brain = tmp_path / "train" / "brain"
     assert json.loads((brain / "brain.json").read_text())["observation"]["obs_dim"] == 155
     tiny = ["num_envs=4", "steps=60", "seeds=[0]", "scenario.max_steps=80", "progress=false", store]
-    fits = run("evaluate", "scenario=office_goal_dynamic", "scenario.sensor.goal_inputs=true", f"brain={brain}", *tiny)
+    inputs = ("scenario.sensor.goal_inputs=true", f"hydra.run.dir={tmp_path / 'fits'}")
+    fits = run("evaluate", "scenario=office_goal_dynamic", *inputs, f"brain={brain}", *tiny)
     assert fits.returncode == 0, fits.stderr[-3000:]
+    assert (tmp_path / "fits" / "episodes.csv").exists()
     mlflow.set_tracking_uri(uri)
     before = len(mlflow.search_runs(search_all_experiments=True, output_format="list"))
     refused = run(
