@@ -156,7 +156,9 @@ def test_contact_terminates_with_minus_one_and_safety_penalty():
 
 
 def test_a_flat_safety_step_cost_inside_the_safety_distance_only():
-    scenario = make_scenario("stationary", n_targets=0, n_obstacles=1, reward={"safety_penalty": 0.0, "safety_step": 0.05})
+    scenario = make_scenario(
+        "stationary", n_targets=0, n_obstacles=1, reward={"safety_penalty": 0.0, "safety_step": 0.05}
+    )
     world = World(scenario, 2, seed=0)
     world.robot_pos[:] = torch.tensor([350.0, 50.0])
     world.robot_vel[:] = 0.0
