@@ -66,6 +66,7 @@ CASES = [
     ("evaluate", ["policy=potentail_field"], "policy: unknown policy 'potentail_field' (choose from brain, tabular_q,"),
     ("evaluate", ["-m", "policy=random,potentail_field"], "policy: unknown policy 'potentail_field'"),
     ("evaluate", ["policy=random", "planner.mode=folow"], "planner.mode: unknown mode 'folow'"),
+    ("train", ["eval.scenarios=[dynamc]"], "eval.scenarios: unknown preset 'dynamc' (choose from"),
     ("train", ["algo.kind=tabular"], "algo.kind: unknown kind 'tabular' (choose from dqn, tabular_q)"),
     ("train", ["network.activation=relux"], "network.activation: unknown activation 'relux'"),
     ("train", ["tracking.sweep_goal=max"], "tracking.sweep_goal: unknown sweep_goal 'max' (choose from maximize,"),

@@ -69,6 +69,9 @@ class TrainConfig:
             raise ConfigError(f"planner.mode: training takes none or waypoint, got {self.planner.mode}")
         if self.planner.mode is not Mode.none and self.scenario.task != "goal":
             raise ConfigError(f"planner.mode: a planner needs a goal scenario, {self.scenario.name!r} is a chase task")
+        for name in self.eval.scenarios:  # found before training, not after it
+            if name != self.scenario.name and name not in PRESETS:
+                raise ConfigError(f"eval.scenarios: unknown preset {name!r} (choose from {', '.join(PRESETS)})")
         if self.scenario.sensor.goal_inputs:  # the final evaluation gives the other goal presets the same inputs
             for name in self.eval.scenarios:
                 if name != self.scenario.name and name in PRESETS and PRESETS[name].task != "goal":
