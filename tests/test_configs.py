@@ -43,6 +43,14 @@ def test_paper_experiments_use_the_papers_settings():
     assert make("experiment=paper_stationary").scenario.n_obstacles == 30
 
 
+def test_the_goal_local_experiment_trains_on_waypoints_with_the_goal_inputs():
+    cfg = make("experiment=goal_local")
+    assert cfg.scenario.name == "office_goal_dynamic" and cfg.scenario.sensor.obs_dim == 155
+    assert cfg.planner.mode == "waypoint" and cfg.eval.scenarios == ["office_goal_static", "office_goal_dynamic"]
+    still = make("experiment=goal_local", "scenario=office_goal_static")
+    assert still.scenario.object_speed == 0 and still.scenario.sensor.goal_inputs  # the experiment's settings stay
+
+
 def test_reward_group_replaces_the_scenarios_reward():
     assert make("scenario=waterworld").scenario.reward.safety_penalty == 0.0
     assert make("scenario=waterworld", "reward=paper").scenario.reward.safety_penalty == 0.1
@@ -69,3 +77,16 @@ def test_training_shapes_the_safety_penalty_and_the_paper_does_not():
     assert paper.shaping.apply(paper.scenario) is paper.scenario
     water = make("experiment=waterworld")
     assert water.shaping.apply(water.scenario).reward.safety_penalty == 0.0
+    stepped = make("shaping.safety_step=0.05")
+    assert (
+        stepped.shaping.apply(stepped.scenario).reward.safety_step == 0.05 and stepped.scenario.reward.safety_step == 0
+    )
+
+
+def test_search_spaces_and_report_baselines_are_choices():
+    space = make("space=dqn_dynamic", name="tune").space
+    assert {r.type for r in space.params.values()} == set(schema.ParamKind)
+    with pytest.raises(schema.ConfigError, match=r"type: unknown type 'flaot' \(choose from float, int, categorical\)"):
+        schema.ParamRange(type="flaot", low=0, high=1)
+    assert make(name="report").baselines == list(schema.Baseline)
+    assert make("baselines=[potential_field]", name="report").baselines == [schema.Baseline.potential_field]
