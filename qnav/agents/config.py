@@ -143,6 +143,12 @@ class Loss(StrEnum):
     smooth_l1 = "smooth_l1"
 
 
+class LRSchedule(StrEnum):
+    constant = "constant"
+    linear = "linear"  # lr -> lr * lr_end over the run's updates
+    cosine = "cosine"  # half a cosine from lr to lr * lr_end over the run's updates
+
+
 @dataclass
 class DQNConfig:
     """Q-learning with a network (the paper's Algorithm 2): replay memory, target network, epsilon-greedy."""
@@ -165,14 +171,25 @@ class DQNConfig:
     grad_clip: float | None = 10.0  # max gradient norm; null = none
     total_frames: int = 8_000_000  # `make train`'s budget (its wall time: README.md, BENCHMARKS.md)
     alpha: float = 0.1  # tabular_q: the table's learning rate
+    lr_schedule: LRSchedule = LRSchedule.constant  # lr over the run's updates, stepped after each one
+    lr_end: float = 0.1  # linear, cosine: the last update's lr as a fraction of `lr`
+    prioritized: bool = False  # prioritised replay (Schaul et al. 2016): sample by |TD error|, importance-weighted
+    priority_alpha: float = 0.6  # prioritized: P(i) ~ (|TD error| + priority_eps) ^ priority_alpha; 0: uniform
+    priority_beta: float = 0.4  # prioritized: importance-weight exponent at the first frame
+    priority_beta_end: float = 1.0  # prioritized: ... annealed linearly to this at total_frames (= beta: constant)
+    priority_eps: float = 1e-6  # prioritized: added to |TD error|, so no transition's chance is zero
 
     def __post_init__(self) -> None:
         self.kind = choice(AlgoKind, self.kind, "algo.kind")
         self.optimizer, self.loss = Optimizer(self.optimizer), Loss(self.loss)
         self.target_update = TargetUpdate(self.target_update)
+        self.lr_schedule = choice(LRSchedule, self.lr_schedule, "algo.lr_schedule")
         check(0 < self.alpha <= 1, "algo.alpha", f"must be in (0, 1], got {self.alpha}")
         check(0 <= self.gamma <= 1, "algo.gamma", f"must be in [0, 1], got {self.gamma}")
         check(self.lr > 0, "algo.lr", f"must be > 0, got {self.lr}")
+        for key in ("lr_end", "priority_alpha", "priority_beta", "priority_beta_end"):
+            check(0 <= getattr(self, key) <= 1, f"algo.{key}", f"must be in [0, 1], got {getattr(self, key)}")
+        check(self.priority_eps > 0, "algo.priority_eps", f"must be > 0, got {self.priority_eps}")
         check(0 < self.tau <= 1, "algo.tau", f"must be in (0, 1], got {self.tau}")
         for key in ("replay_capacity", "batch_size", "updates_per_batch", "hard_every", "total_frames", "n_step"):
             check(getattr(self, key) > 0, f"algo.{key}", f"must be > 0, got {getattr(self, key)}")
@@ -184,6 +201,21 @@ class DQNConfig:
         check(self.warmup_frames >= 0, "algo.warmup_frames", f"must be >= 0, got {self.warmup_frames}")
         if self.grad_clip is not None:
             check(self.grad_clip > 0, "algo.grad_clip", f"must be > 0 or null, got {self.grad_clip}")
+
+    def lr_factor(self, progress: float) -> float:
+        """`lr_schedule`'s multiplier of `lr` at `progress` (done updates / the run's updates), 1 to `lr_end`."""
+        import math
+
+        progress = min(1.0, progress)
+        if self.lr_schedule is LRSchedule.linear:
+            return 1.0 + (self.lr_end - 1.0) * progress
+        if self.lr_schedule is LRSchedule.cosine:
+            return self.lr_end + (1.0 - self.lr_end) * 0.5 * (1.0 + math.cos(math.pi * progress))
+        return 1.0
+
+    def beta(self, frames: int) -> float:
+        """The importance-weight exponent after `frames` collected: `priority_beta` to `priority_beta_end`."""
+        return self.priority_beta + (self.priority_beta_end - self.priority_beta) * min(1.0, frames / self.total_frames)
 
 
 @dataclass
@@ -232,6 +264,7 @@ __all__ = [
     "ConfigError",
     "DQNConfig",
     "EpsilonConfig",
+    "LRSchedule",
     "NetworkConfig",
     "ShapingConfig",
 ]

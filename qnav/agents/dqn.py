@@ -10,16 +10,26 @@ from collections.abc import Callable
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torch.optim.lr_scheduler import LambdaLR
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.postprocs import MultiStep
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
-from qnav.agents.config import CollectorConfig, DQNConfig, EpsilonConfig, NetworkConfig, Optimizer, TargetUpdate
+from qnav.agents.config import (
+    CollectorConfig,
+    DQNConfig,
+    EpsilonConfig,
+    LRSchedule,
+    NetworkConfig,
+    Optimizer,
+    TargetUpdate,
+)
 from qnav.agents.exploration import ScheduledEGreedy
 from qnav.agents.networks import QNetwork
 from qnav.agents.pipeline import PipelinedCollector
+from qnav.agents.replay import PrioritySampler
 from qnav.envs.torchrl_env import NavigationEnv
 from qnav.sim import ScenarioConfig
 
@@ -131,18 +141,46 @@ def make_optimizer(loss: DQNLoss, algo: DQNConfig) -> torch.optim.Optimizer:
     return torch.optim.Adam(params, lr=algo.lr)
 
 
+def planned_updates(algo: DQNConfig, frames_per_batch: int) -> int:
+    """The gradient steps of a whole run: `updates_per_batch` after each collector batch from `warmup_frames` on."""
+    batches = -(-algo.total_frames // frames_per_batch)
+    first = max(1, -(-algo.warmup_frames // frames_per_batch))  # the first batch that ends at or past warm-up
+    return max(0, batches - first + 1) * algo.updates_per_batch
+
+
+def make_lr_schedule(optimizer: torch.optim.Optimizer, algo: DQNConfig, updates: int) -> LambdaLR | None:
+    """`algo.lr_schedule` over `updates` gradient steps (`update` steps it), then held at its end; None: constant."""
+    if algo.lr_schedule is LRSchedule.constant:
+        return None
+    return LambdaLR(optimizer, lambda step: algo.lr_factor(step / max(updates, 1)))
+
+
 def make_replay(algo: DQNConfig, device: str | torch.device = "cpu") -> TensorDictReplayBuffer:
-    """The replay memory D: `replay_capacity` transitions, uniform minibatches of `batch_size`."""
-    return TensorDictReplayBuffer(
-        storage=LazyTensorStorage(algo.replay_capacity, device=device), batch_size=algo.batch_size
-    )
+    """The replay memory D: `replay_capacity` transitions, minibatches of `batch_size`: uniform, or with
+    `algo.prioritized` by priority (`PrioritySampler`; each minibatch carries its importance weights as
+    `priority_weight`, which DQNLoss weighs its mean with; `write_priorities` after each update)."""
+    storage = LazyTensorStorage(algo.replay_capacity, device=device)
+    if not algo.prioritized:
+        return TensorDictReplayBuffer(storage=storage, batch_size=algo.batch_size)
+    sampler = PrioritySampler(algo.replay_capacity, algo.priority_alpha, algo.priority_beta, algo.priority_eps)
+    return TensorDictReplayBuffer(storage=storage, sampler=sampler, batch_size=algo.batch_size)
+
+
+def write_priorities(replay: TensorDictReplayBuffer, sample: TensorDictBase) -> None:
+    """Prioritised replay: each sampled transition's priority becomes its |TD error| (DQNLoss wrote the squared
+    one into the sample as `td_error`); a uniform memory has none to write."""
+    if isinstance(replay.sampler, PrioritySampler):
+        replay.update_priority(sample["index"], sample["td_error"].sqrt())
 
 
 def replay_state(replay: TensorDictReplayBuffer) -> dict:
-    """The filled part of the replay memory and its write position, for a checkpoint (a state_dict of the
-    buffer would hold the whole preallocated capacity)."""
+    """The filled part of the replay memory, its write position and (prioritised) its priorities, for a
+    checkpoint (a state_dict of the buffer would hold the whole preallocated capacity)."""
     n = len(replay)
-    return {"data": replay.storage[:n].clone().to_dict() if n else {}, "cursor": replay.writer._cursor, "n": n}
+    state = {"data": replay.storage[:n].clone().to_dict() if n else {}, "cursor": replay.writer._cursor, "n": n}
+    if isinstance(replay.sampler, PrioritySampler):
+        state["sampler"] = replay.sampler.state_dict()
+    return state
 
 
 def load_replay_state(replay: TensorDictReplayBuffer, state: dict) -> None:
@@ -150,6 +188,8 @@ def load_replay_state(replay: TensorDictReplayBuffer, state: dict) -> None:
     if state["n"]:
         replay.extend(TensorDict.from_dict(state["data"], batch_size=[state["n"]]))
     replay.writer._cursor = state["cursor"]
+    if "sampler" in state:  # after the refill, which gave every transition the default priority
+        replay.sampler.load_state_dict(state["sampler"])
 
 
 # ====================================================================
@@ -199,13 +239,23 @@ def make_collector(
 # ====================================================================
 # Update
 # --------------------------------------------------------------------
-def update(loss: DQNLoss, optimizer: torch.optim.Optimizer, updater, sample, grad_clip: float | None) -> torch.Tensor:
-    """One gradient step on a replay sample, then the target network's update; returns the detached loss."""
+def update(
+    loss: DQNLoss,
+    optimizer: torch.optim.Optimizer,
+    updater,
+    sample,
+    grad_clip: float | None,
+    lr_schedule: LambdaLR | None = None,
+) -> torch.Tensor:
+    """One gradient step on a replay sample (and one of the lr schedule), then the target network's update;
+    returns the detached loss."""
     loss_value = loss(sample)["loss"]
     optimizer.zero_grad(set_to_none=True)
     loss_value.backward()
     if grad_clip is not None:
         torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], grad_clip)
     optimizer.step()
+    if lr_schedule is not None:
+        lr_schedule.step()
     updater.step()
     return loss_value.detach()

@@ -21,6 +21,7 @@ from qnav.agents.dqn import (
     make_replay,
     make_transitions,
     update,
+    write_priorities,
 )
 from qnav.agents.networks import QNetwork
 from qnav.cli.app import hydra_app, run_dir
@@ -49,7 +50,9 @@ def torchrl_pipeline(cfg: TrainConfig, batches: int) -> tuple[float, float]:
         egreedy.step(batch.numel())
         replay.extend(transitions(batch))
         for _ in range(algo.updates_per_batch):
-            update(loss, optimizer, updater, replay.sample(), algo.grad_clip)
+            sample = replay.sample()
+            update(loss, optimizer, updater, sample, algo.grad_clip)
+            write_priorities(replay, sample)
             updates += 1
         if workers:
             collector.update_policy_weights_()

@@ -29,11 +29,14 @@ from qnav.agents.dqn import (
     make_env,
     make_exploration,
     make_loss,
+    make_lr_schedule,
     make_optimizer,
     make_replay,
     make_transitions,
+    planned_updates,
     replay_state,
     update,
+    write_priorities,
 )
 from qnav.agents.networks import QNetwork
 from qnav.eval import evaluate
@@ -106,15 +109,18 @@ def train(
     policy, egreedy = make_exploration(actor, env, cfg.epsilon)
     loss, updater = make_loss(actor, algo)
     optimizer = make_optimizer(loss, algo)
+    lr_schedule = make_lr_schedule(optimizer, algo, planned_updates(algo, cfg.collector.frames_per_batch))
     replay = make_replay(algo, device)
 
     frames, updates, batches, history, logged_until = 0, 0, 0, [], -1
     warmup_until = algo.warmup_frames
     checkpoint_path = out_dir / CHECKPOINT
     state = torch.load(checkpoint_path, weights_only=True) if checkpoint_path.exists() else None
-    if state is not None:  # resume: networks, optimizer, exploration, counters, replay memory (worlds: below)
+    if state is not None:  # resume: networks, optimizer (and lr), exploration, counters, replay (worlds: below)
         loss.load_state_dict(state["loss"])
         optimizer.load_state_dict(state["optimizer"])
+        if lr_schedule is not None and "lr_schedule" in state:
+            lr_schedule.load_state_dict(state["lr_schedule"])
         egreedy.load_state_dict(state["egreedy"])
         if "target_counter" in state:
             updater.counter = state["target_counter"]
@@ -161,6 +167,8 @@ def train(
         }
         if isinstance(updater, HardUpdate):
             saved["target_counter"] = updater.counter
+        if lr_schedule is not None:
+            saved["lr_schedule"] = lr_schedule.state_dict()
         if cfg.tracking.checkpoint_replay:
             saved["replay"] = replay_state(replay)
         if workers:
@@ -192,8 +200,12 @@ def train(
 
             losses = []
             if frames >= warmup_until:
+                if algo.prioritized:
+                    replay.sampler.beta = algo.beta(frames)
                 for _ in range(algo.updates_per_batch):
-                    losses.append(update(loss, optimizer, updater, replay.sample(), algo.grad_clip))
+                    sample = replay.sample()
+                    losses.append(update(loss, optimizer, updater, sample, algo.grad_clip, lr_schedule))
+                    write_priorities(replay, sample)
                     updates += 1
             if workers:  # the collector processes act with the new weights and epsilon
                 collector.update_policy_weights_()
@@ -209,6 +221,8 @@ def train(
                 }
                 if losses:
                     row["loss"] = torch.stack(losses).mean().item()
+                if lr_schedule is not None:
+                    row["lr"] = optimizer.param_groups[0]["lr"]
                 history.append({"frames": frames, **row})
                 if frames > logged_until:
                     mlflow.log_metrics({f"train.{k}": v for k, v in row.items()}, step=frames, synchronous=False)
