@@ -248,20 +248,24 @@ def test_shaping_changes_the_reward_trained_on_not_the_one_evaluated(tmp_path):
     assert load_brain(tmp_path / "run" / "brain").spec["scenario"]["reward"]["safety_penalty"] == 0.1
 
 
+LEVERS = ["algo.prioritized=true", "algo.lr_schedule=cosine"]  # the optional DQN levers, in one run
+
+
 @pytest.mark.parametrize(
-    "when, workers",
+    "when, workers, levers",
     [
-        ("between checkpoints", 0),
-        ("between checkpoints", 1),
-        pytest.param("while writing one", 0, marks=pytest.mark.slow),
-        pytest.param("while writing one", 2, marks=pytest.mark.slow),
+        pytest.param("between checkpoints", 0, [], id="between checkpoints-0"),
+        pytest.param("between checkpoints", 1, [], id="between checkpoints-1"),
+        pytest.param("while writing one", 0, [], marks=pytest.mark.slow, id="while writing one-0"),
+        pytest.param("while writing one", 2, [], marks=pytest.mark.slow, id="while writing one-2"),
+        pytest.param("between checkpoints", 0, LEVERS, marks=pytest.mark.slow, id="between checkpoints-0-levers"),
     ],
 )
-def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when, workers):
-    """The checkpoint holds the replay memory, the worlds (in this process, or in the collector processes), the
-    collector's carried step and batches asked for, every generator and counter: the resumed run is the
-    uninterrupted one."""
-    budget = ["algo.total_frames=8192", "tracking.checkpoint_every=1024", f"collector.workers={workers}"]
+def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when, workers, levers):
+    """The checkpoint holds the replay memory (with its priorities), the worlds (in this process, or in the
+    collector processes), the collector's carried step and batches asked for, the lr schedule, every generator
+    and counter: the resumed run is the uninterrupted one."""
+    budget = ["algo.total_frames=8192", "tracking.checkpoint_every=1024", f"collector.workers={workers}", *levers]
     result = train_cli(tmp_path, *budget, f"hydra.run.dir={tmp_path / 'whole'}")
     assert result.returncode == 0, result.stderr[-3000:]
 
@@ -274,8 +278,10 @@ def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when, work
             saved = torch.load(checkpoint, weights_only=True)["frames"]
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
-    saved = torch.load(checkpoint, weights_only=True)["frames"]
+    state = torch.load(checkpoint, weights_only=True)
+    saved = state["frames"]
     assert 2048 <= saved < 8192, saved  # killed while training, not after
+    assert ("lr_schedule" in state and "sampler" in state["replay"]) == bool(levers)
     if when == "while writing one":  # what a kill inside torch.save leaves: a partial file beside the last one
         checkpoint.with_suffix(".tmp").write_bytes(checkpoint.read_bytes()[:1000])
 

@@ -1,0 +1,140 @@
+"""The optional DQN levers: prioritised replay (its sampler, with DQNLoss's TD errors and importance weights) and
+the lr schedule; both off by default. Their resume-exactness: tests/test_train.py."""
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from qnav.agents.config import DQNConfig, NetworkConfig
+from qnav.agents.dqn import (
+    load_replay_state,
+    make_actor,
+    make_env,
+    make_loss,
+    make_lr_schedule,
+    make_optimizer,
+    make_replay,
+    planned_updates,
+    replay_state,
+    update,
+    write_priorities,
+)
+from qnav.agents.replay import PrioritySampler
+from qnav.sim import make_scenario
+
+N, HOT = 64, torch.tensor([3, 17, 42])  # transitions in memory; the few whose reward the network is far from
+
+
+@pytest.fixture(scope="module")
+def actor():
+    torch.manual_seed(0)
+    return make_actor(make_env(make_scenario("dynamic"), 1, seed=0), NetworkConfig(hidden=[8]))
+
+
+def transitions(obs_dim: int) -> TensorDict:
+    """Terminal one-step transitions (the target is the reward): 0 for most, 50 for `HOT`."""
+    reward = torch.zeros(N, 1)
+    reward[HOT] = 50.0
+    done = torch.ones(N, 1, dtype=torch.bool)
+    observation = torch.rand(N, obs_dim)
+    nxt = {"observation": observation, "reward": reward, "done": done, "terminated": done}
+    return TensorDict({"observation": observation, "action": torch.zeros(N, dtype=torch.long), "next": nxt}, [N])
+
+
+def test_the_default_memory_is_uniform_and_the_levers_are_off():
+    algo = DQNConfig()
+    assert not algo.prioritized and algo.lr_schedule == "constant"
+    assert not isinstance(make_replay(algo).sampler, PrioritySampler)
+    assert make_lr_schedule(make_optimizer(torch.nn.Linear(2, 2), algo), algo, 100) is None
+
+
+def test_updates_raise_the_priorities_of_large_td_errors_and_those_are_sampled_more(actor):
+    torch.manual_seed(0)
+    algo = DQNConfig(prioritized=True, replay_capacity=N, batch_size=N, n_step=1, lr=1e-6, double_dqn=False)
+    replay = make_replay(algo)
+    replay.extend(transitions(actor.module[0].module.obs_dim))
+    loss, updater = make_loss(actor, algo)
+    sampler = replay.sampler
+    fresh = torch.tensor(1 + algo.priority_eps).pow(algo.priority_alpha)  # the default (largest) raw priority: 1
+    assert torch.equal(sampler.priorities[:N], fresh.expand(N))  # what a new transition gets
+
+    sample = replay.sample()
+    assert torch.equal(sample["priority_weight"], torch.ones(N))  # equal priorities, no correction yet
+    update(loss, make_optimizer(loss, algo), updater, sample, None)
+    write_priorities(replay, sample)
+    td = sample["td_error"].sqrt().squeeze(-1)  # DQNLoss writes the squared TD error
+    hot = torch.isin(torch.arange(N), HOT)
+    assert td[torch.isin(sample["index"], HOT)].min() > 40 > 1 > td[~torch.isin(sample["index"], HOT)].max()
+    seen = torch.zeros(N, dtype=torch.bool)
+    seen[sample["index"]] = True
+    expected = (td + algo.priority_eps).pow(algo.priority_alpha)
+    assert torch.allclose(sampler.priorities[sample["index"]], expected)
+    assert torch.equal(sampler.priorities[~seen], fresh.expand((~seen).sum()))  # not sampled: unchanged
+    assert sampler.max_priority > 40  # what the next new transition gets
+
+    draws = torch.cat([replay.sample()["index"] for _ in range(50)])
+    share = torch.isin(draws, HOT).float().mean()
+    p = sampler.priorities[:N]
+    assert share > 0.3 > hot.float().mean()  # 3 of 64 transitions, about half the draws
+    assert abs(share - p[hot].sum() / p.sum()) < 0.05  # P(i) = p_i / sum p
+
+    # the importance weights (p_i / min p) ^ -beta reach DQNLoss: its loss is the weighted mean
+    sample = replay.sample()
+    weights = sample["priority_weight"]
+    assert torch.allclose(weights, (p[sample["index"]] / p.min()).pow(-algo.priority_beta))
+    assert weights.max() <= 1 and weights[torch.isin(sample["index"], HOT)].max() < 0.5  # the frequent: down
+    weighted = loss(sample)["loss"]
+    plain = loss(sample.exclude("priority_weight", "td_error"))["loss"]
+    squared = sample["td_error"].squeeze(-1)  # the per-transition smooth_l1: quadratic below |delta| = 1
+    smooth = torch.where(squared < 1, 0.5 * squared, squared.sqrt() - 0.5)
+    assert torch.allclose(weighted, (smooth * weights).sum() / weights.sum())
+    assert not torch.allclose(weighted, plain)
+
+
+def test_the_priorities_are_saved_and_restored_with_the_memory(actor):
+    algo = DQNConfig(prioritized=True, replay_capacity=2 * N, batch_size=16)
+    replay = make_replay(algo)
+    replay.extend(transitions(actor.module[0].module.obs_dim))
+    replay.update_priority(torch.arange(8), torch.arange(8.0) * 10)
+    state = replay_state(replay)
+    again = make_replay(algo)
+    load_replay_state(again, state)
+    assert torch.equal(again.sampler.priorities, replay.sampler.priorities)
+    assert again.sampler.max_priority == replay.sampler.max_priority == 70
+    torch.manual_seed(1)
+    first = replay.sample()
+    torch.manual_seed(1)
+    assert (again.sample() == first).all()
+
+
+def test_beta_anneals_over_the_run():
+    algo = DQNConfig(prioritized=True, total_frames=1000, priority_beta=0.4)
+    assert [algo.beta(f) for f in (0, 500, 1000, 2000)] == pytest.approx([0.4, 0.7, 1.0, 1.0])
+    assert DQNConfig(priority_beta_end=0.4).beta(500) == 0.4  # beta_end = beta: constant
+
+
+@pytest.mark.parametrize("schedule", ["linear", "cosine"])
+def test_the_lr_follows_its_schedule_over_the_runs_updates(schedule):
+    algo = DQNConfig(lr=1e-3, lr_schedule=schedule, lr_end=0.1)
+    optimizer = make_optimizer(torch.nn.Linear(2, 2), algo)
+    lr_schedule = make_lr_schedule(optimizer, algo, 10)
+    seen = []
+    for _ in range(12):
+        seen.append(optimizer.param_groups[0]["lr"])
+        optimizer.step()
+        lr_schedule.step()
+    if schedule == "linear":
+        expected = [1e-3 * (1 - 0.9 * min(k, 10) / 10) for k in range(12)]
+    else:
+        expected = [1e-3 * (0.1 + 0.45 * (1 + math.cos(math.pi * min(k, 10) / 10))) for k in range(12)]
+    assert seen == pytest.approx(expected, rel=1e-12)
+    assert seen[0] == 1e-3 and seen[10] == seen[11] == pytest.approx(1e-4)  # held at the end
+
+
+def test_the_schedule_spans_the_updates_the_loop_makes():
+    algo = DQNConfig(total_frames=3072, warmup_frames=512, updates_per_batch=2)  # tests/test_train.py's TINY
+    assert planned_updates(algo, 256) == 11 * 2  # batches 2..12 end at or past warm-up
+    assert planned_updates(DQNConfig(total_frames=3000, warmup_frames=0, updates_per_batch=3), 256) == 12 * 3
+    assert planned_updates(DQNConfig(total_frames=512, warmup_frames=10_000), 256) == 0
