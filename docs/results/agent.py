@@ -46,14 +46,16 @@ RECIPES: dict[str, tuple[str, list[str]]] = {
         ["outputs/probe/five_min", "outputs/probe/five_min_s1", "outputs/probe/five_min_s2"],
     ),
 }
-# The ablation: each lever of the defaults turned off, one at a time, in the 2M-frame (5-minute) run, 3 seeds
-# each (outputs/ablation/<stem>_s<seed>; the defaults' seed 0 is session 7's check of the collector).
+# The ablation: each lever of the defaults turned off (or a new one on), one at a time, in the 2M-frame (5-minute)
+# run, up to 3 seeds each (outputs/ablation/<stem>_s<seed>; the defaults' seed 0 is session 7's collector check).
 ABLATION_RUNS = {
     "the defaults in 2M frames (H)": ("algo.total_frames=2000000", "base"),
     "one-step targets (n-step off)": ("algo.n_step=1", "n1"),
     "the paper's network (dueling ReLU off)": ("network=paper_linear", "paperlin"),
     "unshaped (safety shaping off)": ("shaping.safety_scale=1", "unshaped"),
     "one sample per frame (8 x 256 per batch)": ("algo.batch_size=256 algo.updates_per_batch=8", "ratio1"),
+    "+ prioritised replay (on)": ("algo.prioritized=true", "per"),
+    "+ a cosine learning-rate schedule (on)": ("algo.lr_schedule=cosine", "lrcos"),
 }
 ABLATION = {
     label: (overrides, [f"outputs/ablation/{stem}_s{seed}" for seed in (0, 1, 2)])
