@@ -2,11 +2,12 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from qnav.agents import NetworkConfig, QNetwork, save_brain
-from qnav.cli import main
+from qnav.cli import main, schema
 from qnav.sim import make_scenario
 
 
@@ -75,7 +76,8 @@ def test_command_help_says_what_it_does_with_examples_and_each_fields_comment(co
     assert end.value.code == 0 and out.startswith(f"qnav {command}: ") and "Examples:\n  qnav " in out
     if command == "train":  # the value as composed (overrides too) and the schema's comment
         assert "algo.replay_capacity = 200000" in out and "# replay memory D, transitions" in out
-        assert "experiment: paper_dynamic, paper_stationary, waterworld" in out
+        experiments = sorted(p.stem for p in (Path(schema.CONF_DIR) / "experiment").glob("*.yaml"))
+        assert f"experiment: {', '.join(experiments)}" in out and "paper_dynamic" in experiments
         assert "reward: paper, safety, sparse" in out  # a group whose default is null is listed too
     if command == "evaluate":
         assert "explore = 0.0" in out and "# epsilon while evaluating a brain" in out
