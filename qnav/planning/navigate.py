@@ -96,7 +96,7 @@ class Navigator:
         """The guide for a new batch of worlds (what `rollout(guide=...)` and the env call)."""
         beacon = self.mode is Mode.waypoint
         self.guide = Guide(world, self.resolution, self.lookahead, beacon=beacon)
-        self.accel, self.damping = world.config.accel, world.config.damping
+        self.accel, self.damping, self.terminal = world.config.accel, world.config.damping, world.config.terminal_speed
         if self.mode is Mode.dwa:
             self.planner = DynamicWindow(world.config, world.laser, self.guide, self.dwa, world.compiled)
         elif self.mode is Mode.oracle:
@@ -114,8 +114,7 @@ class Navigator:
         if self.mode is Mode.arbitration:
             alignment = self.guide.direction @ pushes.T  # (B, 4)
             return (self.q_values(observation) + self.weight * alignment).argmax(-1)
-        terminal = self.accel * self.damping / (1 - self.damping)
-        return track(self.guide.velocity, terminal * self.guide.direction, self.accel * pushes, self.damping)
+        return track(self.guide.velocity, self.terminal * self.guide.direction, self.accel * pushes, self.damping)
 
 
 def with_navigator(
