@@ -140,6 +140,25 @@ def test_ray_k_points_at_k_times_12_degrees():
     assert obs[7, 1].item() == pytest.approx(50 / 120, abs=1e-5)  # surface: 60 - radius 10
 
 
+@pytest.mark.parametrize("compile", [False, True])
+def test_the_beacon_shows_as_a_target_and_hides_nothing_behind_it(compile):
+    """An obstacle straight behind the goal task's beacon (the waypoint) reads as without it; a wall hides it."""
+    scenario = make_scenario("office_goal_static", layout="open", n_obstacles=1)
+    world = World(scenario, 2, seed=0, compile=compile)
+    world.robot_pos[:] = torch.tensor([100.0, 250.0])
+    world.obj_pos[:, 0] = torch.tensor([50.0, 250.0])  # on ray 15 (pointing left, -x): surface 40 away
+    world.goal[:] = torch.tensor([600.0, 250.0])
+    world.beacon[0] = torch.tensor([80.0, 250.0])  # world 0: the beacon on that ray, in front (surface 10)
+    world.beacon[1] = torch.tensor([600.0, 250.0])  # world 1: out of range
+    obs = world.sense()[:, :150].reshape(2, 30, 5)
+    ray = obs[:, 15]
+    assert ray[0, 1].item() == pytest.approx(10 / 120, abs=1e-5), "the beacon is seen"
+    assert ray[0, 2].item() == pytest.approx(40 / 120, abs=1e-5), "and the obstacle behind it"
+    assert torch.equal(obs[0, :, [0, 2, 3, 4]], obs[1, :, [0, 2, 3, 4]]), "walls and objects read as without it"
+    world.beacon[0] = torch.tensor([-30.0, 250.0])  # behind the wall at x = 0: hidden
+    assert world.sense()[0, 15 * 5 + 1].item() == 1.0
+
+
 @pytest.mark.parametrize("slots", [None, 6])
 def test_unrolled_cast_matches_the_batched_cast(slots):
     """The compiled tick's loop over circles (here run eagerly), with or without its slots, finds what the

@@ -15,7 +15,7 @@ import torch
 from torch import Tensor
 
 from qnav.sim import geometry
-from qnav.sim.config import CircleRange, RayDirection, ScenarioConfig, Task
+from qnav.sim.config import CircleRange, RayDirection, ScenarioConfig
 from qnav.sim.graphs import as_mask
 
 VALUES_PER_RAY = ("wall_range", "target_range", "obstacle_range", "sensed_vx", "sensed_vy")
@@ -38,7 +38,7 @@ def slot_count(config: ScenarioConfig) -> int | None:
     simple bound on the reach.
     """
     c, sensor = config, config.sensor
-    sensed = c.total_objects + (c.task is Task.goal and c.goal_visible)
+    sensed = c.total_objects  # the goal task's beacon is cast apart (`beacon_range`)
     reach = sensor.max_range + c.object_radius + 1
     expected = sensed * min(1.0, math.pi * reach * reach / (c.width * c.height))
     slots = 4 * math.ceil((expected + 4 * math.sqrt(expected) + 4) / 4)
@@ -75,10 +75,19 @@ class Laser:
         )
 
 
-def sense(laser: Laser, robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, unroll: bool = False):
-    """(overflow, reading) of the state: `cast`, then `reading`."""
+def sense(
+    laser: Laser, robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, beacon=None, unroll: bool = False
+):
+    """(overflow, reading) of the state: `cast`, then `reading`; `beacon` (B, 2): the goal task's, if shown."""
     overflow, *hits = cast(laser, robot_pos, obj_pos, obj_alive, unroll)
-    return overflow, reading(laser, robot_vel, obj_vel, obj_target, *hits)
+    return overflow, reading(laser, robot_vel, obj_vel, obj_target, *hits, beacon=(robot_pos, beacon))
+
+
+def beacon_range(laser: Laser, robot_pos: Tensor, beacon: Tensor) -> Tensor:
+    """(B, K) range along each ray to the beacon, a circle of the objects' radius (inf where a ray misses it)."""
+    q = beacon - robot_pos
+    ux, uy = laser.ray_dirs[:, 0], laser.ray_dirs[:, 1]
+    return geometry._ray_circle(q[:, 0, None], q[:, 1, None], ux, uy, laser.max_range, laser.object_radius, False)[0]
 
 
 def cast(laser: Laser, robot_pos, obj_pos, obj_alive, unroll: bool = False) -> tuple[Tensor | None, ...]:
@@ -106,8 +115,14 @@ def cast(laser: Laser, robot_pos, obj_pos, obj_alive, unroll: bool = False) -> t
     return overflow, wall_t, *hits
 
 
-def reading(laser: Laser, robot_vel, obj_vel, obj_target, wall_t, key=None, hit_range=None, index=None) -> Tensor:
-    """The (B, 152) observation from the casting's results: 5 values per ray, then the robot's velocity."""
+def reading(
+    laser: Laser, robot_vel, obj_vel, obj_target, wall_t, key=None, hit_range=None, index=None, beacon=(None, None)
+) -> Tensor:
+    """The (B, 152) observation from the casting's results: 5 values per ray, then the robot's velocity.
+
+    `beacon`: (robot_pos, beacon) (B, 2) each, in the goal task. The beacon shows in a ray's target value where
+    no wall is nearer, and hides nothing: it is not an object, and the walls and objects behind it read as
+    without it."""
     max_range = laser.max_range
     B, K = wall_t.shape
     if key is not None:
@@ -122,18 +137,13 @@ def reading(laser: Laser, robot_vel, obj_vel, obj_target, wall_t, key=None, hit_
     ones = torch.ones_like(wall_t)
     wall_val = torch.where(~item & (wall_t <= max_range), wall_t / max_range, ones)
     target_val = torch.where(item & is_target, hit_range / max_range, ones)
+    if beacon[1] is not None:  # walls win ties, as for the objects
+        beacon_t = beacon_range(laser, *beacon)
+        target_val = torch.minimum(target_val, torch.where(beacon_t < wall_t, beacon_t / max_range, ones))
     obstacle_val = torch.where(item & ~is_target, hit_range / max_range, ones)
     sensed_vx, sensed_vy = torch.where(item, sensed_vx, 0.0), torch.where(item, sensed_vy, 0.0)
     rays = torch.stack((wall_val, target_val, obstacle_val, sensed_vx, sensed_vy), dim=-1)
     return torch.cat((rays.reshape(B, K * 5), robot_vel * laser.own_vel_scale), dim=-1)
-
-
-def with_beacon(robot_pos, robot_vel, pos, vel, target, alive, beacon) -> tuple[Tensor, ...]:
-    """The sensed objects with the goal task's beacon (B, 2) appended as one more live, still target."""
-    b = robot_pos.shape[0]
-    one = torch.ones(b, 1, dtype=torch.uint8, device=robot_pos.device)
-    pos, vel = torch.cat((pos, beacon[:, None]), 1), torch.cat((vel, vel.new_zeros(b, 1, 2)), 1)
-    return robot_pos, robot_vel, pos, vel, torch.cat((target, one), 1), torch.cat((alive, one), 1)
 
 
 def goal_inputs(robot_pos: Tensor, beacon: Tensor, diagonal: float) -> Tensor:

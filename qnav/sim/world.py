@@ -68,7 +68,7 @@ def tick(
     on), the goal inputs toward the beacon (else None): a few worlds' whole tick."""
     *state, beacon = state_and_beacon
     state, need, events = advance(physics, robot_pos, robot_vel, action, *state)
-    sensed = state[:6] if not show_beacon else sensing.with_beacon(*state[:6], beacon)
+    sensed = state[:6] if not show_beacon else (*state[:6], beacon)
     extras = None if diagonal is None else sensing.goal_inputs(state[0], beacon, diagonal)
     return state, need, events, *sensing.sense(laser, *sensed, unroll=True), extras
 
@@ -138,9 +138,9 @@ def compile_plan(
     def advance_apart(robot_pos, robot_vel, action, *state):
         return events(*move(robot_pos, robot_vel, action), *state)
 
-    def sense_apart(robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive):
+    def sense_apart(robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, beacon=None):
         overflow, *hits = cast(robot_pos, obj_pos, obj_alive)
-        return overflow, read(robot_vel, obj_vel, obj_target, *hits)
+        return overflow, read(robot_vel, obj_vel, obj_target, *hits, beacon=(robot_pos, beacon))
 
     return Graphs(advance_apart, sense_apart, None, graph(free_pick, space) if compile else None)
 
@@ -365,18 +365,16 @@ class World:
             extras = sensing.goal_inputs(robot, beacon, self.config.diagonal)
         return torch.cat((reading, extras), -1)
 
-    def _sense_eager(self, robot_pos, robot_vel, pos, vel, target, alive) -> Tensor:
-        return sensing.sense(self.laser, robot_pos, robot_vel, pos, vel, target, alive)[1]
+    def _sense_eager(self, *state: Tensor) -> Tensor:
+        return sensing.sense(self.laser, *state)[1]
 
-    def _sense_fused(self, robot_pos, robot_vel, pos, vel, target, alive) -> Tensor:
+    def _sense_fused(self, *state: Tensor) -> Tensor:
         """`sense` by the compiled graphs (`graphs.sense`), for all worlds after a step or for the few a reset
         starts (`dynamic_batch`: one graph for every count). The rare worlds with more objects in reach than
         the casting loop's slots are read again eagerly."""
-        n = robot_pos.shape[0]
-        state = (robot_pos, robot_vel, pos, vel, target, alive)
-        if self.num_worlds > 1:  # a single world reads with a static graph
-            robot_pos, robot_vel, pos, vel, target, alive = dynamic_batch(*state)
-        overflow, obs = self.graphs.sense(robot_pos, robot_vel, pos, vel, target, alive)
+        n = state[0].shape[0]
+        # a single world reads with a static graph
+        overflow, obs = self.graphs.sense(*(dynamic_batch(*state) if self.num_worlds > 1 else state))
         return self._read_again_if_crowded(None if overflow is None else overflow[:n], obs[:n], lambda: state)
 
     def _read_again_if_crowded(self, overflow: Tensor | None, obs: Tensor, state) -> Tensor:
@@ -387,13 +385,14 @@ class World:
         return obs.index_copy(0, redo, self._sense_eager(*(x.index_select(0, redo) for x in state())))
 
     def _sensed_objects(self, index: Tensor | None = None) -> tuple[Tensor, ...]:
-        """What the laser sees: the objects, and in the goal task the beacon as one more (still) target."""
+        """What the laser reads (`sensing.sense`'s state): the robot and the objects, and in the goal task the
+        beacon."""
         state = (self.robot_pos, self.robot_vel, *self._graph_state()[:4])
         if index is not None:
             state = tuple(x.index_select(0, index) for x in state)
         if not self.show_beacon:
             return state
-        return sensing.with_beacon(*state, self.beacon if index is None else self.beacon.index_select(0, index))
+        return *state, self.beacon if index is None else self.beacon.index_select(0, index)
 
     # ----------------------------------------------------------------------------------------------- truth
     def clearance(self) -> Tensor:
