@@ -59,45 +59,55 @@ paper-report: $(STAMP)
 		+brains.paper_dynamic=outputs/paper/paper_dynamic/brain +tables.tabular_q=outputs/paper/tabular_q/tabular_q \
 		compile_sim=true $(ARGS)
 
-# The goal task: a chase brain (the default run) and a goal brain trained on waypoints, then every way of
-# combining the path with the action, the A* + DWA anchor and the privileged oracle (an upper bound, it reads
-# the simulator's state), on both goal presets, into docs/results/goal.md (+ a GIF per method).
+# The goal task: a chase brain (the default run) and a goal brain (`experiment=goal_local`: waypoints and the goal
+# inputs), then every way of combining the path with the action, the A* + DWA anchor and the privileged oracle (an
+# upper bound, it reads the simulator's state), on both goal presets, into docs/results/goal.md (+ a GIF per
+# method). About 25 min per training and 60 min for the report on this 2-core machine.
 GOAL := outputs/goal
 CHASE_BRAIN ?= $(GOAL)/chase/brain
-GOAL_BRAIN ?= $(GOAL)/dqn_waypoint/brain
-GOAL_EVAL := num_envs=64 steps=1000 seeds=[0,1,2,3,4] compile_sim=true tracking.experiment=qnav-goal-methods
+GOAL_BRAIN ?= $(GOAL)/goal_local/brain
+# the report's own store: each run of goal-report starts it afresh
+GOAL_STORE := tracking.tracking_uri=sqlite:///$(GOAL)/methods.db
+GOAL_EVAL := num_envs=64 steps=1000 seeds=[0,1,2,3,4] compile_sim=true tracking.experiment=qnav-goal-methods $(GOAL_STORE)
 goal: $(STAMP)
 	$(BIN)/qnav train hydra.run.dir=$(GOAL)/chase
-	$(BIN)/qnav train scenario=office_goal_dynamic planner.mode=waypoint algo.total_frames=3000000 \
-		scenario.reward.progress=0.01 scenario.reward.safety_penalty=0.02 \
-		tracking.experiment=qnav-goal hydra.run.dir=$(GOAL)/dqn_waypoint
+	$(BIN)/qnav train experiment=goal_local tracking.experiment=qnav-goal hydra.run.dir=$(GOAL)/goal_local
 	$(MAKE) goal-report
 
 goal-report: $(STAMP)
+	mkdir -p $(GOAL) && rm -f $(GOAL)/methods.db
 	for scenario in office_goal_static office_goal_dynamic; do \
 		$(BIN)/qnav evaluate scenario=$$scenario planner.mode=follow $(GOAL_EVAL) \
 			hydra.run.dir=$(GOAL)/$$scenario/path_follow && \
 		$(BIN)/qnav evaluate scenario=$$scenario policy=potential_field planner.mode=waypoint $(GOAL_EVAL) \
 			hydra.run.dir=$(GOAL)/$$scenario/potential_field+waypoint && \
+		$(BIN)/qnav evaluate scenario=$$scenario policy=potential_field planner.mode=shield $(GOAL_EVAL) \
+			hydra.run.dir=$(GOAL)/$$scenario/potential_field+shield && \
 		$(BIN)/qnav evaluate scenario=$$scenario planner.mode=dwa $(GOAL_EVAL) \
 			hydra.run.dir=$(GOAL)/$$scenario/astar+dwa && \
 		$(BIN)/qnav evaluate scenario=$$scenario planner.mode=oracle $(GOAL_EVAL) \
 			hydra.run.dir=$(GOAL)/$$scenario/oracle && \
-		$(BIN)/qnav evaluate scenario=$$scenario brain=$(GOAL_BRAIN) planner.mode=waypoint $(GOAL_EVAL) \
-			hydra.run.dir=$(GOAL)/$$scenario/brain+waypoint && \
+		$(BIN)/qnav evaluate scenario=$$scenario brain=$(GOAL_BRAIN) scenario.sensor.goal_inputs=true \
+			planner.mode=waypoint $(GOAL_EVAL) hydra.run.dir=$(GOAL)/$$scenario/brain+waypoint && \
+		$(BIN)/qnav evaluate scenario=$$scenario brain=$(GOAL_BRAIN) scenario.sensor.goal_inputs=true \
+			planner.mode=shield $(GOAL_EVAL) hydra.run.dir=$(GOAL)/$$scenario/brain+shield && \
 		$(BIN)/qnav evaluate scenario=$$scenario brain=$(CHASE_BRAIN) planner.mode=arbitration $(GOAL_EVAL) \
-			"tracking.run_name=eval-chase_brain+arbitration-$$scenario" hydra.run.dir=$(GOAL)/$$scenario/brain+arbitration && \
+			"tracking.run_name=eval-chase_brain+arbitration-$$scenario" hydra.run.dir=$(GOAL)/$$scenario/chase_brain+arbitration && \
 		$(BIN)/qnav evaluate scenario=$$scenario brain=$(CHASE_BRAIN) planner.mode=waypoint $(GOAL_EVAL) \
 			"tracking.run_name=eval-chase_brain+waypoint-$$scenario" hydra.run.dir=$(GOAL)/$$scenario/chase_brain+waypoint \
 			|| exit 1; \
 	done
-	$(BIN)/qnav compare experiments=[qnav-goal-methods] "+tags={qnav.command: evaluate}" output=goal \
-		metrics=[success_rate,collision_rate,timeout_rate,time_to_goal,path_length,collision_index_mean,safety_rate] \
+	$(BIN)/qnav compare experiments=[qnav-goal-methods] "+tags={qnav.command: evaluate}" output=goal $(GOAL_STORE) \
+		metrics=[success_rate,collision_rate,timeout_rate,time_to_goal,path_length,collision_index_mean,safety_rate,shield_override_rate] \
 		columns=[tags.mlflow.runName,tags.qnav.scenario] hydra.run.dir=$(GOAL)/compare
 	mkdir -p docs/results/goal
 	cp $(GOAL)/compare/goal.md docs/results/goal.md
 	cp $(GOAL)/compare/goal.csv $(GOAL)/compare/goal.png docs/results/goal/
-	for run in $(GOAL)/office_goal_dynamic/*/; do cp $$run/episode.gif docs/results/goal/$$(basename $$run).gif; done
+	printf '\n## One episode per method (world 0, seed 0)\n\n' >> docs/results/goal.md
+	for scenario in office_goal_static office_goal_dynamic; do for run in $(GOAL)/$$scenario/*/; do \
+		method=$$(basename $$run); cp $$run/episode.gif docs/results/goal/$$scenario-$$method.gif; \
+		echo "- $$scenario, $$method: ![$$method](goal/$$scenario-$$method.gif)" >> docs/results/goal.md; \
+	done; done
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(ARGS)

@@ -5,6 +5,7 @@ import torch
 
 from qnav.eval import evaluate
 from qnav.planning import Navigator, OracleConfig
+from qnav.planning.dwa import DWAConfig
 from qnav.sim import World, make_scenario
 
 OPEN = make_scenario("office_goal_static", layout="open", n_obstacles=0)
@@ -60,6 +61,49 @@ def test_dwa_acts_only_admissible_candidates_in_a_crowded_rollout():
         out = world.step(action)
         world.reset(out.terminated | out.truncated)
     assert checked > 400
+
+
+def test_shield_vetoes_the_push_into_an_obstacle_and_keeps_a_safe_one():
+    world = World(OPEN, 1, seed=0)
+    world.robot_pos[0], world.goal[0], world.robot_vel[0] = (
+        torch.tensor([200.0, 250.0]),
+        torch.tensor([500.0, 250.0]),
+        0.0,
+    )
+    always_right = torch.ones(1, dtype=torch.long)
+    shield = DWAConfig(shield_margin=2.0)  # the test's geometry, whatever the tuned default
+    navigator = Navigator("shield", policy=lambda obs: always_right.expand(obs.shape[0]), dwa=shield)
+    world.attach(navigator(world))
+    planner = navigator.planner
+    clear = reading(world, own_vx=5.0)
+    assert planner.safe_actions(clear).all()
+    assert int(navigator.act(clear)) == 1, "nothing in sight: the policy's push stands"
+    ahead = reading(world, obstacle_ray=0, obstacle_range=25.0, own_vx=5.0)  # 15 units from its surface, closing at 5
+    safe = planner.safe_actions(ahead)[0]
+    assert not safe[1] and safe[0], "after pushing on nothing avoids it; after braking (left) the dynamic window can"
+    assert int(navigator.act(ahead)) == int(planner.act(ahead)) != 1, "vetoed: the dynamic window's choice"
+
+
+def test_shielded_policy_acts_only_safe_actions_where_there_are_any():
+    world = World(make_scenario("office_goal_dynamic"), 8, seed=3)
+    generator = torch.Generator().manual_seed(0)
+    navigator = Navigator("shield", policy=lambda obs: torch.randint(0, 4, (obs.shape[0],), generator=generator))
+    world.attach(navigator(world))
+    planner, vetoed = navigator.planner, 0
+    for _ in range(60):
+        safe = planner.safe_actions(world.obs)
+        state = generator.get_state()
+        proposed = torch.randint(0, 4, (8,), generator=generator)
+        generator.set_state(state)
+        action = navigator.act(world.obs)
+        kept = safe.gather(1, proposed[:, None])[:, 0]
+        assert torch.equal(action[kept], proposed[kept])
+        assert torch.equal(action[~kept], planner.act(world.obs)[~kept])
+        vetoed += int((~kept).sum())
+        out = world.step(action)
+        world.reset(out.terminated | out.truncated)
+    assert vetoed > 0, "the random policy proposes an unsafe push somewhere: the veto is exercised"
+    assert navigator.override_rate == pytest.approx(vetoed / (60 * 8))
 
 
 def test_oracle_predicts_the_simulator_exactly():

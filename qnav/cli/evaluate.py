@@ -123,4 +123,7 @@ def main(cfg: EvaluateConfig) -> None:
             progress=f"{label} on {scenario.name}" if cfg.progress else None,
         )
         table = log_evaluation(result, scenario, label, name, out_dir)
+        if mode is Mode.shield:
+            mlflow.log_metric("shield_override_rate", navigator.override_rate)
+            table += f"\nthe dynamic window overrode {navigator.override_rate:.1%} of the policy's actions"
         print(f"run {run.info.run_id} ({name}), artifacts in {out_dir}\n{table}")

@@ -51,12 +51,15 @@ class DWAConfig:
     clearance: float = 0.2  # weight of the smallest predicted clearance, over clearance_cap
     clearance_cap: float = 30.0  # clearance beyond this earns nothing more (world units)
     speed: float = 0.0  # weight of the candidate's speed, over terminal speed
+    # mode shield: the margin the dynamic window's way out after an action keeps; 8 had the best mean success
+    # of 4, 8, 12 on both goal presets, seeds 100-101 (the goal_local brain; docs/results/goal.md)
+    shield_margin: float = 8.0
 
     def __post_init__(self) -> None:
         for name in ("horizon", "commit", "directions", "speeds", "max_speed", "clearance_cap"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"planner.dwa.{name}: must be > 0, got {getattr(self, name)}")
-        for name in ("margin", "wall_margin", "progress", "heading", "clearance", "speed"):
+        for name in ("margin", "wall_margin", "progress", "heading", "clearance", "speed", "shield_margin"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"planner.dwa.{name}: must be >= 0, got {getattr(self, name)}")
         if self.commit > self.horizon:
@@ -120,6 +123,7 @@ class DynamicWindow:
         self.ticks = torch.arange(1, cfg.horizon + 1, device=device, dtype=torch.float32)
         if compile:
             self.act = torch.compile(self.act, dynamic=False)
+            self.shield = torch.compile(self.shield, dynamic=False)
 
     def own_velocity(self, observation: Tensor) -> Tensor:
         return observation[:, 5 * self.n_rays : 5 * self.n_rays + 2] * self.own_speed
@@ -129,17 +133,25 @@ class DynamicWindow:
         (B, C, H), wall clearance (B, C, H)) of every candidate, from the laser reading alone."""
         b, c = observation.shape[0], self.velocities.shape[0]
         velocity = self.own_velocity(observation)[:, None].expand(b, c, 2)
-        wanted = self.velocities.expand(b, c, 2)
+        first, trajectory = self.roll(velocity, self.velocities.expand(b, c, 2), self.cfg.commit)
+        return first, trajectory, *self.gaps(observation, trajectory)
+
+    def roll(self, velocity: Tensor, wanted: Tensor, commit: int, horizon: int | None = None) -> tuple[Tensor, Tensor]:
+        """(first actions, trajectories (..., H, 2) relative to the start) from `velocity` (..., 2): `commit`
+        ticks tracking `wanted`, then braking, over `horizon` ticks (the configured one if None)."""
         position, trajectory, first = torch.zeros_like(velocity), [], None
-        for t in range(self.cfg.horizon):
-            action = track(
-                velocity, wanted if t < self.cfg.commit else torch.zeros_like(wanted), self.pushes, self.damping
-            )
+        for t in range(self.cfg.horizon if horizon is None else horizon):
+            action = track(velocity, wanted if t < commit else torch.zeros_like(wanted), self.pushes, self.damping)
             first = action if first is None else first
             velocity = (velocity + self.pushes[action]) * self.damping
             position = position + velocity
             trajectory.append(position)
-        trajectory = torch.stack(trajectory, 2)
+        return first, torch.stack(trajectory, -2)
+
+    def gaps(self, observation: Tensor, trajectory: Tensor) -> tuple[Tensor, Tensor]:
+        """(obstacle clearance, wall clearance), each (B, C, H), of trajectories (B, C, H, 2) relative to the
+        robot: obstacles where the laser sees them, moving at their sensed velocity; walls still."""
+        b = observation.shape[0]
         rays = observation[:, : 5 * self.n_rays].reshape(b, self.n_rays, 5)
         dirs, reach = self.laser.ray_dirs, self.laser.max_range
         wall, obstacle = rays[..., 0], rays[..., 2]
@@ -148,11 +160,33 @@ class DynamicWindow:
         obstacle_gap = nearest_point_gap(trajectory, moving, obstacle < 1) - (self.robot_radius + self.object_radius)
         walls = ((wall * reach)[..., None] * dirs)[:, None]  # (B, 1, K, 2): still
         wall_gap = nearest_point_gap(trajectory, walls, wall < 1) - self.robot_radius
-        return first, trajectory, obstacle_gap, wall_gap
+        return obstacle_gap, wall_gap
 
-    def admissible(self, obstacle_gap: Tensor, wall_gap: Tensor) -> Tensor:
-        """(B, C, H) bool: where each predicted trajectory keeps its margins."""
-        return (obstacle_gap >= self.cfg.margin) & (wall_gap >= self.cfg.wall_margin)
+    def safe_actions(self, observation: Tensor) -> Tensor:
+        """(B, 4) bool: each action after which the dynamic window still has an admissible candidate (keeping
+        `shield_margin` from the obstacles and `wall_margin` from the walls the laser sees), i.e. the planner
+        can still take over: the shield's test. (Braking alone is no way out: a moving obstacle hits a robot
+        that stands.)"""
+        b, c, h = observation.shape[0], self.velocities.shape[0], self.cfg.horizon
+        velocity = self.own_velocity(observation)[:, None]
+        after = (velocity + self.pushes) * self.damping  # (B, 4, 2): the velocity, and the position, a tick on
+        start = after[:, :, None].expand(b, 4, c, 2)
+        _, rest = self.roll(start, self.velocities.expand(b, 4, c, 2), self.cfg.commit, h - 1)
+        trajectory = torch.cat([start[..., None, :], start[..., None, :] + rest], -2).reshape(b, 4 * c, h, 2)
+        clear = self.admissible(*self.gaps(observation, trajectory), self.cfg.shield_margin)
+        return clear.all(-1).reshape(b, 4, c).any(-1)
+
+    def shield(self, observation: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
+        """(action, kept) (B,): `action` where it is safe (`safe_actions`), else the planner's own choice (a
+        learned local policy kept where the dynamic window can still take over), and where it was kept."""
+        kept = self.safe_actions(observation).gather(1, action[:, None])[:, 0]
+        return torch.where(kept, action, self.act(observation)), kept
+
+    def admissible(self, obstacle_gap: Tensor, wall_gap: Tensor, margin: float | None = None) -> Tensor:
+        """(B, C, H) bool: where each predicted trajectory keeps its margins (`margin`: the obstacles', if not
+        the configured one)."""
+        margin = self.cfg.margin if margin is None else margin
+        return (obstacle_gap >= margin) & (wall_gap >= self.cfg.wall_margin)
 
     def __call__(self, observation: Tensor) -> Tensor:
         return self.act(observation)

@@ -8,6 +8,9 @@ A `Navigator` is both the guide factory a rollout (or env) calls per batch of wo
 - `follow`: path following alone, no learned part: the action whose velocity after damping is nearest the
   terminal speed along the path direction;
 - `dwa`: A* + a dynamic-window local planner on the laser alone (`qnav.planning.dwa`), the classic anchor;
+- `shield`: as `waypoint`, with the local policy's action kept only where the dynamic window's model says the
+  robot can still brake to a stop clear of what the laser sees, and the dynamic window's own choice otherwise
+  (a safety shield around the learned action);
 - `oracle`: model-predictive control on the simulator's true state (`qnav.planning.oracle`): privileged, an
   upper bound, not a robot method.
 """
@@ -34,6 +37,7 @@ class Mode(StrEnum):
     arbitration = "arbitration"
     follow = "follow"
     dwa = "dwa"  # A* + dynamic window, laser only
+    shield = "shield"  # waypoint, the local policy's unsafe actions replaced by the dynamic window's
     oracle = "oracle"  # privileged: plans on the simulator's state
 
 
@@ -44,7 +48,7 @@ PLANNERS = (Mode.follow, Mode.dwa, Mode.oracle)  # the modes that choose the act
 class PlannerConfig:
     """How `qnav train` / `qnav evaluate` combine the global path with the local action (`planner.*`)."""
 
-    mode: Mode = Mode.none  # none, waypoint (a), arbitration (b), follow (c: the path alone), dwa, oracle
+    mode: Mode = Mode.none  # none, waypoint (a), arbitration (b), follow (c: the path alone), dwa, shield, oracle
     weight: float = 0.05  # arbitration: weight of the path alignment against Q (about a chase brain's action gap)
     resolution: float = 10.0  # grid cell size (world units)
     lookahead: float = 40.0  # how far ahead on the path the waypoint is
@@ -77,9 +81,9 @@ class Navigator:
     ) -> None:
         self.mode = Mode(mode)
         if self.mode is Mode.none:
-            raise ValueError("a navigator needs a mode: waypoint, arbitration, follow, dwa or oracle")
-        if self.mode is Mode.waypoint and policy is None:
-            raise ValueError("mode waypoint needs the local policy that chases the waypoint")
+            raise ValueError("a navigator needs a mode: waypoint, arbitration, follow, dwa, shield or oracle")
+        if self.mode in (Mode.waypoint, Mode.shield) and policy is None:
+            raise ValueError(f"mode {self.mode} needs the local policy that chases the waypoint")
         if self.mode is Mode.arbitration and q_values is None:
             raise ValueError("mode arbitration needs a brain's Q-values")
         self.policy, self.q_values, self.weight = policy, q_values, weight
@@ -87,6 +91,7 @@ class Navigator:
         self.dwa, self.oracle = dwa, oracle
         self.guide: Guide | None = None
         self.planner: DynamicWindow | Oracle | None = None
+        self.kept, self.acted = torch.zeros((), dtype=torch.long), 0  # mode shield: the policy's actions kept
 
     @classmethod
     def from_config(cls, cfg: PlannerConfig, policy=None, q_values=None) -> Navigator:
@@ -94,10 +99,10 @@ class Navigator:
 
     def __call__(self, world) -> Guide:
         """The guide for a new batch of worlds (what `rollout(guide=...)` and the env call)."""
-        beacon = self.mode is Mode.waypoint
+        beacon = self.mode in (Mode.waypoint, Mode.shield)
         self.guide = Guide(world, self.resolution, self.lookahead, beacon=beacon)
         self.accel, self.damping, self.terminal = world.config.accel, world.config.damping, world.config.terminal_speed
-        if self.mode is Mode.dwa:
+        if self.mode in (Mode.dwa, Mode.shield):
             self.planner = DynamicWindow(world.config, world.laser, self.guide, self.dwa, world.compiled)
         elif self.mode is Mode.oracle:
             self.planner = Oracle(world, self.guide, self.oracle)
@@ -108,6 +113,10 @@ class Navigator:
             raise RuntimeError("the navigator has no worlds yet: pass it as the rollout's guide")
         if self.mode is Mode.waypoint:
             return self.policy(observation)
+        if self.mode is Mode.shield:
+            action, kept = self.planner.shield(observation, self.policy(observation))
+            self.kept, self.acted = self.kept + kept.sum().cpu(), self.acted + kept.numel()
+            return action
         if self.planner is not None:
             return self.planner(observation)
         pushes = ACTIONS.to(observation.device)
@@ -115,6 +124,11 @@ class Navigator:
             alignment = self.guide.direction @ pushes.T  # (B, 4)
             return (self.q_values(observation) + self.weight * alignment).argmax(-1)
         return track(self.guide.velocity, self.terminal * self.guide.direction, self.accel * pushes, self.damping)
+
+    @property
+    def override_rate(self) -> float:
+        """Mode shield: the fraction of the actions so far that the dynamic window chose instead of the policy."""
+        return 1.0 - int(self.kept) / max(self.acted, 1)
 
 
 def with_navigator(
