@@ -167,6 +167,7 @@ def test_every_combination_mode_runs_end_to_end(tmp_path):
     tiny.append(f"tracking.tracking_uri={uri}")
     methods = {
         "brain+waypoint": ["policy=brain", f"brain={tmp_path / 'train' / 'brain'}", "planner.mode=waypoint"],
+        "brain+shield": ["policy=brain", f"brain={tmp_path / 'train' / 'brain'}", "planner.mode=shield"],
         "brain+arbitration": ["policy=brain", f"brain={tmp_path / 'chase'}", "planner.mode=arbitration"],
         "path_follow": ["planner.mode=follow"],
         "potential_field+waypoint": ["policy=potential_field", "planner.mode=waypoint"],
@@ -183,3 +184,5 @@ def test_every_combination_mode_runs_end_to_end(tmp_path):
     for label in methods:
         metrics = evaluations[label].data.metrics
         assert {"success_rate", "collision_rate", "timeout_rate", "collision_index_mean"} <= set(metrics), label
+        assert "| success_rate |" in (tmp_path / label / "summary.md").read_text()
+    assert 0 <= evaluations["brain+shield"].data.metrics["shield_override_rate"] <= 1

@@ -22,6 +22,11 @@ SUMMARY = (  # the figures a summary table shows, in this order (metrics.md desc
     "min_clearance",
     "episode_return",
     "episodes_without_contact",
+    "success_rate",  # the goal task's (metrics.md)
+    "collision_rate",
+    "timeout_rate",
+    "time_to_goal",
+    "path_length",
 )
 
 
