@@ -8,9 +8,9 @@ A `Navigator` is both the guide factory a rollout (or env) calls per batch of wo
 - `follow`: path following alone, no learned part: the action whose velocity after damping is nearest the
   terminal speed along the path direction;
 - `dwa`: A* + a dynamic-window local planner on the laser alone (`qnav.planning.dwa`), the classic anchor;
-- `shield`: as `waypoint`, with the local policy's action kept only where the dynamic window's model says the
-  robot can still brake to a stop clear of what the laser sees, and the dynamic window's own choice otherwise
-  (a safety shield around the learned action);
+- `shield`: as `waypoint`, with the local policy's action kept only where the dynamic window, a tick after it,
+  still has an admissible way out from what the laser sees, and the dynamic window's own choice otherwise (a
+  safety shield around the learned action);
 - `oracle`: model-predictive control on the simulator's true state (`qnav.planning.oracle`): privileged, an
   upper bound, not a robot method.
 """
