@@ -115,7 +115,7 @@ class Navigator:
             return self.policy(observation)
         if self.mode is Mode.shield:
             action, kept = self.planner.shield(observation, self.policy(observation))
-            self.kept, self.acted = self.kept + kept.sum().cpu(), self.acted + kept.numel()
+            self.kept, self.acted = self.kept + kept.sum(), self.acted + kept.numel()  # no sync per tick
             return action
         if self.planner is not None:
             return self.planner(observation)

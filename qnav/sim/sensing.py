@@ -80,7 +80,7 @@ def sense(
 ):
     """(overflow, reading) of the state: `cast`, then `reading`; `beacon` (B, 2): the goal task's, if shown."""
     overflow, *hits = cast(laser, robot_pos, obj_pos, obj_alive, unroll)
-    return overflow, reading(laser, robot_vel, obj_vel, obj_target, *hits, beacon=(robot_pos, beacon))
+    return overflow, reading(laser, robot_vel, obj_vel, obj_target, *hits, robot_pos=robot_pos, beacon=beacon)
 
 
 def beacon_range(laser: Laser, robot_pos: Tensor, beacon: Tensor) -> Tensor:
@@ -116,13 +116,21 @@ def cast(laser: Laser, robot_pos, obj_pos, obj_alive, unroll: bool = False) -> t
 
 
 def reading(
-    laser: Laser, robot_vel, obj_vel, obj_target, wall_t, key=None, hit_range=None, index=None, beacon=(None, None)
+    laser: Laser,
+    robot_vel,
+    obj_vel,
+    obj_target,
+    wall_t,
+    key=None,
+    hit_range=None,
+    index=None,
+    robot_pos=None,
+    beacon=None,
 ) -> Tensor:
     """The (B, 152) observation from the casting's results: 5 values per ray, then the robot's velocity.
 
-    `beacon`: (robot_pos, beacon) (B, 2) each, in the goal task. The beacon shows in a ray's target value where
-    no wall is nearer, and hides nothing: it is not an object, and the walls and objects behind it read as
-    without it."""
+    `beacon` (B, 2), the goal task's, seen from `robot_pos` (B, 2): it shows in a ray's target value where no
+    wall is nearer, and hides nothing (it is not an object: the walls and objects behind it read as without it)."""
     max_range = laser.max_range
     B, K = wall_t.shape
     if key is not None:
@@ -137,8 +145,8 @@ def reading(
     ones = torch.ones_like(wall_t)
     wall_val = torch.where(~item & (wall_t <= max_range), wall_t / max_range, ones)
     target_val = torch.where(item & is_target, hit_range / max_range, ones)
-    if beacon[1] is not None:  # walls win ties, as for the objects
-        beacon_t = beacon_range(laser, *beacon)
+    if beacon is not None:  # walls win ties, as for the objects
+        beacon_t = beacon_range(laser, robot_pos, beacon)
         target_val = torch.minimum(target_val, torch.where(beacon_t < wall_t, beacon_t / max_range, ones))
     obstacle_val = torch.where(item & ~is_target, hit_range / max_range, ones)
     sensed_vx, sensed_vy = torch.where(item, sensed_vx, 0.0), torch.where(item, sensed_vy, 0.0)

@@ -140,7 +140,7 @@ def compile_plan(
 
     def sense_apart(robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, beacon=None):
         overflow, *hits = cast(robot_pos, obj_pos, obj_alive)
-        return overflow, read(robot_vel, obj_vel, obj_target, *hits, beacon=(robot_pos, beacon))
+        return overflow, read(robot_vel, obj_vel, obj_target, *hits, robot_pos=robot_pos, beacon=beacon)
 
     return Graphs(advance_apart, sense_apart, None, graph(free_pick, space) if compile else None)
 
