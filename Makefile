@@ -98,7 +98,7 @@ goal-report: $(STAMP)
 			|| exit 1; \
 	done
 	$(BIN)/qnav compare experiments=[qnav-goal-methods] "+tags={qnav.command: evaluate}" output=goal $(GOAL_STORE) \
-		metrics=[success_rate,collision_rate,timeout_rate,time_to_goal,path_length,collision_index_mean,safety_rate,shield_override_rate] \
+		metrics=[success_rate,collision_rate,timeout_rate,time_to_goal,path_length,path_ratio,spl,collision_index_mean,safety_rate,shield_override_rate] \
 		columns=[tags.mlflow.runName,tags.qnav.scenario] hydra.run.dir=$(GOAL)/compare
 	mkdir -p docs/results/goal
 	cp $(GOAL)/compare/goal.md docs/results/goal.md

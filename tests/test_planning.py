@@ -1,5 +1,6 @@
 """The goal task and global planning: grid, A*, distance fields, waypoints, combination modes end to end."""
 
+import math
 import subprocess
 import sys
 
@@ -14,7 +15,7 @@ from qnav.agents.config import NetworkConfig
 from qnav.agents.networks import QNetwork
 from qnav.eval import evaluate
 from qnav.eval.metrics import episode_table, goal_figures
-from qnav.planning import DistanceFields, Guide, Navigator, astar, occupancy_grid, path_length
+from qnav.planning import DistanceFields, GeodesicLength, Guide, Navigator, astar, occupancy_grid, path_length
 from qnav.sim import ConfigError, World, make_scenario
 from qnav.sim.geometry import segment_distance, segments_cross
 from qnav.sim.layouts import wall_segments
@@ -74,6 +75,32 @@ def test_distance_field_agrees_with_astar():
     assert float(field[cells[0, 0], cells[0, 1]]) == pytest.approx(path_length(cell_path), rel=1e-5)
 
 
+def test_geodesic_length_is_the_any_angle_shortest_way():
+    # one wall hanging from the top border to y = 300: from (200, 100) to (500, 100) the way wraps its end, a disc
+    # of radius 12: two tangents of sqrt(250^2 - 12^2) and an arc of 12 * (286.26 - 2 * 87.25) degrees
+    hanging = make_scenario("office_goal_static", layout="custom", walls=[[350, 0, 350, 300]])
+    geodesic = GeodesicLength(wall_segments(hanging), clearance=12.0)
+    tangent = math.sqrt(250**2 - 12**2)
+    arc = 12 * (2 * math.pi - 2 * math.atan(150 / 200) - 2 * math.acos(12 / 250))
+    starts, goals = torch.tensor([[200.0, 100.0], [200.0, 100.0]]), torch.tensor([[500.0, 100.0], [300.0, 400.0]])
+    around, open_line = geodesic(starts, goals).tolist()
+    assert around == pytest.approx(2 * tangent + arc, rel=5e-3)  # the 8-sided polygon's excess: 0.2% here
+    assert open_line == pytest.approx(math.hypot(100, 300))  # in sight: the straight line
+    closed = make_scenario(
+        "office_goal_static",
+        layout="custom",
+        walls=[[300, 150, 500, 150], [500, 150, 500, 350], [500, 350, 300, 350], [300, 350, 300, 150]],
+    )
+    inside = GeodesicLength(wall_segments(closed), clearance=10.0)(starts[:1], torch.tensor([[400.0, 250.0]]))
+    assert math.isinf(inside.item())
+    # in the office: never longer than A*'s grid path (inflated by 2 px more), never shorter than the straight line
+    world = World(OFFICE, 8, seed=3)
+    lengths = GeodesicLength(wall_segments(OFFICE), OFFICE.robot_radius)(world.robot_pos, world.goal)
+    grid = occupancy_grid(OFFICE, resolution=5.0)
+    for start, goal, length in zip(world.robot_pos, world.goal, lengths, strict=True):
+        assert (goal - start).norm() < length <= path_length(astar(grid, start, goal)) + 1e-3
+
+
 def test_goal_task_episodes_start_out_of_sight_and_end_at_the_goal():
     world = World(OFFICE, 64, seed=0)
     gap = (world.goal - world.robot_pos).norm(dim=-1)
@@ -126,7 +153,8 @@ def test_goal_metrics_on_a_scripted_run():
                     "done": last,
                 }
             )
-    figures = goal_figures(episode_table(pd.DataFrame(rows)))
+    steps = pd.DataFrame(rows)
+    figures = goal_figures(episode_table(steps))
     assert figures == {
         "success_rate": 0.5,
         "collision_rate": 0.25,
@@ -134,17 +162,29 @@ def test_goal_metrics_on_a_scripted_run():
         "time_to_goal": 6.0,
         "path_length": 60.0,
     }
+    # with each episode's geodesic length: 40 px, so the successes drove 50 and 70 px for 40
+    figures = goal_figures(episode_table(steps.assign(geodesic=40.0)))
+    assert figures["geodesic_length"] == 40.0
+    assert figures["path_ratio"] == pytest.approx((50 / 40 + 70 / 40) / 2)
+    assert figures["spl"] == pytest.approx((40 / 50 + 40 / 70) / 4)  # failures count 0
+    assert figures["geodesic_speed"] == pytest.approx((40 / 5 + 40 / 7) / 2)
 
 
 def test_path_following_reaches_goals_in_an_empty_office():
     empty = make_scenario("office_goal_static", n_obstacles=0)
     navigator = Navigator("follow")
-    figures = evaluate(empty, navigator.act, 16, 400, (0, 1), guide=navigator).figures
+    evaluation = evaluate(empty, navigator.act, 16, 400, (0, 1), guide=navigator)
+    figures = evaluation.figures
     # Over whole episodes (those still running at tick 400 run on to their end) some time out: the follower
     # can stall against a door frame. Over the episodes that ended inside the window it looked like > 0.9.
     assert figures["success_rate"] > 0.75 and figures["collision_rate"] == 0
     assert figures["success_rate"] + figures["timeout_rate"] == pytest.approx(1)
     assert figures["path_length"] >= empty.goal_min_distance
+    # no path beats the geodesic length, but for the goal's tolerance (an episode ends within it of the goal)
+    episodes = evaluation.episodes[evaluation.episodes["reached"] > 0]
+    assert (episodes["path"] >= episodes["geodesic"] - empty.goal_tolerance).all()
+    assert (episodes["geodesic"] >= empty.goal_min_distance).all()
+    assert 0 < figures["spl"] <= figures["success_rate"]
 
 
 def test_every_combination_mode_runs_end_to_end(tmp_path):

@@ -72,7 +72,8 @@ def step_figures(steps: pd.DataFrame, safety_distance: float) -> dict[str, float
 
 def goal_figures(episodes: pd.DataFrame) -> dict[str, float]:
     """The goal task's figures over whole episodes, as crowd-navigation benchmarks report them: how each
-    ended (success, collision, timeout: shares that sum to 1) and, for successes, steps and path length."""
+    ended (success, collision, timeout: shares that sum to 1) and, for successes, steps and path length; with a
+    `geodesic` column (each episode's shortest length) also the path against it and SPL (Anderson et al. 2018)."""
     success = episodes["reached"] > 0
     collision = ~success & (episodes["contacts"] > 0)
     out = {
@@ -83,12 +84,20 @@ def goal_figures(episodes: pd.DataFrame) -> dict[str, float]:
     if success.any():
         out["time_to_goal"] = float(episodes.loc[success, "length"].mean())
         out["path_length"] = float(episodes.loc[success, "path"].mean())
+    if "geodesic" in episodes.columns:
+        shortest, path, ticks = episodes["geodesic"], episodes["path"], episodes["length"]
+        out["spl"] = float((success * shortest / np.maximum(path, shortest)).mean())
+        if success.any():
+            out["geodesic_length"] = float(shortest[success].mean())
+            out["path_ratio"] = float((path / shortest)[success].mean())
+            out["geodesic_speed"] = float((shortest / ticks)[success].mean())
     return out
 
 
 def episode_table(steps: pd.DataFrame) -> pd.DataFrame:
     """One row per counted episode (all, without a `counted` column): return, length, targets, contacts,
-    smallest clearance, whether it ended; for the goal task also whether it reached the goal and its path."""
+    smallest clearance, whether it ended; for the goal task also whether it reached the goal, its path and (when
+    the rollout measured it) its geodesic length."""
     if "counted" in steps.columns:
         steps = steps[steps["counted"]]
     grouped = steps.groupby("episode", sort=True)
@@ -102,6 +111,8 @@ def episode_table(steps: pd.DataFrame) -> pd.DataFrame:
     }
     if "reached" in steps.columns:
         columns |= {"reached": grouped["reached"].sum(), "path": grouped["moved"].sum()}
+    if "geodesic" in steps.columns:
+        columns["geodesic"] = grouped["geodesic"].first()
     return pd.DataFrame(columns).reset_index()
 
 

@@ -13,8 +13,10 @@ from tqdm import tqdm
 
 from qnav.baselines import Policy
 from qnav.eval.metrics import collision_index, step_figures, with_intervals
+from qnav.planning import GeodesicLength
 from qnav.sim import ScenarioConfig, World
 from qnav.sim.config import Task
+from qnav.sim.layouts import wall_segments
 
 GuideFactory = Callable[[World], Any]  # world -> a guide with update(world), e.g. qnav.planning.Guide
 EVAL_SEED_OFFSET = 1_000_000  # evaluation worlds are seeded from here on; training seeds stay below
@@ -93,8 +95,19 @@ def rollout(
     if guide is not None:
         world.attach(guide(world))
     goal_task, episodic = scenario.task is Task.goal, scenario.max_steps is not None
+    geodesic = GeodesicLength(wall_segments(scenario), scenario.robot_radius) if goal_task else None
     frame, recording = record_rollout(
-        world, policy, steps, burn_in, scenario.safety_distance, goal_task, episodic, record, frame_every, on_tick
+        world,
+        policy,
+        steps,
+        burn_in,
+        scenario.safety_distance,
+        goal_task,
+        episodic,
+        record,
+        frame_every,
+        on_tick,
+        geodesic,
     )
     frame["seed"] = seed
     return frame, recording
@@ -111,6 +124,7 @@ def record_rollout(
     record: int = 0,
     frame_every: int = 0,
     on_tick: Callable[[bool], object] | None = None,
+    geodesic: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
 ) -> tuple[pd.DataFrame, Recording | None]:
     """Step `world` (a `World`, or anything with its `obs`, `step`, `reset` and `robot_pos`) and record the
     ground truth, one row per world and tick.
@@ -121,7 +135,8 @@ def record_rollout(
     for counted episodes. Columns `in_window` and `counted` say which rows are which. `record` > 0 keeps world
     0's first episode (at most `record` ticks) with object positions, and every `frame_every`-th tick a frame.
     `on_tick(run_on)` is called after each tick (a progress bar's update), `run_on` true for those past the
-    window, which no total foresees.
+    window, which no total foresees. The goal task records what the robot `moved` each tick and, with
+    `geodesic(starts, goals)` (e.g. `qnav.planning.GeodesicLength`), each counted episode's shortest length.
     """
     num_envs = world.obs.shape[0]
     tick = on_tick or (lambda run_on: None)
@@ -133,8 +148,20 @@ def record_rollout(
     counted = torch.full((num_envs,), burn_in == 0, dtype=torch.bool, device=world.device)  # started in window
     keys = ["clearance", "caught", "contacts", "reward", "done", "episode", "counted", "world", "step"]
     keys += ["reached", "moved"] if goal_task else []
+    keys += ["geodesic"] if goal_task and geodesic is not None else []
     columns: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     worlds = torch.arange(num_envs, device=world.device)
+
+    def measure(shortest: torch.Tensor, new: torch.Tensor) -> torch.Tensor:
+        """The geodesic lengths with those of the episodes starting in worlds `new` (counted ones) filled in: a
+        new tensor, since the rows recorded so far share memory with the old one."""
+        if geodesic is None or not bool(new.any()):
+            return shortest
+        shortest = shortest.clone()
+        shortest[new] = geodesic(world.robot_pos[new], world.goal[new])
+        return shortest
+
+    shortest = measure(torch.full((num_envs,), float("nan"), device=world.device), counted)
     recording = None
     if record:
         from qnav.envs.render import render_world
@@ -163,6 +190,7 @@ def record_rollout(
         }
         if goal_task:
             values |= {"reached": out.reached, "moved": (world.robot_pos - before).norm(dim=-1)}
+            values |= {"geodesic": shortest} if geodesic is not None else {}
         tick(t >= steps)
         keep = None if t < steps else counted  # past the window: the counted episodes' rows only
         for key, value in values.items():
@@ -192,6 +220,7 @@ def record_rollout(
         counted = torch.where(done, t < steps, counted)  # the next episode starts at tick t + 1
         if bool(done.any()):
             world.reset(done)
+            shortest = measure(shortest, done & counted)
     if recording is not None:
         recording.steps = pd.DataFrame(rows)
     frame = pd.DataFrame({key: np.concatenate(values) for key, values in columns.items()})

@@ -27,6 +27,10 @@ SUMMARY = (  # the figures a summary table shows, in this order (metrics.md desc
     "timeout_rate",
     "time_to_goal",
     "path_length",
+    "geodesic_length",
+    "path_ratio",
+    "geodesic_speed",
+    "spl",
 )
 
 

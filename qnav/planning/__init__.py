@@ -8,13 +8,14 @@ from qnav.planning.grid import Grid, occupancy_grid
 from qnav.planning.guide import Guide
 from qnav.planning.navigate import PLANNERS, Mode, Navigator, PlannerConfig, with_navigator
 from qnav.planning.oracle import Oracle, OracleConfig
-from qnav.planning.search import DistanceFields, astar, path_length
+from qnav.planning.search import DistanceFields, GeodesicLength, astar, path_length
 
 __all__ = [
     "PLANNERS",
     "DWAConfig",
     "DistanceFields",
     "DynamicWindow",
+    "GeodesicLength",
     "Grid",
     "Guide",
     "Mode",

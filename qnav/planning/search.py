@@ -17,6 +17,7 @@ from scipy.sparse.csgraph import dijkstra
 from torch import Tensor
 
 from qnav.planning.grid import Grid
+from qnav.sim.geometry import segments_cross
 
 MOVES = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1)]
 
@@ -103,3 +104,79 @@ class DistanceFields:
             for i, field in zip(missing, fields, strict=True):
                 self.cache[i] = field.to(self.grid.free.device)
         return torch.stack([self.cache[i] for i in flat])
+
+
+class GeodesicLength:
+    """The length of the shortest way from start points to goals for a disc of radius `clearance` among the walls:
+    a visibility graph over points around each wall's ends (a polygon of `sides` sides circumscribing the disc the
+    path wraps around there), searched by Dijkstra. Exact up to that polygon: around a corner it adds at most
+    `1 / cos(pi / sides) - 1` of the arc (8% of a few px at 8 sides). A start or goal closer to a wall than
+    `clearance` may keep its own clearance on its segments. Inf where no way connects them.
+
+    No grid: unlike the distance fields, this is the any-angle length, the reference a path length is held to."""
+
+    def __init__(self, walls: Tensor | np.ndarray, clearance: float, sides: int = 8) -> None:
+        """`walls`: (S, 4) segments x1, y1, x2, y2 (`qnav.sim.layouts.wall_segments`, the border included)."""
+        walls = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
+        self.wall_a, self.wall_b, self.clearance = walls[:, :2], walls[:, 2:], float(clearance)
+        ends = np.unique(np.concatenate([self.wall_a, self.wall_b]), axis=0)
+        angles = 2 * math.pi * (np.arange(sides) + 0.5) / sides
+        radius = self.clearance / math.cos(math.pi / sides) * (1 + 1e-6)
+        ring = radius * np.stack([np.cos(angles), np.sin(angles)], -1)
+        nodes = (ends[:, None, :] + ring[None]).reshape(-1, 2)
+        self.nodes = nodes[self._wall_distance(nodes) >= self.clearance]
+        n = len(self.nodes)
+        i, j = np.triu_indices(n, 1)
+        seen = self._clear(self.nodes[i], self.nodes[j], self.clearance)
+        length = np.linalg.norm(self.nodes[i] - self.nodes[j], axis=-1)
+        self.between = np.full((n, n), np.inf)
+        self.between[i[seen], j[seen]] = self.between[j[seen], i[seen]] = length[seen]
+
+    def __call__(self, starts: Tensor, goals: Tensor) -> Tensor:
+        """(K, 2) world points, (K, 2) goals -> (K,) float32 lengths in world units."""
+        pairs = zip(starts.cpu().double().numpy(), goals.cpu().double().numpy(), strict=True)
+        lengths = [self._one(start, goal) for start, goal in pairs]
+        return torch.tensor(lengths, dtype=torch.float32, device=starts.device)
+
+    def _one(self, start: np.ndarray, goal: np.ndarray) -> float:
+        ends = np.stack([start, goal])
+        need = np.minimum(self.clearance, self._wall_distance(ends))  # what each end's segments must keep
+        if self._clear(start[None], goal[None], need.min())[0]:
+            return float(np.linalg.norm(goal - start))
+        n = len(self.nodes)
+        graph = np.full((n + 2, n + 2), np.inf)
+        graph[:n, :n] = self.between
+        for k, (point, keep) in enumerate(zip(ends, need, strict=True)):
+            seen = self._clear(np.broadcast_to(point, self.nodes.shape), self.nodes, keep)
+            graph[n + k, :n] = graph[:n, n + k] = np.where(seen, np.linalg.norm(self.nodes - point, axis=-1), np.inf)
+        graph[~np.isfinite(graph)] = 0  # csgraph: 0 is no edge
+        return float(dijkstra(csr_matrix(graph), indices=n)[n + 1])
+
+    def _wall_distance(self, points: np.ndarray) -> np.ndarray:
+        return _point_segment_distance(points, self.wall_a, self.wall_b).min(-1)
+
+    def _clear(self, p: np.ndarray, q: np.ndarray, keep: float) -> np.ndarray:
+        """Whether each segment p-q ((M, 2) each) stays `keep` from every wall: it crosses none, and the nearest
+        points of two segments that do not cross include an end of one of them."""
+        walls = tuple(torch.from_numpy(w) for w in (self.wall_a, self.wall_b))
+        crosses = segments_cross(torch.from_numpy(np.ascontiguousarray(p)), torch.from_numpy(q), *walls).numpy()
+        ends_near = np.minimum(self._wall_distance(p), self._wall_distance(q))
+        wall_ends = np.concatenate([self.wall_a, self.wall_b])
+        walls_near = _segment_point_distance(p, q, wall_ends).min(-1)
+        return ~crosses & (np.minimum(ends_near, walls_near) >= keep - 1e-9)
+
+
+def _point_segment_distance(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray) -> np.ndarray:
+    """(P, 2) points, (S, 2) segment ends -> (P, S) distances."""
+    e = seg_b - seg_a
+    rel = points[:, None, :] - seg_a[None]
+    t = np.clip((rel * e).sum(-1) / np.maximum((e * e).sum(-1), 1e-12), 0, 1)
+    return np.linalg.norm(rel - t[..., None] * e, axis=-1)
+
+
+def _segment_point_distance(p: np.ndarray, q: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(M, 2) segments p-q, (P, 2) points -> (M, P) distances."""
+    e = (q - p)[:, None, :]
+    rel = points[None] - p[:, None, :]
+    t = np.clip((rel * e).sum(-1) / np.maximum((e * e).sum(-1), 1e-12), 0, 1)
+    return np.linalg.norm(rel - t[..., None] * e, axis=-1)
