@@ -226,3 +226,46 @@ def test_every_combination_mode_runs_end_to_end(tmp_path):
         assert {"success_rate", "collision_rate", "timeout_rate", "collision_index_mean"} <= set(metrics), label
         assert "| success_rate |" in (tmp_path / label / "summary.md").read_text()
     assert 0 <= evaluations["brain+shield"].data.metrics["shield_override_rate"] <= 1
+
+
+def mapped_doorway(map_obstacles: bool):
+    """One world split by a wall at x = 350 with an upper and a lower doorway, a still obstacle standing in the
+    upper one, right on the way from the robot (280, 135) to its goal (500, 135); the guide attached."""
+    split = make_scenario(
+        "office_goal_static",
+        layout="custom",
+        walls=[[350, 0, 350, 100], [350, 170, 350, 330], [350, 400, 350, 500]],
+        n_obstacles=1,
+        goal_behind_wall=False,
+    )
+    world = World(split, 1, seed=0)
+    world.robot_pos[0], world.robot_vel[0], world.goal[0] = (
+        torch.tensor([280.0, 135.0]),
+        0.0,
+        torch.tensor([500.0, 135.0]),
+    )
+    world.obj_pos[0, 0], world.obj_vel[0, 0] = torch.tensor([350.0, 135.0]), 0.0
+    guide = Guide(world, map_obstacles=map_obstacles)
+    world.attach(guide)  # reads the laser: ray 0 (+x) sees the obstacle 60 px ahead
+    return world, guide
+
+
+def test_a_mapped_obstacle_sends_the_path_through_the_other_doorway():
+    world, guide = mapped_doorway(map_obstacles=True)
+    direct = float(guide.path_distance(world.robot_pos))
+    assert direct < 250 and not guide.blocked.any(), "the first update comes before any reading"
+    guide.update(world)  # marks what the reading saw, and searches again
+    assert guide.replans == 1 and guide.blocked.any()
+    assert float(guide.path_distance(world.robot_pos)) > direct + 200, "round by the lower doorway"
+    assert float(guide.waypoint[0, 1]) > 135 + 20, "the waypoint leads down, toward the lower doorway"
+    own = guide.grid.cell(world.robot_pos)[0]
+    assert not guide.blocked[0, own[0] * guide.grid.shape[1] + own[1]]
+    guide.update(world)  # the same reading again: nothing new, no search
+    assert guide.replans == 1
+    world.reset(torch.ones(1, dtype=torch.bool))  # a new episode (a new goal) forgets the marks
+    assert not guide.blocked.any()
+    # without the map, the path stays in the blocked doorway
+    world, guide = mapped_doorway(map_obstacles=False)
+    guide.update(world)
+    assert float(guide.path_distance(world.robot_pos)) == pytest.approx(direct)
+    assert abs(float(guide.waypoint[0, 1]) - 135) < 10

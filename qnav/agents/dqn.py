@@ -82,10 +82,10 @@ def make_env(
     device: str = "cpu",
     seed: int | None = None,
     compile_sim: bool = False,
-    waypoints: tuple[float, float] | None = None,
+    waypoints: tuple[float, float, bool] | None = None,
     threads: int | None = None,
 ) -> NavigationEnv:
-    """The batched TorchRL env; `waypoints=(resolution, lookahead)` attaches the goal task's guide (the
+    """The batched TorchRL env; `waypoints=(resolution, lookahead, map_obstacles)` attaches the goal task's guide (the
     robot chases its waypoints). Module-level and picklable through `functools.partial`, so a collector
     process can build its own copy; `threads` sets that process's torch threads."""
     if threads is not None:
@@ -94,7 +94,8 @@ def make_env(
     if waypoints is not None:
         from qnav.planning import Guide
 
-        env.world.attach(Guide(env.world, *waypoints))
+        resolution, lookahead, map_obstacles = waypoints
+        env.world.attach(Guide(env.world, resolution, lookahead, map_obstacles=map_obstacles))
     return env
 
 
@@ -201,7 +202,7 @@ def make_collector(
     settings: CollectorConfig,
     total_frames: int,
     seed: int = 0,
-    waypoints: tuple[float, float] | None = None,
+    waypoints: tuple[float, float, bool] | None = None,
     state: dict | None = None,
 ) -> Collector | PipelinedCollector:
     """Batches of `settings.frames_per_batch` frames on `env`'s device, `total_frames` in all.

@@ -5,13 +5,21 @@ whose goal changed get a new distance field, then each robot's waypoint is the c
 its line of sight, that is geodesically nearest the goal (the goal itself once it is that close and visible).
 With `beacon` on, the waypoint is what the world's laser shows as the target to reach (combination mode
 `waypoint`); `direction` is the unit vector to it (modes `arbitration` and `follow`).
+
+With `map_obstacles` (`planner.map_obstacles`) the map also learns what the laser senses, as a costmap's
+obstacle layer does: each obstacle a ray reads is marked on the grid for the rest of the episode (the cells whose
+centres are nearer it than the grid lets a robot come to a wall), and the world's field is searched again without
+the marked cells. That suits still obstacles; the marks of moving ones would linger where they were.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 from torch import Tensor
 
 from qnav.planning.grid import occupancy_grid
@@ -21,7 +29,14 @@ from qnav.sim.layouts import wall_segments
 
 
 class Guide:
-    def __init__(self, world, resolution: float = 10.0, lookahead: float = 40.0, beacon: bool = True) -> None:
+    def __init__(
+        self,
+        world,
+        resolution: float = 10.0,
+        lookahead: float = 40.0,
+        beacon: bool = True,
+        map_obstacles: bool = False,
+    ) -> None:
         scenario = world.config
         if not world.goal_task:
             raise ValueError("a guide leads the robot to a goal: use a goal scenario (task: goal)")
@@ -43,6 +58,18 @@ class Guide:
         self.direction = torch.zeros(b, 2, device=world.device)
         self.position = torch.zeros(b, 2, device=world.device)
         self.velocity = torch.zeros(b, 2, device=world.device)
+        self.map_obstacles = map_obstacles
+        if map_obstacles:
+            self.blocked = torch.zeros(b, self.grid.free.numel(), dtype=torch.bool, device=world.device)
+            self.touch = self.grid.inflation + world.config.object_radius  # as far as the grid keeps from walls
+            reach = math.ceil(self.touch / resolution) + 1
+            disc = torch.stack(
+                torch.meshgrid(torch.arange(-reach, reach + 1), torch.arange(-reach, reach + 1), indexing="ij"), -1
+            ).reshape(-1, 2)
+            self.disc = disc.to(world.device)
+            graph = self.fields.graph.tocoo()
+            self.edges = graph.row, graph.col, graph.data
+            self.replans = 0  # how many fields were searched again around marks
 
     def path_distance(self, points: Tensor) -> Tensor:
         """Geodesic distance to the goal from (B, 2) points, one per world."""
@@ -69,6 +96,10 @@ class Guide:
             goal_cells = self.grid.nearest_free(self.grid.cell(world.goal[changed]))
             self.field[changed] = self.fields(goal_cells)
             self.goal[changed] = world.goal[changed]
+            if self.map_obstacles:
+                self.blocked[changed] = False  # a new episode: new obstacles
+        if self.map_obstacles:
+            self._mark(world, ~changed)
         pos = world.robot_pos
         rows, cols = self.grid.shape
         here = self.grid.nearest_free(self.grid.cell(pos))
@@ -91,3 +122,46 @@ class Guide:
         self.position, self.velocity = pos.clone(), world.robot_vel.clone()
         if self.beacon:
             world.beacon = self.waypoint
+
+    def _mark(self, world, going_on: Tensor) -> None:
+        """Marks the obstacles of the last reading (taken at `self.position`) in the worlds `going_on` and
+        searches again the fields of those that gained a mark on a reachable cell."""
+        laser, rows, cols = world.laser, *self.grid.shape
+        k = laser.ray_dirs.shape[0]
+        reading = world.obs[:, 2 : 5 * k : 5]  # obstacle range / max range per ray, 1 where none
+        seen = (reading < 1) & going_on[:, None]
+        if not bool(seen.any()):
+            return
+        centre = (
+            self.position[:, None, :] + (reading * laser.max_range + laser.object_radius)[..., None] * laser.ray_dirs
+        )
+        cells = self.grid.cell(centre)[:, :, None, :] + self.disc  # (B, K, D, 2)
+        inside = (cells[..., 0] >= 0) & (cells[..., 0] < rows) & (cells[..., 1] >= 0) & (cells[..., 1] < cols)
+        near = (self.grid.point(cells) - centre[:, :, None, :]).norm(dim=-1) < self.touch
+        mark = seen[..., None] & inside & near
+        flat = (cells[..., 0].clamp(0, rows - 1) * cols + cells[..., 1].clamp(0, cols - 1)).reshape(len(mark), -1)
+        mark = mark.reshape(len(mark), -1)
+        new = mark & ~self.blocked.gather(1, flat) & torch.isfinite(self.field.gather(1, flat))
+        worlds = torch.arange(len(mark), device=mark.device)[:, None].expand_as(mark)
+        self.blocked[worlds[mark], flat[mark]] = True  # (indices repeat: a scatter of mark could unset one)
+        for b in new.any(-1).nonzero().flatten().tolist():
+            self.field[b] = self._search(b, world.robot_pos[b])
+
+    def _search(self, b: int, pos: Tensor) -> Tensor:
+        """World b's field without its marked cells (but the goal's, the robot's own and the 8 around it); the
+        walls' alone where the marks cut the robot off from the goal."""
+        rows, cols = self.grid.shape
+        goal, own = self.grid.nearest_free(self.grid.cell(torch.stack([self.goal[b], pos]))).tolist()
+        around = torch.tensor(own, device=self.around.device) + self.around
+        around = around[(around[:, 0] >= 0) & (around[:, 0] < rows) & (around[:, 1] >= 0) & (around[:, 1] < cols)]
+        keep = ~self.blocked[b].cpu().numpy()
+        keep[(around[:, 0] * cols + around[:, 1]).cpu().numpy()] = True
+        keep[goal[0] * cols + goal[1]] = True
+        source, target, weight = self.edges
+        ok = keep[source] & keep[target]
+        graph = csr_matrix((weight[ok], (source[ok], target[ok])), (rows * cols,) * 2)
+        field = dijkstra(graph, indices=goal[0] * cols + goal[1]).astype(np.float32)
+        self.replans += 1
+        if not np.isfinite(field[own[0] * cols + own[1]]):
+            return self.fields(torch.tensor([goal], device=self.around.device))[0]
+        return torch.from_numpy(field).to(self.field.device)

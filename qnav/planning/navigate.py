@@ -52,6 +52,7 @@ class PlannerConfig:
     weight: float = 0.05  # arbitration: weight of the path alignment against Q (about a chase brain's action gap)
     resolution: float = 10.0  # grid cell size (world units)
     lookahead: float = 40.0  # how far ahead on the path the waypoint is
+    map_obstacles: bool = False  # mark each obstacle the laser senses on the map and plan round it (still ones)
     dwa: DWAConfig = field(default_factory=DWAConfig)  # mode dwa: the local planner's prediction and score
     oracle: OracleConfig = field(default_factory=OracleConfig)  # mode oracle: the privileged planner's search
 
@@ -76,6 +77,7 @@ class Navigator:
         weight: float = 0.05,
         resolution: float = 10.0,
         lookahead: float = 40.0,
+        map_obstacles: bool = False,
         dwa: DWAConfig | None = None,
         oracle: OracleConfig | None = None,
     ) -> None:
@@ -87,7 +89,7 @@ class Navigator:
         if self.mode is Mode.arbitration and q_values is None:
             raise ValueError("mode arbitration needs a brain's Q-values")
         self.policy, self.q_values, self.weight = policy, q_values, weight
-        self.resolution, self.lookahead = resolution, lookahead
+        self.resolution, self.lookahead, self.map_obstacles = resolution, lookahead, map_obstacles
         self.dwa, self.oracle = dwa, oracle
         self.guide: Guide | None = None
         self.planner: DynamicWindow | Oracle | None = None
@@ -95,12 +97,22 @@ class Navigator:
 
     @classmethod
     def from_config(cls, cfg: PlannerConfig, policy=None, q_values=None) -> Navigator:
-        return cls(cfg.mode, policy, q_values, cfg.weight, cfg.resolution, cfg.lookahead, cfg.dwa, cfg.oracle)
+        return cls(
+            cfg.mode,
+            policy,
+            q_values,
+            cfg.weight,
+            cfg.resolution,
+            cfg.lookahead,
+            cfg.map_obstacles,
+            cfg.dwa,
+            cfg.oracle,
+        )
 
     def __call__(self, world) -> Guide:
         """The guide for a new batch of worlds (what `rollout(guide=...)` and the env call)."""
         beacon = self.mode in (Mode.waypoint, Mode.shield)
-        self.guide = Guide(world, self.resolution, self.lookahead, beacon=beacon)
+        self.guide = Guide(world, self.resolution, self.lookahead, beacon, self.map_obstacles)
         self.accel, self.damping, self.terminal = world.config.accel, world.config.damping, world.config.terminal_speed
         if self.mode in (Mode.dwa, Mode.shield):
             self.planner = DynamicWindow(world.config, world.laser, self.guide, self.dwa, world.compiled)

@@ -99,7 +99,10 @@ def train(
     torch.manual_seed(cfg.seed)
     algo, device = cfg.algo, torch.device(cfg.collector.device)
     workers = cfg.collector.workers
-    waypoints = (cfg.planner.resolution, cfg.planner.lookahead) if cfg.planner.mode is Mode.waypoint else None
+    planner = cfg.planner
+    waypoints = (
+        (planner.resolution, planner.lookahead, planner.map_obstacles) if planner.mode is Mode.waypoint else None
+    )
     trained_on = cfg.shaping.apply(cfg.scenario)  # shaped; the interim evaluations and the brain: cfg.scenario
     # with collector processes this env only gives the specs: each worker steps its own
     env = make_env(
