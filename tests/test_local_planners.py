@@ -38,7 +38,7 @@ def test_dwa_turns_away_from_an_obstacle_its_model_says_it_would_hit():
     assert int(navigator.act(reading(world, own_vx=5.0))) == 1, "nothing in the way: push right, toward the goal"
     ahead = reading(world, obstacle_ray=0, obstacle_range=30.0, own_vx=5.0)  # ray 0 points right (+x)
     first, _, obstacle_gap, wall_gap = planner.predict(ahead)
-    admissible = planner.admissible(obstacle_gap, wall_gap).all(-1)[0]
+    admissible = planner.admissible(ahead, obstacle_gap, wall_gap).all(-1)[0]
     assert not admissible[first[0] == 1].any(), "every candidate that pushes right first hits the obstacle"
     assert admissible.any()
     action = int(navigator.act(ahead))
@@ -53,7 +53,7 @@ def test_dwa_acts_only_admissible_candidates_in_a_crowded_rollout():
     planner, checked = navigator.planner, 0
     for _ in range(60):
         first, _, obstacle_gap, wall_gap = planner.predict(world.obs)
-        admissible = planner.admissible(obstacle_gap, wall_gap).all(-1)
+        admissible = planner.admissible(world.obs, obstacle_gap, wall_gap).all(-1)
         action = navigator.act(world.obs)
         for i in admissible.any(-1).nonzero().flatten().tolist():
             assert int(action[i]) in first[i, admissible[i]].tolist()

@@ -258,8 +258,8 @@ def test_a_mapped_obstacle_sends_the_path_through_the_other_doorway():
     assert guide.replans == 1 and guide.blocked.any()
     assert float(guide.path_distance(world.robot_pos)) > direct + 200, "round by the lower doorway"
     assert float(guide.waypoint[0, 1]) > 135 + 20, "the waypoint leads down, toward the lower doorway"
-    own = guide.grid.cell(world.robot_pos)[0]
-    assert not guide.blocked[0, own[0] * guide.grid.shape[1] + own[1]]
+    doorway = guide.grid.cell(world.obj_pos[:, 0])[0]
+    assert guide.blocked[0, doorway[0] * guide.grid.shape[1] + doorway[1]], "the obstacle's own cell is marked"
     guide.update(world)  # the same reading again: nothing new, no search
     assert guide.replans == 1
     world.reset(torch.ones(1, dtype=torch.bool))  # a new episode (a new goal) forgets the marks

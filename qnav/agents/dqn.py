@@ -82,20 +82,20 @@ def make_env(
     device: str = "cpu",
     seed: int | None = None,
     compile_sim: bool = False,
-    waypoints: tuple[float, float, bool] | None = None,
+    waypoints: tuple[float, float, bool, float] | None = None,
     threads: int | None = None,
 ) -> NavigationEnv:
-    """The batched TorchRL env; `waypoints=(resolution, lookahead, map_obstacles)` attaches the goal task's guide (the
-    robot chases its waypoints). Module-level and picklable through `functools.partial`, so a collector
-    process can build its own copy; `threads` sets that process's torch threads."""
+    """The batched TorchRL env; `waypoints=(resolution, lookahead, map_obstacles, map_margin)` (`planner.*`)
+    attaches the goal task's guide (the robot chases its waypoints). Module-level and picklable through
+    `functools.partial`, so a collector process can build its own copy; `threads` sets its torch threads."""
     if threads is not None:
         torch.set_num_threads(threads)
     env = NavigationEnv(scenario, num_envs, device=device, seed=seed, compile_sim=compile_sim)
     if waypoints is not None:
         from qnav.planning import Guide
 
-        resolution, lookahead, map_obstacles = waypoints
-        env.world.attach(Guide(env.world, resolution, lookahead, map_obstacles=map_obstacles))
+        resolution, lookahead, map_obstacles, map_margin = waypoints
+        env.world.attach(Guide(env.world, resolution, lookahead, True, map_obstacles, map_margin))
     return env
 
 
@@ -202,7 +202,7 @@ def make_collector(
     settings: CollectorConfig,
     total_frames: int,
     seed: int = 0,
-    waypoints: tuple[float, float, bool] | None = None,
+    waypoints: tuple[float, float, bool, float] | None = None,
     state: dict | None = None,
 ) -> Collector | PipelinedCollector:
     """Batches of `settings.frames_per_batch` frames on `env`'s device, `total_frames` in all.

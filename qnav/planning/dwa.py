@@ -173,7 +173,7 @@ class DynamicWindow:
         start = after[:, :, None].expand(b, 4, c, 2)
         _, rest = self.roll(start, self.velocities.expand(b, 4, c, 2), self.cfg.commit, h - 1)
         trajectory = torch.cat([start[..., None, :], start[..., None, :] + rest], -2).reshape(b, 4 * c, h, 2)
-        clear = self.admissible(*self.gaps(observation, trajectory), self.cfg.shield_margin)
+        clear = self.admissible(observation, *self.gaps(observation, trajectory), self.cfg.shield_margin)
         return clear.all(-1).reshape(b, 4, c).any(-1)
 
     def shield(self, observation: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
@@ -182,11 +182,19 @@ class DynamicWindow:
         kept = self.safe_actions(observation).gather(1, action[:, None])[:, 0]
         return torch.where(kept, action, self.act(observation)), kept
 
-    def admissible(self, obstacle_gap: Tensor, wall_gap: Tensor, margin: float | None = None) -> Tensor:
+    def admissible(
+        self, observation: Tensor, obstacle_gap: Tensor, wall_gap: Tensor, margin: float | None = None
+    ) -> Tensor:
         """(B, C, H) bool: where each predicted trajectory keeps its margins (`margin`: the obstacles', if not
-        the configured one)."""
+        the configured one), or, where the robot is nearer than a margin already, comes no nearer than it is (a
+        robot against a wall would otherwise find every way out inadmissible, and stay)."""
         margin = self.cfg.margin if margin is None else margin
-        return (obstacle_gap >= margin) & (wall_gap >= self.cfg.wall_margin)
+        b = observation.shape[0]
+        rays = observation[:, : 5 * self.n_rays].reshape(b, self.n_rays, 5)
+        obstacle_now, wall_now = (rays[..., [2, 0]].amin(1) * self.laser.max_range - self.robot_radius).unbind(-1)
+        obstacle_need = obstacle_now.clamp(max=margin)[:, None, None]
+        wall_need = wall_now.clamp(max=self.cfg.wall_margin)[:, None, None]
+        return (obstacle_gap >= obstacle_need) & (wall_gap >= wall_need)
 
     def __call__(self, observation: Tensor) -> Tensor:
         return self.act(observation)
@@ -195,7 +203,7 @@ class DynamicWindow:
         """The first push of the best admissible candidate, per world (B,)."""
         cfg, guide = self.cfg, self.guide
         first, trajectory, obstacle_gap, wall_gap = self.predict(observation)
-        clear = self.admissible(obstacle_gap, wall_gap)
+        clear = self.admissible(observation, obstacle_gap, wall_gap)
         safe = clear.all(-1)  # (B, C)
         # progress counts up to where the laser has seen: past it a trajectory may cross an unseen wall
         seen = (squared_norm(trajectory) <= (self.laser.max_range - self.robot_radius) ** 2).long().cumprod(-1)

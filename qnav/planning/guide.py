@@ -8,8 +8,8 @@ With `beacon` on, the waypoint is what the world's laser shows as the target to 
 
 With `map_obstacles` (`planner.map_obstacles`) the map also learns what the laser senses, as a costmap's
 obstacle layer does: each obstacle a ray reads is marked on the grid for the rest of the episode (the cells whose
-centres are nearer it than the grid lets a robot come to a wall), and the world's field is searched again without
-the marked cells. That suits still obstacles; the marks of moving ones would linger where they were.
+centres are nearer it than touching plus `map_margin`), and the world's field is searched again with a toll on
+entering a marked cell. That suits still obstacles; the marks of moving ones would linger where they were.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ class Guide:
         lookahead: float = 40.0,
         beacon: bool = True,
         map_obstacles: bool = False,
+        map_margin: float = 2.0,
     ) -> None:
         scenario = world.config
         if not world.goal_task:
@@ -61,7 +62,7 @@ class Guide:
         self.map_obstacles = map_obstacles
         if map_obstacles:
             self.blocked = torch.zeros(b, self.grid.free.numel(), dtype=torch.bool, device=world.device)
-            self.touch = self.grid.inflation + world.config.object_radius  # as far as the grid keeps from walls
+            self.touch = world.config.robot_radius + world.config.object_radius + map_margin  # centres nearer: marked
             reach = math.ceil(self.touch / resolution) + 1
             disc = torch.stack(
                 torch.meshgrid(torch.arange(-reach, reach + 1), torch.arange(-reach, reach + 1), indexing="ij"), -1
@@ -145,23 +146,18 @@ class Guide:
         worlds = torch.arange(len(mark), device=mark.device)[:, None].expand_as(mark)
         self.blocked[worlds[mark], flat[mark]] = True  # (indices repeat: a scatter of mark could unset one)
         for b in new.any(-1).nonzero().flatten().tolist():
-            self.field[b] = self._search(b, world.robot_pos[b])
+            self.field[b] = self._search(b)
 
-    def _search(self, b: int, pos: Tensor) -> Tensor:
-        """World b's field without its marked cells (but the goal's, the robot's own and the 8 around it); the
-        walls' alone where the marks cut the robot off from the goal."""
+    def _search(self, b: int) -> Tensor:
+        """World b's field with a toll on each marked cell entered: longer than any way round (twice the grid's
+        perimeter), so a path avoids the marks where it can, and a robot among them still has a way out."""
         rows, cols = self.grid.shape
-        goal, own = self.grid.nearest_free(self.grid.cell(torch.stack([self.goal[b], pos]))).tolist()
-        around = torch.tensor(own, device=self.around.device) + self.around
-        around = around[(around[:, 0] >= 0) & (around[:, 0] < rows) & (around[:, 1] >= 0) & (around[:, 1] < cols)]
-        keep = ~self.blocked[b].cpu().numpy()
-        keep[(around[:, 0] * cols + around[:, 1]).cpu().numpy()] = True
-        keep[goal[0] * cols + goal[1]] = True
+        goal = self.grid.nearest_free(self.grid.cell(self.goal[b : b + 1]))[0].tolist()
         source, target, weight = self.edges
-        ok = keep[source] & keep[target]
-        graph = csr_matrix((weight[ok], (source[ok], target[ok])), (rows * cols,) * 2)
-        field = dijkstra(graph, indices=goal[0] * cols + goal[1]).astype(np.float32)
+        toll = 4.0 * (rows + cols) * self.grid.resolution
+        weight = weight + toll * self.blocked[b].cpu().numpy()[target]
+        graph = csr_matrix((weight, (source, target)), (rows * cols,) * 2)
         self.replans += 1
-        if not np.isfinite(field[own[0] * cols + own[1]]):
-            return self.fields(torch.tensor([goal], device=self.around.device))[0]
-        return torch.from_numpy(field).to(self.field.device)
+        return torch.from_numpy(dijkstra(graph, indices=goal[0] * cols + goal[1]).astype(np.float32)).to(
+            self.field.device
+        )

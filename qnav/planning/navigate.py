@@ -53,6 +53,7 @@ class PlannerConfig:
     resolution: float = 10.0  # grid cell size (world units)
     lookahead: float = 40.0  # how far ahead on the path the waypoint is
     map_obstacles: bool = False  # mark each obstacle the laser senses on the map and plan round it (still ones)
+    map_margin: float = 2.0  # the path keeps this much beyond touching from a mapped obstacle (the walls: 2)
     dwa: DWAConfig = field(default_factory=DWAConfig)  # mode dwa: the local planner's prediction and score
     oracle: OracleConfig = field(default_factory=OracleConfig)  # mode oracle: the privileged planner's search
 
@@ -64,6 +65,8 @@ class PlannerConfig:
             raise ConfigError(f"planner.weight: must be >= 0, got {self.weight}")
         if self.resolution <= 0:
             raise ConfigError(f"planner.resolution: must be > 0, got {self.resolution}")
+        if self.map_margin < 0:
+            raise ConfigError(f"planner.map_margin: must be >= 0, got {self.map_margin}")
         if self.lookahead < self.resolution:
             raise ConfigError(f"planner.lookahead: must be >= planner.resolution, got {self.lookahead}")
 
@@ -78,6 +81,7 @@ class Navigator:
         resolution: float = 10.0,
         lookahead: float = 40.0,
         map_obstacles: bool = False,
+        map_margin: float = 2.0,
         dwa: DWAConfig | None = None,
         oracle: OracleConfig | None = None,
     ) -> None:
@@ -89,7 +93,8 @@ class Navigator:
         if self.mode is Mode.arbitration and q_values is None:
             raise ValueError("mode arbitration needs a brain's Q-values")
         self.policy, self.q_values, self.weight = policy, q_values, weight
-        self.resolution, self.lookahead, self.map_obstacles = resolution, lookahead, map_obstacles
+        self.resolution, self.lookahead = resolution, lookahead
+        self.map_obstacles, self.map_margin = map_obstacles, map_margin
         self.dwa, self.oracle = dwa, oracle
         self.guide: Guide | None = None
         self.planner: DynamicWindow | Oracle | None = None
@@ -105,6 +110,7 @@ class Navigator:
             cfg.resolution,
             cfg.lookahead,
             cfg.map_obstacles,
+            cfg.map_margin,
             cfg.dwa,
             cfg.oracle,
         )
@@ -112,7 +118,7 @@ class Navigator:
     def __call__(self, world) -> Guide:
         """The guide for a new batch of worlds (what `rollout(guide=...)` and the env call)."""
         beacon = self.mode in (Mode.waypoint, Mode.shield)
-        self.guide = Guide(world, self.resolution, self.lookahead, beacon, self.map_obstacles)
+        self.guide = Guide(world, self.resolution, self.lookahead, beacon, self.map_obstacles, self.map_margin)
         self.accel, self.damping, self.terminal = world.config.accel, world.config.damping, world.config.terminal_speed
         if self.mode in (Mode.dwa, Mode.shield):
             self.planner = DynamicWindow(world.config, world.laser, self.guide, self.dwa, world.compiled)

@@ -101,7 +101,9 @@ def train(
     workers = cfg.collector.workers
     planner = cfg.planner
     waypoints = (
-        (planner.resolution, planner.lookahead, planner.map_obstacles) if planner.mode is Mode.waypoint else None
+        (planner.resolution, planner.lookahead, planner.map_obstacles, planner.map_margin)
+        if planner.mode is Mode.waypoint
+        else None
     )
     trained_on = cfg.shaping.apply(cfg.scenario)  # shaped; the interim evaluations and the brain: cfg.scenario
     # with collector processes this env only gives the specs: each worker steps its own
