@@ -85,12 +85,17 @@ goal-report: $(STAMP)
 			hydra.run.dir=$(GOAL)/$$scenario/potential_field+shield && \
 		$(BIN)/qnav evaluate scenario=$$scenario planner.mode=dwa $(GOAL_EVAL) \
 			hydra.run.dir=$(GOAL)/$$scenario/astar+dwa && \
+		$(BIN)/qnav evaluate scenario=$$scenario planner.mode=dwa planner.map_obstacles=true $(GOAL_EVAL) \
+			"tracking.run_name=eval-astar+dwa+map-$$scenario" hydra.run.dir=$(GOAL)/$$scenario/astar+dwa+map && \
 		$(BIN)/qnav evaluate scenario=$$scenario planner.mode=oracle $(GOAL_EVAL) \
 			hydra.run.dir=$(GOAL)/$$scenario/oracle && \
 		$(BIN)/qnav evaluate scenario=$$scenario brain=$(GOAL_BRAIN) scenario.sensor.goal_inputs=true \
 			planner.mode=waypoint $(GOAL_EVAL) hydra.run.dir=$(GOAL)/$$scenario/brain+waypoint && \
 		$(BIN)/qnav evaluate scenario=$$scenario brain=$(GOAL_BRAIN) scenario.sensor.goal_inputs=true \
 			planner.mode=shield $(GOAL_EVAL) hydra.run.dir=$(GOAL)/$$scenario/brain+shield && \
+		$(BIN)/qnav evaluate scenario=$$scenario brain=$(GOAL_BRAIN) scenario.sensor.goal_inputs=true \
+			planner.mode=shield planner.map_obstacles=true $(GOAL_EVAL) "tracking.run_name=eval-brain+shield+map-$$scenario" \
+			hydra.run.dir=$(GOAL)/$$scenario/brain+shield+map && \
 		$(BIN)/qnav evaluate scenario=$$scenario brain=$(CHASE_BRAIN) planner.mode=arbitration $(GOAL_EVAL) \
 			"tracking.run_name=eval-chase_brain+arbitration-$$scenario" hydra.run.dir=$(GOAL)/$$scenario/chase_brain+arbitration && \
 		$(BIN)/qnav evaluate scenario=$$scenario brain=$(CHASE_BRAIN) planner.mode=waypoint $(GOAL_EVAL) \
@@ -98,7 +103,7 @@ goal-report: $(STAMP)
 			|| exit 1; \
 	done
 	$(BIN)/qnav compare experiments=[qnav-goal-methods] "+tags={qnav.command: evaluate}" output=goal $(GOAL_STORE) \
-		metrics=[success_rate,collision_rate,timeout_rate,time_to_goal,path_length,path_ratio,spl,collision_index_mean,safety_rate,shield_override_rate] \
+		metrics=[success_rate,collision_rate,timeout_rate,time_to_goal,path_length,path_ratio,geodesic_speed,spl,collision_index_mean,safety_rate,shield_override_rate] \
 		columns=[tags.mlflow.runName,tags.qnav.scenario] hydra.run.dir=$(GOAL)/compare
 	mkdir -p docs/results/goal
 	cp $(GOAL)/compare/goal.md docs/results/goal.md

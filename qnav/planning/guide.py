@@ -36,7 +36,7 @@ class Guide:
         lookahead: float = 40.0,
         beacon: bool = True,
         map_obstacles: bool = False,
-        map_margin: float = 2.0,
+        map_margin: float = 8.0,
     ) -> None:
         scenario = world.config
         if not world.goal_task:

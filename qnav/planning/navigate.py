@@ -53,7 +53,9 @@ class PlannerConfig:
     resolution: float = 10.0  # grid cell size (world units)
     lookahead: float = 40.0  # how far ahead on the path the waypoint is
     map_obstacles: bool = False  # mark each obstacle the laser senses on the map and plan round it (still ones)
-    map_margin: float = 2.0  # the path keeps this much beyond touching from a mapped obstacle (the walls: 2)
+    # the path keeps this much beyond touching from a mapped obstacle; 4, 8 and 12 were within 0.003 of each other
+    # (brain + shield, static, seeds 100-101): 8, the shield's margin
+    map_margin: float = 8.0
     dwa: DWAConfig = field(default_factory=DWAConfig)  # mode dwa: the local planner's prediction and score
     oracle: OracleConfig = field(default_factory=OracleConfig)  # mode oracle: the privileged planner's search
 
@@ -81,7 +83,7 @@ class Navigator:
         resolution: float = 10.0,
         lookahead: float = 40.0,
         map_obstacles: bool = False,
-        map_margin: float = 2.0,
+        map_margin: float = 8.0,
         dwa: DWAConfig | None = None,
         oracle: OracleConfig | None = None,
     ) -> None:
