@@ -83,6 +83,8 @@ CASES = [
     ("evaluate", [GOAL, "planner.mode=oracle", "planner.oracle.samples=0"], "planner.oracle.samples: must be > 0"),
     ("evaluate", [GOAL, "planner.mode=oracle", "planner.oracle.clearance=-1"], "planner.oracle.clearance: must be"),
     ("evaluate", ["planner.mode=dwa"], "planner: path planning needs a goal scenario, 'dynamic' is a chase task"),
+    ("evaluate", [GOAL, "planner.mode=dwa", "policy=potential_field"], "planner.mode: dwa chooses every action"),
+    ("evaluate", [GOAL, "planner.mode=oracle", "brain=pretrained:dynamic"], "planner.mode: oracle chooses every"),
     ("train", ["algo.kind=tabular"], "algo.kind: unknown kind 'tabular' (choose from dqn, tabular_q)"),
     ("train", ["network.activation=relux"], "network.activation: unknown activation 'relux'"),
     ("train", ["tracking.sweep_goal=max"], "tracking.sweep_goal: unknown sweep_goal 'max' (choose from maximize,"),

@@ -28,7 +28,7 @@ from qnav.agents.config import (
 )
 from qnav.baselines import BASELINES, Baseline, PotentialFieldConfig
 from qnav.eval.metrics import POOL_IGNORE
-from qnav.planning import Mode, PlannerConfig
+from qnav.planning import PLANNERS, Mode, PlannerConfig
 from qnav.sim.config import ConfigError, RewardConfig, ScenarioConfig
 from qnav.tracking.config import Direction, StoreConfig, TrackingConfig
 from qnav.training.config import TrainConfig
@@ -133,6 +133,11 @@ class EvaluateConfig:
             raise ConfigError(f"planner: path planning needs a goal scenario, {self.scenario.name!r} is a chase task")
         if self.planner.mode is Mode.arbitration and self.policy != "brain":
             raise ConfigError("planner.mode: arbitration weighs a brain's Q-values: it needs policy=brain")
+        if self.planner.mode in PLANNERS and (self.policy != "brain" or self.brain):
+            raise ConfigError(
+                f"planner.mode: {self.planner.mode} chooses every action itself and would ignore policy= and brain=;"
+                " drop them, or combine a policy with the path (planner.mode=waypoint, shield or arbitration)"
+            )
 
 
 @dataclass
