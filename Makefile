@@ -62,7 +62,7 @@ paper-report: $(STAMP)
 # The goal task: a chase brain (the default run) and a goal brain (`experiment=goal_local`: waypoints and the goal
 # inputs), then every way of combining the path with the action, the A* + DWA anchor and the privileged oracle (an
 # upper bound, it reads the simulator's state), on both goal presets, into docs/results/goal.md (+ a GIF per
-# method). About 25 min per training and 65 min for the report (22 evaluations) on this 2-core machine, shared
+# method). About 25 min per training and 70 min for the report (22 evaluations) on this 2-core machine, shared
 # with other work (2026-12-18).
 GOAL := outputs/goal
 CHASE_BRAIN ?= $(GOAL)/chase/brain
