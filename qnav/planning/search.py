@@ -153,7 +153,7 @@ class GeodesicLength:
         return float(dijkstra(csr_matrix(graph), indices=n)[n + 1])
 
     def _wall_distance(self, points: np.ndarray) -> np.ndarray:
-        return _point_segment_distance(points, self.wall_a, self.wall_b).min(-1)
+        return _gap(points[:, None], self.wall_a, self.wall_b).min(-1)
 
     def _clear(self, p: np.ndarray, q: np.ndarray, keep: float) -> np.ndarray:
         """Whether each segment p-q ((M, 2) each) stays `keep` from every wall: it crosses none, and the nearest
@@ -162,21 +162,12 @@ class GeodesicLength:
         crosses = segments_cross(torch.from_numpy(np.ascontiguousarray(p)), torch.from_numpy(q), *walls).numpy()
         ends_near = np.minimum(self._wall_distance(p), self._wall_distance(q))
         wall_ends = np.concatenate([self.wall_a, self.wall_b])
-        walls_near = _segment_point_distance(p, q, wall_ends).min(-1)
+        walls_near = _gap(wall_ends, p[:, None], q[:, None]).min(-1)
         return ~crosses & (np.minimum(ends_near, walls_near) >= keep - 1e-9)
 
 
-def _point_segment_distance(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray) -> np.ndarray:
-    """(P, 2) points, (S, 2) segment ends -> (P, S) distances."""
-    e = seg_b - seg_a
-    rel = points[:, None, :] - seg_a[None]
-    t = np.clip((rel * e).sum(-1) / np.maximum((e * e).sum(-1), 1e-12), 0, 1)
-    return np.linalg.norm(rel - t[..., None] * e, axis=-1)
-
-
-def _segment_point_distance(p: np.ndarray, q: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(M, 2) segments p-q, (P, 2) points -> (M, P) distances."""
-    e = (q - p)[:, None, :]
-    rel = points[None] - p[:, None, :]
+def _gap(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray) -> np.ndarray:
+    """Distance from points to segments seg_a-seg_b, all (..., 2) and broadcast together -> (...)."""
+    e, rel = seg_b - seg_a, points - seg_a
     t = np.clip((rel * e).sum(-1) / np.maximum((e * e).sum(-1), 1e-12), 0, 1)
     return np.linalg.norm(rel - t[..., None] * e, axis=-1)
