@@ -68,6 +68,11 @@ def test_gym_and_torchrl_step_the_same_world():
         assert np.allclose(obs, td["observation"][0].numpy()) and reward == td["reward"].item()
 
 
+def test_still_and_moving_presets_share_one_space_with_no_zero_width_bound():
+    still, moving = (NavigationVectorEnv(1, name).single_observation_space for name in ("stationary", "dynamic"))
+    assert still == moving and (still.high > still.low).all()
+
+
 def test_vector_env_autoresets_in_the_same_step():
     env = NavigationVectorEnv(3, "stationary", max_steps=4)
     obs, _ = env.reset(seed=0)

@@ -17,7 +17,9 @@ from qnav.sim.config import CircleRange
 
 
 def observation_space(scenario: ScenarioConfig) -> spaces.Box:
-    """Ranges in [0, 1]; velocities bounded by the fastest they can be (x sqrt 2 for diagonal bounces); the goal
+    """Ranges in [0, 1]; velocities bounded by the fastest they can be (x sqrt 2 for diagonal bounces; still
+    objects' velocities, always 0, get the normalised bound: no bound has zero width, and the office presets share
+    one space); the goal
     inputs' cos and sin in [-1, 1], their distance in [0, 1].
 
     The demo's item test reports |up - p1|, which can pass the ray's end by up to two radii sideways.
@@ -28,8 +30,9 @@ def observation_space(scenario: ScenarioConfig) -> spaces.Box:
         if sensor.circle_range is CircleRange.surface
         else math.hypot(sensor.max_range + 2 * radius, 2 * radius) / sensor.max_range
     )
-    normalise = sensor.normalize_velocity
-    sensed = math.sqrt(2) * (1.0 if normalise and scenario.object_speed > 0 else scenario.object_speed)
+    normalise, speed = sensor.normalize_velocity, scenario.object_speed
+    # still objects sense 0, inside the moving presets' bounds: one space for both, and no zero-width bound
+    sensed = math.sqrt(2) * (1.0 if normalise or speed == 0 else speed)
     own = 1.0 if normalise else scenario.terminal_speed
     per_ray = np.array([1, far, far, sensed, sensed], dtype=np.float32)
     goal = [1.0, 1.0, 1.0] if sensor.goal_inputs else []
