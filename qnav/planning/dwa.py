@@ -27,7 +27,7 @@ from torch import Tensor
 from qnav.planning.guide import Guide
 from qnav.sim import ConfigError, ScenarioConfig
 from qnav.sim.physics import ACTION_DELTAS
-from qnav.sim.sensing import Laser
+from qnav.sim.sensing import Laser, sensed_centres
 
 
 @dataclass
@@ -155,7 +155,7 @@ class DynamicWindow:
         rays = observation[:, : 5 * self.n_rays].reshape(b, self.n_rays, 5)
         dirs, reach = self.laser.ray_dirs, self.laser.max_range
         wall, obstacle = rays[..., 0], rays[..., 2]
-        centre = (obstacle * reach + self.object_radius)[..., None] * dirs  # (B, K, 2)
+        centre = sensed_centres(self.laser, obstacle)  # (B, K, 2)
         moving = centre[:, None] + rays[:, None, :, 3:5] * self.object_speed * self.ticks[None, :, None, None]
         obstacle_gap = nearest_point_gap(trajectory, moving, obstacle < 1) - (self.robot_radius + self.object_radius)
         walls = ((wall * reach)[..., None] * dirs)[:, None]  # (B, 1, K, 2): still

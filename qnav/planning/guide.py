@@ -26,6 +26,7 @@ from qnav.planning.grid import occupancy_grid
 from qnav.planning.search import DistanceFields
 from qnav.sim.geometry import segments_cross
 from qnav.sim.layouts import wall_segments
+from qnav.sim.sensing import sensed_centres
 
 
 class Guide:
@@ -133,9 +134,7 @@ class Guide:
         seen = (reading < 1) & going_on[:, None]
         if not bool(seen.any()):
             return
-        centre = (
-            self.position[:, None, :] + (reading * laser.max_range + laser.object_radius)[..., None] * laser.ray_dirs
-        )
+        centre = self.position[:, None, :] + sensed_centres(laser, reading)
         cells = self.grid.cell(centre)[:, :, None, :] + self.disc  # (B, K, D, 2)
         inside = (cells[..., 0] >= 0) & (cells[..., 0] < rows) & (cells[..., 1] >= 0) & (cells[..., 1] < cols)
         near = (self.grid.point(cells) - centre[:, :, None, :]).norm(dim=-1) < self.touch

@@ -75,6 +75,12 @@ class Laser:
         )
 
 
+def sensed_centres(laser: Laser, obstacle_range: Tensor) -> Tensor:
+    """(..., K, 2) where each ray's obstacle is guessed to be, relative to the robot, from its obstacle range
+    (..., K) over the max range: one radius past the point the ray hits, along the ray (the planners' guess)."""
+    return (obstacle_range * laser.max_range + laser.object_radius)[..., None] * laser.ray_dirs
+
+
 def sense(
     laser: Laser, robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, beacon=None, unroll: bool = False
 ):
