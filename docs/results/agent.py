@@ -62,11 +62,22 @@ ABLATION = {
     for label, (overrides, stem) in ABLATION_RUNS.items()
 }
 ABLATION["the defaults in 2M frames (H)"][1][0] = "outputs/probe/pipelined_h_s0"
+# WaterWorld (2026-12-19): the recipe before (an MLP, gamma 0.9, 8M frames; the brain shipped until then, evaluated
+# again as a baseline below) and the defaults' network and gamma in 2M frames (experiment=waterworld since then).
+WATERWORLD = {
+    "the defaults' dueling network and gamma 0.98, 2M frames (experiment=waterworld)": (
+        "experiment=waterworld",
+        ["outputs/s11/ww_duel_g98_2m", "outputs/s11/ww_default_s1", "outputs/s11/ww_default_s2"],
+    ),
+    "the same in 6M frames": ("experiment=waterworld algo.total_frames=6000000", ["outputs/s11/ww_duel_g98_6m"]),
+}  # (outputs/s11/ww_duel_g98_ob3_2m, trained and evaluated with a contact cost of 3: agent.md gives its figures)
 CURVELESS = {"C: B + 3-step returns"}  # trained before the fix that logs per-tick rewards with n-step returns
 BASELINES = {  # `qnav evaluate` on the final evaluation's seeds [0, 1, 2], 64 worlds x 1000 steps
     "random": "outputs/baselines/random_{scenario}",
     "potential field": "outputs/baselines/potential_field_{scenario}",
+    "the brain shipped before (waterworld: MLP, gamma 0.9, 8M frames)": "outputs/baselines/shipped_{scenario}",
 }
+SETS = {"levers": RECIPES, "ablation": ABLATION, "waterworld": WATERWORLD}
 
 
 def run_figures(run: Path, scenario: str) -> dict[str, float]:
@@ -111,10 +122,11 @@ def wall_curves(runs: list[Path], ax, label: str) -> None:
 
 
 def main(scenario: str = "dynamic", which: str = "levers") -> None:
-    """`levers`: RECIPES, one after another, and agent_curves_<scenario>.png; `ablation`: ABLATION."""
+    """`levers`: RECIPES, one after another, and agent_curves_<scenario>.png; `ablation`: ABLATION; `waterworld`:
+    WATERWORLD (with scenario waterworld)."""
     rows = []
     fig, ax = subplots(figsize=(9, 4.5))
-    for label, (overrides, dirs) in (ABLATION if which == "ablation" else RECIPES).items():
+    for label, (overrides, dirs) in SETS[which].items():
         runs = [Path(d) for d in dirs if (Path(d) / f"eval_{scenario}" / "seeds.csv").exists()]
         if not runs:
             print(f"skipping {label}: no finished runs", file=sys.stderr)
@@ -136,7 +148,7 @@ def main(scenario: str = "dynamic", which: str = "levers") -> None:
     ax.set_ylabel("reward per step while training")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    save_figure(fig, OUT / f"agent_curves_{scenario}{'_ablation' if which == 'ablation' else ''}.png")
+    save_figure(fig, OUT / f"agent_curves_{scenario}{'' if which in ('levers', scenario) else '_' + which}.png")
     table = pd.DataFrame(rows).fillna("")
     print(table.to_markdown(index=False))
 
