@@ -64,6 +64,7 @@ def test_the_default_layout_is_the_papers_and_the_inputs_change_only_what_follow
         extended.reset(done)
     for name in ("dynamic", "stationary", "waterworld"):  # the shipped brains' layout is still a default scenario's
         shipped = json.loads((resolve(f"pretrained:{name}") / "brain.json").read_text())["observation"]
+        assert shipped.pop("extras", []) == []  # brains from before the goal inputs do not record them
         assert shipped == {k: v for k, v in observation_layout(make_scenario(name)).items() if k != "extras"}
 
 
