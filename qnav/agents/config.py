@@ -241,21 +241,23 @@ class ShapingConfig:
     safety_scale: float = 1.0  # multiplies the scenario's reward.safety_penalty while training (0: none)
     safety_step: float = 0.0  # added to the scenario's reward.safety_step (a flat cost per step inside d_safe)
     obstacle_scale: float = 1.0  # multiplies the scenario's reward.obstacle (the cost of a contact) while training
+    wall_step: float = 0.0  # subtracted from the scenario's reward.wall (a cost per step in wall contact)
 
     def __post_init__(self) -> None:
-        for name in ("safety_scale", "safety_step", "obstacle_scale"):
+        for name in ("safety_scale", "safety_step", "obstacle_scale", "wall_step"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"shaping.{name}: must be >= 0, got {getattr(self, name)}")
 
     def apply(self, scenario: ScenarioConfig) -> ScenarioConfig:
         """`scenario` as trained on."""
-        if self.safety_scale == 1.0 and self.safety_step == 0.0 and self.obstacle_scale == 1.0:
+        if (self.safety_scale, self.safety_step, self.obstacle_scale, self.wall_step) == (1.0, 0.0, 1.0, 0.0):
             return scenario
         reward = replace(
             scenario.reward,
             safety_penalty=scenario.reward.safety_penalty * self.safety_scale,
             safety_step=scenario.reward.safety_step + self.safety_step,
             obstacle=scenario.reward.obstacle * self.obstacle_scale,
+            wall=scenario.reward.wall - self.wall_step,
         )
         return replace(scenario, reward=reward)
 
