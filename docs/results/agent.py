@@ -148,7 +148,7 @@ def main(scenario: str = "dynamic", which: str = "levers") -> None:
     ax.set_ylabel("reward per step while training")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    save_figure(fig, OUT / f"agent_curves_{scenario}{'' if which in ('levers', scenario) else '_' + which}.png")
+    save_figure(fig, OUT / f"agent_curves_{scenario}{'_ablation' if which == 'ablation' else ''}.png")
     table = pd.DataFrame(rows).fillna("")
     print(table.to_markdown(index=False))
 
