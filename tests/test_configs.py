@@ -77,9 +77,10 @@ def test_training_shapes_the_safety_penalty_and_the_paper_does_not():
     assert paper.shaping.apply(paper.scenario) is paper.scenario
     water = make("experiment=waterworld")
     assert water.shaping.apply(water.scenario).reward.safety_penalty == 0.0
-    harsher = make("shaping.obstacle_scale=4", "shaping.wall_step=0.2")
+    harsher = make("shaping.obstacle_scale=4", "shaping.wall_step=0.2", "shaping.idle_step=0.05")
     trained_on, evaluated_on = harsher.shaping.apply(harsher.scenario).reward, harsher.scenario.reward
-    assert (trained_on.obstacle, trained_on.wall, evaluated_on.obstacle, evaluated_on.wall) == (-4, -0.2, -1, 0)
+    assert (trained_on.obstacle, trained_on.wall, trained_on.idle) == (-4, -0.2, -0.05)
+    assert (evaluated_on.obstacle, evaluated_on.wall, evaluated_on.idle) == (-1, 0, 0)
     stepped = make("shaping.safety_step=0.05")
     assert (
         stepped.shaping.apply(stepped.scenario).reward.safety_step == 0.05 and stepped.scenario.reward.safety_step == 0

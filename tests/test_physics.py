@@ -168,6 +168,18 @@ def test_a_flat_safety_step_cost_inside_the_safety_distance_only():
     assert out.reward.tolist() == pytest.approx([-0.05, 0.0])
 
 
+def test_an_idle_cost_while_slow_pressed_against_a_wall_or_not():
+    scenario = make_scenario(
+        "dynamic", layout="office", n_targets=0, n_obstacles=0, reward={"safety_penalty": 0.0, "idle": -0.1}
+    )
+    world = World(scenario, 3, seed=0)
+    world.robot_pos[:] = torch.tensor([[290.0, 250.0], [250.0, 250.0], [250.0, 250.0]])  # world 0 at x = 300's wall
+    world.robot_vel[:] = torch.tensor([[0.0, 0.0], [0.0, 0.0], [5.0, 0.0]])
+    out = world.step(torch.tensor([1, 1, 1]))  # 0: pushed into the wall, stopped; 1: 0.95 per tick; 2: 5.7
+    assert world.robot_vel[0, 0] == 0 and world.robot_vel[1, 0] == pytest.approx(0.95)
+    assert out.reward.tolist() == pytest.approx([-0.1, -0.1, 0.0])
+
+
 def test_truncation_at_max_steps():
     world = World(make_scenario("stationary", n_obstacles=0, max_steps=5), 3, seed=0)
     for i in range(5):

@@ -242,15 +242,16 @@ class ShapingConfig:
     safety_step: float = 0.0  # added to the scenario's reward.safety_step (a flat cost per step inside d_safe)
     obstacle_scale: float = 1.0  # multiplies the scenario's reward.obstacle (the cost of a contact) while training
     wall_step: float = 0.0  # subtracted from the scenario's reward.wall (a cost per step in wall contact)
+    idle_step: float = 0.0  # subtracted from the scenario's reward.idle (a cost per step slower than idle_speed)
 
     def __post_init__(self) -> None:
-        for name in ("safety_scale", "safety_step", "obstacle_scale", "wall_step"):
+        for name in ("safety_scale", "safety_step", "obstacle_scale", "wall_step", "idle_step"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"shaping.{name}: must be >= 0, got {getattr(self, name)}")
 
     def apply(self, scenario: ScenarioConfig) -> ScenarioConfig:
         """`scenario` as trained on."""
-        if (self.safety_scale, self.safety_step, self.obstacle_scale, self.wall_step) == (1.0, 0.0, 1.0, 0.0):
+        if self == ShapingConfig():
             return scenario
         reward = replace(
             scenario.reward,
@@ -258,6 +259,7 @@ class ShapingConfig:
             safety_step=scenario.reward.safety_step + self.safety_step,
             obstacle=scenario.reward.obstacle * self.obstacle_scale,
             wall=scenario.reward.wall - self.wall_step,
+            idle=scenario.reward.idle - self.idle_step,
         )
         return replace(scenario, reward=reward)
 

@@ -109,12 +109,15 @@ class RewardConfig:
     safety_step: float = 0.0  # a flat -k0 per step with c < d_safe (what safety_rate counts), beside the above
     wall: float = 0.0  # per step in wall contact
     step: float = 0.0  # per step
+    idle: float = 0.0  # per step ending with the robot slower than idle_speed (stuck at a wall, or hovering)
+    idle_speed: float = 2.0  # world units per tick (a tenth of the default terminal speed, 19)
     goal: float = 1.0  # task goal: on reaching the goal
     progress: float = 0.0  # task goal: per unit of distance gained toward the shown target (goal or waypoint)
 
     def __post_init__(self) -> None:
         _check(self.safety_penalty >= 0, "reward.safety_penalty", f"must be >= 0, got {self.safety_penalty}")
         _check(self.safety_step >= 0, "reward.safety_step", f"must be >= 0, got {self.safety_step}")
+        _check(self.idle_speed >= 0, "reward.idle_speed", f"must be >= 0, got {self.idle_speed}")
 
 
 @dataclass

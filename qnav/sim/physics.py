@@ -164,6 +164,8 @@ def events_and_objects(
 
     reward = p.reward.target * caught + p.reward.obstacle * contacts + p.reward.step
     reward = reward + p.reward.wall * wall_contact
+    if p.reward.idle != 0:
+        reward = reward + p.reward.idle * (torch.linalg.vector_norm(robot_vel, dim=-1) < p.reward.idle_speed)
     if (p.reward.safety_penalty > 0 or p.reward.safety_step > 0) and p.safety_distance > 0:
         near = clearance < p.safety_distance
         shortfall = 1 - clearance.clamp_min(0) / p.safety_distance
