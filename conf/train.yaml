@@ -4,6 +4,7 @@ defaults:
   - hydra: default
   - _self_  # before the groups: this file's values are defaults that the groups and experiments override
   - scenario: dynamic
+  - optional shaping: ${scenario}  # a scenario's own training shaping (conf/shaping/<scenario>.yaml), if any
   - reward: null  # null: the scenario's own reward; or paper, sparse, safety
   - network: dueling  # ReLU 256-256 with a dueling head (paper_linear: the paper's topology, a linear output)
   - epsilon: linear
@@ -13,7 +14,7 @@ defaults:
   - experiment: null
 
 shaping:  # training only: the final evaluation and every report score the scenario's own reward
-  safety_scale: 3.0  # x the scenario's safety penalty (dynamic, stationary: 0.1 -> 0.3); 1: unshaped
+  safety_scale: 3.0  # x the scenario's safety penalty (dynamic: 0.1 -> 0.3); 1 (or shaping=none): unshaped
 
 eval:
   scenarios: ["${scenario.name}"]  # where the brain is evaluated at the end (child runs); e.g. [stationary,dynamic]

@@ -1,5 +1,6 @@
 """Every option of every config group composes into a valid, typed config (Hydra's compose API)."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -9,7 +10,7 @@ from omegaconf import OmegaConf
 from qnav.cli import schema
 
 CONF = Path(schema.CONF_DIR)
-GROUPS = ["scenario", "reward", "network", "epsilon", "algo", "collector", "tracking", "experiment"]
+GROUPS = ["scenario", "shaping", "reward", "network", "epsilon", "algo", "collector", "tracking", "experiment"]
 OPTIONS = [(g, p.stem) for g in GROUPS for p in sorted((CONF / g).glob("*.yaml"))]
 
 
@@ -85,6 +86,17 @@ def test_training_shapes_the_safety_penalty_and_the_paper_does_not():
     assert (
         stepped.shaping.apply(stepped.scenario).reward.safety_step == 0.05 and stepped.scenario.reward.safety_step == 0
     )
+
+
+def test_shaping_follows_the_scenario_and_the_papers_experiments_train_unshaped():
+    from qnav.agents.config import ShapingConfig
+
+    assert make().shaping == ShapingConfig(safety_scale=3.0)  # train.yaml's, for a scenario without its own
+    own = ShapingConfig(**OmegaConf.to_container(OmegaConf.load(CONF / "shaping" / "stationary.yaml")))
+    assert make("scenario=stationary").shaping == own != make().shaping
+    assert make("scenario=stationary", "shaping.idle_step=0").shaping == replace(own, idle_step=0)  # overrides win
+    unshaped = (["experiment=paper_stationary"], ["experiment=goal_local"], ["scenario=stationary", "shaping=none"])
+    assert all(make(*overrides).shaping == ShapingConfig() for overrides in unshaped)
 
 
 def test_search_spaces_and_report_baselines_are_choices():

@@ -4,6 +4,7 @@
 # the dynamic goal preset and evaluated on both. `scenario=office_goal_static` trains on the still one.
 defaults:
   - override /scenario: office_goal_dynamic
+  - override /shaping: none  # trained on the scenario's own reward
 scenario:
   sensor:
     goal_inputs: true
@@ -12,8 +13,6 @@ scenario:
     safety_penalty: 0.05
 planner:
   mode: waypoint
-shaping:
-  safety_scale: 1.0  # trained on the scenario's own reward
 algo:
   total_frames: 5000000
 eval:

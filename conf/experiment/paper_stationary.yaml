@@ -7,7 +7,6 @@ defaults:
   - override /network: paper
   - override /epsilon: constant
   - override /algo: paper
-shaping:
-  safety_scale: 1.0
+  - override /shaping: none
 eval:
   scenarios: [stationary, dynamic]
