@@ -71,13 +71,28 @@ WATERWORLD = {
     ),
     "the same in 6M frames": ("experiment=waterworld algo.total_frames=6000000", ["outputs/s11/ww_duel_g98_6m"]),
 }  # (outputs/s11/ww_duel_g98_ob3_2m, trained and evaluated with a contact cost of 3: agent.md gives its figures)
+# Stationary (2026-12-20): the preset's own shaping (conf/shaping/stationary.yaml) with the idle cost, and before it.
+STATIONARY = {
+    "the defaults since 2026-12-20 (conf/shaping/stationary.yaml: the idle cost)": (
+        "scenario=stationary",
+        ["outputs/s12/st_idle05", "outputs/s12/st_default_s1", "outputs/s12/st_default_s2"],
+    ),
+    "the same with twice the flat step cost and twice the contact cost": (
+        "shaping.safety_step=0.6 shaping.obstacle_scale=10",
+        ["outputs/s12/st_idle05_step6_ob10"],
+    ),
+    "without the idle cost (the best recipe of 2026-12-19)": (
+        "shaping.idle_step=0",
+        ["outputs/s11/st_x10_step3_ob5", "outputs/s11/st_x10_step3_ob5_s1", "outputs/s11/st_x10_step3_ob5_s2"],
+    ),
+}
 CURVELESS = {"C: B + 3-step returns"}  # trained before the fix that logs per-tick rewards with n-step returns
 BASELINES = {  # `qnav evaluate` on the final evaluation's seeds [0, 1, 2], 64 worlds x 1000 steps
     "random": "outputs/baselines/random_{scenario}",
     "potential field": "outputs/baselines/potential_field_{scenario}",
     "the brain shipped before (waterworld: MLP, gamma 0.9, 8M frames)": "outputs/baselines/shipped_{scenario}",
 }
-SETS = {"levers": RECIPES, "ablation": ABLATION, "waterworld": WATERWORLD}
+SETS = {"levers": RECIPES, "ablation": ABLATION, "waterworld": WATERWORLD, "stationary": STATIONARY}
 
 
 def run_figures(run: Path, scenario: str) -> dict[str, float]:
@@ -123,7 +138,7 @@ def wall_curves(runs: list[Path], ax, label: str) -> None:
 
 def main(scenario: str = "dynamic", which: str = "levers") -> None:
     """`levers`: RECIPES, one after another, and agent_curves_<scenario>.png; `ablation`: ABLATION; `waterworld`:
-    WATERWORLD (with scenario waterworld)."""
+    WATERWORLD (with scenario waterworld); `stationary`: STATIONARY (with scenario stationary)."""
     rows = []
     fig, ax = subplots(figsize=(9, 4.5))
     for label, (overrides, dirs) in SETS[which].items():
@@ -141,9 +156,8 @@ def main(scenario: str = "dynamic", which: str = "levers") -> None:
             print(f"skipping {label}: no {path}", file=sys.stderr)
             continue
         seeds = pd.read_csv(path)
-        cells = {k: f"{seeds[k].mean():.4f} ± {t_half_width(seeds[k]):.4f} (eval seeds)" for k in FIGURES[:1]}
-        cells |= {k: f"{seeds[k].mean():.3f}" for k in FIGURES[1:]}
-        rows.append({"recipe": label, **cells})
+        cells = {k: f"{seeds[k].mean():{DIGITS[k]}} ± {t_half_width(seeds[k]):{DIGITS[k]}}" for k in FIGURES}
+        rows.append({"recipe": f"{label} (± over evaluation seeds)", **cells})
     ax.set_xlabel("wall-clock minutes of training (compilation excluded)")
     ax.set_ylabel("reward per step while training")
     ax.grid(alpha=0.3)
