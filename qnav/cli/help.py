@@ -72,7 +72,7 @@ def show(command: str, doc: str, overrides: list[str]) -> str:
         cfg = compose(config_name, overrides=overrides)
     groups, conf = [], Path(schema.CONF_DIR)
     defaults = OmegaConf.to_container(OmegaConf.load(conf / f"{config_name}.yaml").defaults)
-    listed = {key for entry in defaults if isinstance(entry, dict) for key in entry}
+    listed = {key.removeprefix("optional ") for entry in defaults if isinstance(entry, dict) for key in entry}
     for group in sorted(p.name for p in conf.iterdir() if p.is_dir() and p.name != "hydra"):
         options = sorted(p.stem for p in (conf / group).glob("*.yaml"))
         if group in listed:  # the primary config's defaults list it (reward and experiment default to null)
