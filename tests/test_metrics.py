@@ -52,6 +52,28 @@ def test_step_figures_on_a_scripted_trajectory():
     assert f["episode_return"] == 0.0 and f["episode_length"] == 3 and f["episodes_without_contact"] == 0.0
     episodes = episode_table(scripted_steps())
     assert episodes["finished"].tolist() == [True, False] and episodes["targets"].tolist() == [1, 2]
+    assert "still_rate" not in f  # no `moved` column
+    moved = scripted_steps().assign(moved=[0.5, 2.0, 0.0, 3.0, 1.0])
+    assert step_figures(moved, safety_distance=15)["still_rate"] == pytest.approx(2 / 5)  # 1.0 px is moving
+
+
+def test_still_rate_sees_a_robot_pressed_against_a_wall():
+    """Pushing right for good ends against a wall, where `wall_contact: stop` keeps the robot still; alternating
+    left and right hovers on the spot. Driving round a small loop keeps it moving."""
+    scenario = make_scenario("stationary", n_targets=5, n_obstacles=0, max_steps=300)
+
+    def still_rate(policy):
+        return evaluate(scenario, policy, num_envs=4, steps=300, seeds=(0,)).figures["still_rate"]
+
+    clock = iter(range(10**6))
+
+    def square(obs):  # 8 ticks per side: right, down, left, up
+        return torch.full(obs.shape[:1], (1, 3, 0, 2)[next(clock) // 8 % 4], dtype=torch.long)
+
+    hovering = iter(range(10**6))
+    assert still_rate(lambda obs: torch.ones(obs.shape[0], dtype=torch.long)) > 0.5
+    assert still_rate(lambda obs: torch.full(obs.shape[:1], next(hovering) % 2, dtype=torch.long)) > 0.9
+    assert still_rate(square) < 0.2
 
 
 @pytest.mark.parametrize("values", [[1.0, 3.0], [0.5, 0.7, 0.2], [3.0, 1.0, 4.0, 1.0, 5.0]])

@@ -18,6 +18,7 @@ import torch
 from torch import Tensor
 
 CI_SAFE = 0.14  # CI <= 0.14 means "the safety distance is kept" (e^-2 = 0.1353 at d_safe)
+STILL_PX = 1.0  # a tick in which the robot moves less than this (px) counts as standing still (`still_rate`)
 
 
 def collision_index(clearance: Tensor | np.ndarray | float, safety_distance: float):
@@ -40,7 +41,8 @@ def step_figures(steps: pd.DataFrame, safety_distance: float) -> dict[str, float
     """Aggregates over one seed: per-1k rates, safety and CI statistics, episode figures.
 
     `steps` has one row per world and tick with columns clearance, caught, contacts, reward, episode (the
-    episode's global id) and done (the episode ended at this step); optionally `in_window` (the tick lies in
+    episode's global id) and done (the episode ended at this step); optionally `moved` (px the robot went in the
+    tick: gives `still_rate`), `in_window` (the tick lies in
     the evaluation window) and `counted` (the row belongs to an episode that started inside the window). Step
     figures are over the window's rows, episode figures over the whole counted episodes (metrics.md).
     """
@@ -58,6 +60,8 @@ def step_figures(steps: pd.DataFrame, safety_distance: float) -> dict[str, float
         "collision_index_violation_rate": float((ci > CI_SAFE).mean()),
         "min_clearance": float(window["clearance"].min()),
     }
+    if "moved" in window.columns:
+        out["still_rate"] = float((window["moved"] < STILL_PX).mean())
     episodes = episode_table(steps)
     ended = episodes[episodes["finished"]]
     if len(ended):

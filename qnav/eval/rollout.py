@@ -135,8 +135,9 @@ def record_rollout(
     for counted episodes. Columns `in_window` and `counted` say which rows are which. `record` > 0 keeps world
     0's first episode (at most `record` ticks) with object positions, and every `frame_every`-th tick a frame.
     `on_tick(run_on)` is called after each tick (a progress bar's update), `run_on` true for those past the
-    window, which no total foresees. The goal task records what the robot `moved` each tick and, with
-    `geodesic(starts, goals)` (e.g. `qnav.planning.GeodesicLength`), each counted episode's shortest length.
+    window, which no total foresees. Column `moved` is how far the robot went in the tick. The goal task records
+    whether the goal was `reached` and, with `geodesic(starts, goals)` (e.g. `qnav.planning.GeodesicLength`),
+    each counted episode's shortest length.
     """
     num_envs = world.obs.shape[0]
     tick = on_tick or (lambda run_on: None)
@@ -146,8 +147,8 @@ def record_rollout(
         tick(False)
     episode = torch.zeros(num_envs, dtype=torch.long, device=world.device)  # episodes ended per world
     counted = torch.full((num_envs,), burn_in == 0, dtype=torch.bool, device=world.device)  # started in window
-    keys = ["clearance", "caught", "contacts", "reward", "done", "episode", "counted", "world", "step"]
-    keys += ["reached", "moved"] if goal_task else []
+    keys = ["clearance", "caught", "contacts", "reward", "moved", "done", "episode", "counted", "world", "step"]
+    keys += ["reached"] if goal_task else []
     keys += ["geodesic"] if goal_task and geodesic is not None else []
     columns: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     worlds = torch.arange(num_envs, device=world.device)
@@ -182,6 +183,7 @@ def record_rollout(
             "caught": out.caught,
             "contacts": out.contacts,
             "reward": out.reward,
+            "moved": (world.robot_pos - before).norm(dim=-1),
             "done": done,
             "episode": episode,
             "counted": counted,
@@ -189,7 +191,7 @@ def record_rollout(
             "step": torch.full_like(worlds, t + 1),
         }
         if goal_task:
-            values |= {"reached": out.reached, "moved": (world.robot_pos - before).norm(dim=-1)}
+            values["reached"] = out.reached
             values |= {"geodesic": shortest} if geodesic is not None else {}
         tick(t >= steps)
         keep = None if t < steps else counted  # past the window: the counted episodes' rows only

@@ -15,6 +15,7 @@ SUMMARY = (  # the figures a summary table shows, in this order (metrics.md desc
     "contacts_per_1k",
     "reward_per_step",
     "safety_rate",
+    "still_rate",
     "collision_index_mean",
     "collision_index_p95",
     "collision_index_max",
