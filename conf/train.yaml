@@ -4,13 +4,13 @@ defaults:
   - hydra: default
   - _self_  # before the groups: this file's values are defaults that the groups and experiments override
   - scenario: dynamic
-  - optional shaping: ${scenario}  # a scenario's own training shaping (conf/shaping/<scenario>.yaml), if any
   - reward: null  # null: the scenario's own reward; or paper, sparse, safety
   - network: dueling  # ReLU 256-256 with a dueling head (paper_linear: the paper's topology, a linear output)
   - epsilon: linear
   - algo: dqn
   - collector: default
   - tracking: default
+  - optional shaping: ${scenario}  # a scenario's own shaping (and algo fields), conf/shaping/<scenario>.yaml
   - experiment: null
 
 shaping:  # training only: the final evaluation and every report score the scenario's own reward

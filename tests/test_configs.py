@@ -92,11 +92,17 @@ def test_shaping_follows_the_scenario_and_the_papers_experiments_train_unshaped(
     from qnav.agents.config import ShapingConfig
 
     assert make().shaping == ShapingConfig(safety_scale=3.0)  # train.yaml's, for a scenario without its own
-    own = ShapingConfig(**OmegaConf.to_container(OmegaConf.load(CONF / "shaping" / "stationary.yaml")))
-    assert make("scenario=stationary").shaping == own != make().shaping
+    recipe = OmegaConf.load(CONF / "shaping" / "stationary.yaml")  # a scenario's shaping may set algo fields too
+    own = ShapingConfig(**OmegaConf.to_container(recipe.shaping))
+    stationary = make("scenario=stationary")
+    assert stationary.shaping == own != make().shaping
+    assert stationary.algo.loss == recipe.algo.loss != make().algo.loss
     assert make("scenario=stationary", "shaping.idle_step=0").shaping == replace(own, idle_step=0)  # overrides win
+    assert make("scenario=stationary", "algo.loss=smooth_l1").algo.loss == "smooth_l1"
     unshaped = (["experiment=paper_stationary"], ["experiment=goal_local"], ["scenario=stationary", "shaping=none"])
     assert all(make(*overrides).shaping == ShapingConfig() for overrides in unshaped)
+    assert make("scenario=stationary", "shaping=none").algo.loss == make().algo.loss
+    assert make("experiment=paper_stationary").algo == make("experiment=paper_dynamic").algo  # the paper's own
 
 
 def test_search_spaces_and_report_baselines_are_choices():

@@ -1,7 +1,13 @@
-# The stationary preset's training shaping (`qnav train scenario=stationary`; training only, the evaluation scores
-# the preset's reward): docs/results/agent.md, "Stationary". Without the idle cost a greedy robot can stop for
-# good, pressed against a wall or hovering beside a still obstacle, in a world that no longer changes.
-safety_scale: 10.0  # x the preset's graded safety penalty (0.1 -> 1.0)
-safety_step: 0.3  # a flat cost per step inside the safety distance
-obstacle_scale: 5.0  # x the cost of a contact (-1 -> -5)
-idle_step: 0.05  # a cost per step that ends slower than reward.idle_speed (2 px per tick)
+# @package _global_
+# The stationary preset's training recipe (`qnav train scenario=stationary`; `shaping=none` drops all of it):
+# docs/results/agent.md, "Stationary". The shaping is for training only: the evaluation scores the preset's reward.
+# Without the idle cost a greedy robot can stop for good, pressed against a wall or hovering beside a still
+# obstacle, in a world that no longer changes. The squared TD error (not smooth L1) lets the rare contact behind
+# a target, hidden until the target is caught, weigh what it costs.
+shaping:
+  safety_scale: 10.0  # x the preset's graded safety penalty (0.1 -> 1.0)
+  safety_step: 0.6  # a flat cost per step inside the safety distance
+  obstacle_scale: 5.0  # x the cost of a contact (-1 -> -5)
+  idle_step: 0.1  # a cost per step that ends slower than reward.idle_speed (2 px per tick)
+algo:
+  loss: l2
