@@ -20,8 +20,14 @@ from qnav.eval.metrics import t_half_width
 from qnav.eval.plots import save_figure, subplots
 
 OUT = Path(__file__).parent
-FIGURES = ["reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate"]
-DIGITS = {"reward_per_step": ".4f", "targets_per_1k": ".2f", "contacts_per_1k": ".2f", "safety_rate": ".3f"}
+FIGURES = ["reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate", "still_rate"]  # if evaluated
+DIGITS = {
+    "reward_per_step": ".4f",
+    "targets_per_1k": ".2f",
+    "contacts_per_1k": ".2f",
+    "safety_rate": ".3f",
+    "still_rate": ".3f",
+}
 
 # label -> (the overrides on top of the defaults before 2026-12-16, its run dirs: one per training seed).
 # The defaults before: paper_linear network, 24 updates of 256 per 2048 frames, n_step 1, 5M frames, workers 0.
@@ -86,19 +92,47 @@ STATIONARY = {
         ["outputs/s11/st_x10_step3_ob5", "outputs/s11/st_x10_step3_ob5_s1", "outputs/s11/st_x10_step3_ob5_s2"],
     ),
 }
+# Stationary (2026-12-20, later): the squared TD error, and the shaping it makes worth raising (overrides on top of
+# the defaults since then, conf/shaping/stationary.yaml).
+IDLE_RECIPE = "algo.loss=smooth_l1 shaping.safety_step=0.3 shaping.idle_step=0.05"
+STATIONARY_LOSS = {
+    "the defaults since 2026-12-20, later (squared TD error, 0.6 per unsafe step, 0.1 per idle step)": (
+        "scenario=stationary",
+        ["outputs/s13/st_l2_step6_idle10", "outputs/s13/st_new_s1", "outputs/s13/st_new_s2"],
+    ),
+    "the same with 0.05 per idle step": ("shaping.idle_step=0.05", ["outputs/s13/st_l2_step6"]),
+    "the same with 0.3 per unsafe step and 0.05 per idle step": (
+        "shaping.safety_step=0.3 shaping.idle_step=0.05",
+        ["outputs/s13/st_l2"],
+    ),
+    "the idle-cost recipe before (smooth L1, 0.3 per unsafe step, 0.05 per idle step)": (
+        IDLE_RECIPE,
+        ["outputs/s12/st_idle05", "outputs/s12/st_default_s1", "outputs/s12/st_default_s2"],
+    ),
+    "the idle-cost recipe before with prioritised replay, in 6M frames": (
+        f"{IDLE_RECIPE} algo.prioritized=true algo.total_frames=6000000",
+        ["outputs/s13/st_per_6m"],
+    ),
+}
 CURVELESS = {"C: B + 3-step returns"}  # trained before the fix that logs per-tick rewards with n-step returns
 BASELINES = {  # `qnav evaluate` on the final evaluation's seeds [0, 1, 2], 64 worlds x 1000 steps
     "random": "outputs/baselines/random_{scenario}",
     "potential field": "outputs/baselines/potential_field_{scenario}",
     "the brain shipped before (waterworld: MLP, gamma 0.9, 8M frames)": "outputs/baselines/shipped_{scenario}",
 }
-SETS = {"levers": RECIPES, "ablation": ABLATION, "waterworld": WATERWORLD, "stationary": STATIONARY}
+SETS = {
+    "levers": RECIPES,
+    "ablation": ABLATION,
+    "waterworld": WATERWORLD,
+    "stationary": STATIONARY,
+    "stationary_loss": STATIONARY_LOSS,
+}
 
 
 def run_figures(run: Path, scenario: str) -> dict[str, float]:
     """One run's final evaluation (mean over its evaluation seeds) and its training time and throughput."""
     seeds = pd.read_csv(run / f"eval_{scenario}" / "seeds.csv")
-    figures = {k: float(seeds[k].mean()) for k in FIGURES}
+    figures = {k: float(seeds[k].mean()) for k in FIGURES if k in seeds}
     log = (run / "train.log").read_text() if (run / "train.log").exists() else ""
     if m := re.search(r"trained (\d+) frames, (\d+) updates in (\d+) s", log):
         frames, updates, seconds = map(int, m.groups())
@@ -156,13 +190,16 @@ def main(scenario: str = "dynamic", which: str = "levers") -> None:
             print(f"skipping {label}: no {path}", file=sys.stderr)
             continue
         seeds = pd.read_csv(path)
-        cells = {k: f"{seeds[k].mean():{DIGITS[k]}} ± {t_half_width(seeds[k]):{DIGITS[k]}}" for k in FIGURES}
+        cells = {
+            k: f"{seeds[k].mean():{DIGITS[k]}} ± {t_half_width(seeds[k]):{DIGITS[k]}}" for k in FIGURES if k in seeds
+        }
         rows.append({"recipe": f"{label} (± over evaluation seeds)", **cells})
     ax.set_xlabel("wall-clock minutes of training (compilation excluded)")
     ax.set_ylabel("reward per step while training")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    save_figure(fig, OUT / f"agent_curves_{scenario}{'_ablation' if which == 'ablation' else ''}.png")
+    suffix = {"ablation": "_ablation", "stationary_loss": "_loss"}.get(which, "")
+    save_figure(fig, OUT / f"agent_curves_{scenario}{suffix}.png")
     table = pd.DataFrame(rows).fillna("")
     print(table.to_markdown(index=False))
 
