@@ -42,9 +42,9 @@ def step_figures(steps: pd.DataFrame, safety_distance: float) -> dict[str, float
 
     `steps` has one row per world and tick with columns clearance, caught, contacts, reward, episode (the
     episode's global id) and done (the episode ended at this step); optionally `moved` (px the robot went in the
-    tick: gives `still_rate`), `in_window` (the tick lies in
-    the evaluation window) and `counted` (the row belongs to an episode that started inside the window). Step
-    figures are over the window's rows, episode figures over the whole counted episodes (metrics.md).
+    tick: gives `still_rate`), `in_window` (the tick lies in the evaluation window) and `counted` (the row belongs
+    to an episode that started inside the window). Step figures are over the window's rows, episode figures over
+    the whole counted episodes (metrics.md).
     """
     window = steps[steps["in_window"]] if "in_window" in steps.columns else steps
     n = len(window)
