@@ -65,15 +65,13 @@ def test_still_rate_sees_a_robot_pressed_against_a_wall():
     def still_rate(policy):
         return evaluate(scenario, policy, num_envs=4, steps=300, seeds=(0,)).figures["still_rate"]
 
-    clock = iter(range(10**6))
+    def scripted(actions):  # action k of the cycle on tick k (mod its length), in every world
+        clock = iter(range(10**6))
+        return lambda obs: torch.full(obs.shape[:1], actions[next(clock) % len(actions)], dtype=torch.long)
 
-    def square(obs):  # 8 ticks per side: right, down, left, up
-        return torch.full(obs.shape[:1], (1, 3, 0, 2)[next(clock) // 8 % 4], dtype=torch.long)
-
-    hovering = iter(range(10**6))
-    assert still_rate(lambda obs: torch.ones(obs.shape[0], dtype=torch.long)) > 0.5
-    assert still_rate(lambda obs: torch.full(obs.shape[:1], next(hovering) % 2, dtype=torch.long)) > 0.9
-    assert still_rate(square) < 0.2
+    assert still_rate(scripted([1])) > 0.5  # right until the wall
+    assert still_rate(scripted([0, 1])) > 0.9  # left, right: hovering
+    assert still_rate(scripted([1] * 8 + [3] * 8 + [0] * 8 + [2] * 8)) < 0.2  # a square: right, down, left, up
 
 
 @pytest.mark.parametrize("values", [[1.0, 3.0], [0.5, 0.7, 0.2], [3.0, 1.0, 4.0, 1.0, 5.0]])
