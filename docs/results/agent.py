@@ -100,6 +100,10 @@ STATIONARY_LOSS = {
         "scenario=stationary",
         ["outputs/s13/st_l2_step6_idle10", "outputs/s13/st_new_s1", "outputs/s13/st_new_s2"],
     ),
+    "the same over 5 training seeds (seeds 3 and 4 added)": (
+        "scenario=stationary",
+        [f"outputs/s13/{run}" for run in ("st_l2_step6_idle10", "st_new_s1", "st_new_s2", "st_new_s3", "st_new_s4")],
+    ),
     "the same with 0.05 per idle step": ("shaping.idle_step=0.05", ["outputs/s13/st_l2_step6"]),
     "the same with 0.3 per unsafe step and 0.05 per idle step": (
         "shaping.safety_step=0.3 shaping.idle_step=0.05",
