@@ -95,15 +95,13 @@ STATIONARY = {
 # Stationary (2026-12-20, later): the squared TD error, and the shaping it makes worth raising (overrides on top of
 # the defaults since then, conf/shaping/stationary.yaml).
 IDLE_RECIPE = "algo.loss=smooth_l1 shaping.safety_step=0.3 shaping.idle_step=0.05"
+STATIONARY_SEEDS = [f"outputs/s13/{run}" for run in ("st_l2_step6_idle10", *(f"st_new_s{s}" for s in range(1, 5)))]
 STATIONARY_LOSS = {
     "the defaults since 2026-12-20, later (squared TD error, 0.6 per unsafe step, 0.1 per idle step)": (
         "scenario=stationary",
-        ["outputs/s13/st_l2_step6_idle10", "outputs/s13/st_new_s1", "outputs/s13/st_new_s2"],
+        STATIONARY_SEEDS[:3],
     ),
-    "the same over 5 training seeds (seeds 3 and 4 added)": (
-        "scenario=stationary",
-        [f"outputs/s13/{run}" for run in ("st_l2_step6_idle10", "st_new_s1", "st_new_s2", "st_new_s3", "st_new_s4")],
-    ),
+    "the same over 5 training seeds (seeds 3 and 4 added)": ("scenario=stationary", STATIONARY_SEEDS),
     "the same with 0.05 per idle step": ("shaping.idle_step=0.05", ["outputs/s13/st_l2_step6"]),
     "the same with 0.3 per unsafe step and 0.05 per idle step": (
         "shaping.safety_step=0.3 shaping.idle_step=0.05",
