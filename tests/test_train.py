@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import mlflow
@@ -86,8 +87,11 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
     # the MLflow model, registered as qnav-<scenario>: qnav reads its safetensors, pyfunc predicts the same actions
     registered = load_brain("models:/qnav-dynamic/1")
     assert torch.equal(registered.act(obs), local.act(obs))
-    model = mlflow.pyfunc.load_model("models:/qnav-dynamic/1")
-    assert (model.predict(obs.numpy()) == local.act(obs).numpy()).all()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = mlflow.pyfunc.load_model("models:/qnav-dynamic/1")
+        assert (model.predict(obs.numpy()) == local.act(obs).numpy()).all()
+    assert not [w for w in caught if "type hint" in str(w.message)]  # predict's annotations satisfy MLflow
     assert tuple(model.metadata.signature.inputs.to_dict()[0]["tensor-spec"]["shape"]) == (-1, 152)
     assert local.spec["provenance"]["figures"]["dynamic"]["reward_per_step"] == run.data.metrics["reward_per_step"]
 

@@ -101,9 +101,8 @@ def log_brain_model(brain_dir: Path, obs_dim: int, register_as: str | None = Non
     example = np.zeros((2, obs_dim), dtype=np.float32)
     quiet = mock.patch.dict(os.environ, {"MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false"})  # our own copy
     with quiet, warnings.catch_warnings():
-        # the signature below says what both would: MLflow colours its warnings, hence the leading ".*"
+        # the signature below says what an example would: MLflow colours its warnings, hence the leading ".*"
         warnings.filterwarnings("ignore", message=".*An input example was not provided")
-        warnings.filterwarnings("ignore", message=".*Add type hints to the `predict` method")
         info = mlflow.pyfunc.log_model(
             name="brain_model",
             python_model=str(Path(__file__).with_name("brain_model.py")),

@@ -18,7 +18,7 @@ class BrainModel(mlflow.pyfunc.PythonModel):
 
         self.brain = load_brain(context.artifacts["brain"])
 
-    def predict(self, context, model_input, params=None):
+    def predict(self, context, model_input: np.ndarray, params=None) -> np.ndarray:
         import torch
 
         observations = torch.as_tensor(np.asarray(model_input, dtype=np.float32))
