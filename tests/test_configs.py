@@ -96,12 +96,12 @@ def test_shaping_follows_the_scenario_and_the_papers_experiments_train_unshaped(
     own = ShapingConfig(**OmegaConf.to_container(recipe.shaping))
     stationary = make("scenario=stationary")
     assert stationary.shaping == own != make().shaping
-    assert stationary.algo.loss == recipe.algo.loss != make().algo.loss
+    assert all(getattr(stationary.algo, k) == v != getattr(make().algo, k) for k, v in recipe.algo.items())
     assert make("scenario=stationary", "shaping.idle_step=0").shaping == replace(own, idle_step=0)  # overrides win
     assert make("scenario=stationary", "algo.loss=smooth_l1").algo.loss == "smooth_l1"
     unshaped = (["experiment=paper_stationary"], ["experiment=goal_local"], ["scenario=stationary", "shaping=none"])
     assert all(make(*overrides).shaping == ShapingConfig() for overrides in unshaped)
-    assert make("scenario=stationary", "shaping=none").algo.loss == make().algo.loss
+    assert make("scenario=stationary", "shaping=none").algo == make().algo
     assert make("experiment=paper_stationary").algo == make("experiment=paper_dynamic").algo  # the paper's own
 
 
