@@ -112,3 +112,23 @@ def test_search_spaces_and_report_baselines_are_choices():
         schema.ParamRange(type="flaot", low=0, high=1)
     assert make(name="report").baselines == list(schema.Baseline)
     assert make("baselines=[potential_field]", name="report").baselines == [schema.Baseline.potential_field]
+
+
+@pytest.mark.parametrize(
+    ("name", "overrides"),
+    [("dynamic", []), ("stationary", ["scenario=stationary"]), ("waterworld", ["experiment=waterworld"])],
+)
+def test_each_shipped_brain_was_trained_with_what_its_preset_trains_with_today(name, overrides):
+    """`make brains` retrains them (seed 0): a default changed without a new brain shows up here."""
+    from qnav.agents.brain import load_brain
+    from qnav.tracking import flatten
+
+    config = load_brain(f"pretrained:{name}").spec["provenance"]["config"]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        composed = OmegaConf.to_container(compose(config_name="train", overrides=overrides), enum_to_str=True)
+    assert config["seed"] == 0
+    sections = ("scenario", "network", "epsilon", "algo", "shaping", "collector")
+    shipped, today = (flatten({k: c[k] for k in sections}) for c in (config, composed))
+    # fields added after the brain was trained are absent from its record; they default to what it had then
+    changed = {k: (v, today[k]) for k, v in shipped.items() if v != today.get(k, v)}
+    assert not changed, f"(shipped, today): {changed}"
