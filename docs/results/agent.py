@@ -96,12 +96,17 @@ STATIONARY = {
 # the defaults since then, conf/shaping/stationary.yaml).
 IDLE_RECIPE = "algo.loss=smooth_l1 shaping.safety_step=0.3 shaping.idle_step=0.05"
 STATIONARY_SEEDS = [f"outputs/s13/{run}" for run in ("st_l2_step6_idle10", *(f"st_new_s{s}" for s in range(1, 5)))]
+STATIONARY_7M = [f"outputs/s14/st7m_s{seed}" for seed in (0, 1, 2)]  # the defaults since session 14: 7M frames
 STATIONARY_LOSS = {
-    "the defaults since 2026-12-20, later (squared TD error, 0.6 per unsafe step, 0.1 per idle step)": (
-        "scenario=stationary",
+    "the defaults since 2026-12-20, later (squared TD error, 0.6 per unsafe step, 0.1 per idle step), 8M frames": (
+        "scenario=stationary algo.total_frames=8000000",
         STATIONARY_SEEDS[:3],
     ),
-    "the same over 5 training seeds (seeds 3 and 4 added)": ("scenario=stationary", STATIONARY_SEEDS),
+    "the same over 5 training seeds (seeds 3 and 4 added)": (
+        "scenario=stationary algo.total_frames=8000000",
+        STATIONARY_SEEDS,
+    ),
+    "the same in 7M frames (the defaults since, 3 new runs of seeds 0-2)": ("scenario=stationary", STATIONARY_7M),
     "the same with 0.05 per idle step": ("shaping.idle_step=0.05", ["outputs/s13/st_l2_step6"]),
     "the same with 0.3 per unsafe step and 0.05 per idle step": (
         "shaping.safety_step=0.3 shaping.idle_step=0.05",
@@ -116,12 +121,21 @@ STATIONARY_LOSS = {
         ["outputs/s13/st_per_6m"],
     ),
 }
+# The final table (`final`): what a plain `qnav train` (with the preset) gives, against every baseline, per preset.
+FINAL = {
+    "dynamic": RECIPES["G: E trained with 3x the safety penalty (the defaults)"][1],
+    "stationary": STATIONARY_7M,
+    "waterworld": WATERWORLD["the defaults' dueling network and gamma 0.98, 2M frames (experiment=waterworld)"][1],
+}
 CURVELESS = {"C: B + 3-step returns"}  # trained before the fix that logs per-tick rewards with n-step returns
 BASELINES = {  # `qnav evaluate` on the final evaluation's seeds [0, 1, 2], 64 worlds x 1000 steps
     "random": "outputs/baselines/random_{scenario}",
+    "greedy": "outputs/baselines/greedy_{scenario}",
     "potential field": "outputs/baselines/potential_field_{scenario}",
+    "tabular Q (`qnav train algo=tabular_q`)": "outputs/baselines/tabular_q_{scenario}/eval_{scenario}",
     "the brain shipped before (waterworld: MLP, gamma 0.9, 8M frames)": "outputs/baselines/shipped_{scenario}",
 }
+FINAL_BASELINES = ("random", "greedy", "potential field", "tabular Q (`qnav train algo=tabular_q`)")
 SETS = {
     "levers": RECIPES,
     "ablation": ABLATION,
@@ -174,19 +188,23 @@ def wall_curves(runs: list[Path], ax, label: str) -> None:
 
 def main(scenario: str = "dynamic", which: str = "levers") -> None:
     """`levers`: RECIPES, one after another, and agent_curves_<scenario>.png; `ablation`: ABLATION; `waterworld`:
-    WATERWORLD (with scenario waterworld); `stationary`: STATIONARY (with scenario stationary)."""
+    WATERWORLD (with scenario waterworld); `stationary`: STATIONARY (with scenario stationary); `final`: the
+    defaults on `scenario` against every baseline (no curves)."""
     rows = []
     fig, ax = subplots(figsize=(9, 4.5))
-    for label, (overrides, dirs) in SETS[which].items():
+    recipes = {"the defaults (`qnav train`)": ("", FINAL[scenario])} if which == "final" else SETS[which]
+    for label, (overrides, dirs) in recipes.items():
         runs = [Path(d) for d in dirs if (Path(d) / f"eval_{scenario}" / "seeds.csv").exists()]
         if not runs:
             print(f"skipping {label}: no finished runs", file=sys.stderr)
             continue
         figures = pooled([run_figures(run, scenario) for run in runs])
         rows.append({"recipe": label, "overrides": f"`{overrides}`" if overrides else "", **figures})
-        if label not in CURVELESS:
+        if label not in CURVELESS and which != "final":
             wall_curves(runs, ax, label.split(":")[0])
     for label, folder in BASELINES.items():
+        if which == "final" and label not in FINAL_BASELINES:
+            continue
         path = Path(folder.format(scenario=scenario)) / "seeds.csv"
         if not path.exists():
             print(f"skipping {label}: no {path}", file=sys.stderr)
@@ -196,14 +214,16 @@ def main(scenario: str = "dynamic", which: str = "levers") -> None:
             k: f"{seeds[k].mean():{DIGITS[k]}} ± {t_half_width(seeds[k]):{DIGITS[k]}}" for k in FIGURES if k in seeds
         }
         rows.append({"recipe": f"{label} (± over evaluation seeds)", **cells})
+    table = pd.DataFrame(rows).fillna("")
+    print(table.to_markdown(index=False))
+    if which == "final":
+        return
     ax.set_xlabel("wall-clock minutes of training (compilation excluded)")
     ax.set_ylabel("reward per step while training")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     suffix = {"ablation": "_ablation", "stationary_loss": "_loss"}.get(which, "")
     save_figure(fig, OUT / f"agent_curves_{scenario}{suffix}.png")
-    table = pd.DataFrame(rows).fillna("")
-    print(table.to_markdown(index=False))
 
 
 if __name__ == "__main__":
