@@ -3,7 +3,7 @@
 # docs/results/agent.md, "Stationary". The shaping is for training only: the evaluation scores the preset's reward.
 # Without the idle cost a greedy robot can stop for good, pressed against a wall or hovering beside a still
 # obstacle, in a world that no longer changes. The squared TD error (not smooth L1) lets the rare contact behind
-# a target, hidden until the target is caught, weigh what it costs. 7M frames (not 8M) keep a run inside 15 minutes.
+# a target, hidden until the target is caught, weigh what it costs. 7M frames (not 8M): BENCHMARKS.md, session 14.
 shaping:
   safety_scale: 10.0  # x the preset's graded safety penalty (0.1 -> 1.0)
   safety_step: 0.6  # a flat cost per step inside the safety distance
@@ -11,4 +11,4 @@ shaping:
   idle_step: 0.1  # a cost per step that ends slower than reward.idle_speed (2 px per tick)
 algo:
   loss: l2
-  total_frames: 7000000  # 10-12 minutes of training here (9.5-11.4k frames/s): inside 15 with its evaluation
+  total_frames: 7000000  # 10-12 min of training at 9.5-11.4k frames/s; 17-18 min on a host at 6.3-6.9k

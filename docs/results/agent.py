@@ -3,8 +3,8 @@ the baselines) under outputs/.
 
 Each training run's figure is its final evaluation (3 evaluation seeds x 64 worlds x 1000 steps, seeds.csv);
 a recipe's figure is the mean over its training seeds with a 95% Student's t interval over them (metrics.md:
-a brain is one draw). Usage: `.venv/bin/python docs/results/agent.py [scenario] [levers|ablation]` (edit
-RECIPES / ABLATION to what was run).
+a brain is one draw). Usage: `.venv/bin/python docs/results/agent.py [scenario] [set]`, a set of SETS or
+`final` (edit the sets to what was run).
 """
 
 from __future__ import annotations
