@@ -17,7 +17,7 @@ from dataclasses import replace
 import torch
 
 from qnav.agents.brain import load_brain
-from qnav.baselines import make_baseline
+from qnav.baselines import BASELINES, make_baseline
 from qnav.eval.rollout import EVAL_SEED_OFFSET, STEADY_STATE_BURN_IN
 from qnav.sim import World
 from qnav.sim.config import make_scenario
@@ -40,7 +40,7 @@ def main(policy: str, seed: str = "0") -> None:
     oracle = policy == "oracle"
     if oracle:
         act = lambda obs: torch.zeros(len(obs), dtype=torch.long)  # any: the robot is placed each tick
-    elif policy in ("potential_field", "random", "greedy"):
+    elif policy in BASELINES:
         act = make_baseline(policy, scenario)
     else:
         act = load_brain(policy).act
