@@ -115,8 +115,9 @@ goal-report: $(STAMP)
 		echo "- $$scenario, $$method: ![$$method](goal/$$scenario-$$method.gif)" >> docs/results/goal.md; \
 	done; done
 
+# Two test processes (pytest-xdist), one per core; a worker takes the next test when it is free (worksteal).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q $(ARGS)
+	$(BIN)/python -m pytest -q -n auto --dist worksteal $(ARGS)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow $(ARGS)

@@ -187,6 +187,7 @@ def test_path_following_reaches_goals_in_an_empty_office():
     assert 0 < figures["spl"] <= figures["success_rate"]
 
 
+@pytest.mark.slow  # a training run and seven evaluations: about three minutes; each mode's own tests run by default
 def test_every_combination_mode_runs_end_to_end(tmp_path):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     trained = subprocess.run(

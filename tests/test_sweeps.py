@@ -165,6 +165,7 @@ def test_submitit_local_sweep_with_a_sweep_file(tmp_path):
     assert list((tmp_path / "sweep" / ".submitit").iterdir()), "jobs ran through submitit"
 
 
+@pytest.mark.slow  # three trials and a resume: over two minutes (make test-cluster runs `qnav tune` by default)
 def test_tune_runs_trials_as_child_runs_prunes_and_resumes(tmp_path):
     train = ",".join(f"'{o}'" for o in [*TINY, "eval.interim_envs=4", "eval.interim_steps=40"])
     args = [
@@ -256,6 +257,7 @@ def rest(base, endpoint, body=None, query=""):
         return json.loads(response.read())
 
 
+@pytest.mark.slow  # a server and its REST API (make test-cluster reads every figure through one)
 def test_a_run_reaches_a_real_mlflow_server_and_comes_back_through_its_rest_api(tmp_path):
     port = free_port()
     base = f"http://127.0.0.1:{port}"

@@ -258,8 +258,8 @@ LEVERS = ["algo.prioritized=true", "algo.lr_schedule=cosine"]  # the optional DQ
 @pytest.mark.parametrize(
     "when, workers, levers",
     [
-        pytest.param("between checkpoints", 0, [], id="between checkpoints-0"),
-        pytest.param("between checkpoints", 1, [], id="between checkpoints-1"),
+        pytest.param("between checkpoints", 0, [], marks=pytest.mark.slow, id="between checkpoints-0"),
+        pytest.param("between checkpoints", 1, [], id="between checkpoints-1"),  # the default pipeline
         pytest.param("while writing one", 0, [], marks=pytest.mark.slow, id="while writing one-0"),
         pytest.param("while writing one", 2, [], marks=pytest.mark.slow, id="while writing one-2"),
         pytest.param("between checkpoints", 0, LEVERS, marks=pytest.mark.slow, id="between checkpoints-0-levers"),

@@ -5,19 +5,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import mlflow
-import torch
 from omegaconf import OmegaConf
 
 from qnav.cli.app import hydra_app, multirun_job, run_dir
 from qnav.cli.schema import TrainConfig
-from qnav.tracking.sweeps import open_experiment
-from qnav.training.loop import CHECKPOINT
-from qnav.training.run import run_training
+
+# MLflow and the training stack are imported once the config is composed and checked: a bad override fails in a
+# few seconds, not after the 10 s or so that importing them takes.
 
 
 def resolve_resume(resume: str) -> Path:
     """The run dir of `resume`: a directory holding a checkpoint, or an MLflow run id tagged with one."""
+    import mlflow
+
+    from qnav.training.loop import CHECKPOINT
+
     path = Path(resume)
     if (path / CHECKPOINT).exists():
         return path
@@ -35,6 +37,13 @@ def resolve_resume(resume: str) -> Path:
 
 @hydra_app("train")
 def main(cfg: TrainConfig) -> None:
+    import mlflow
+    import torch
+
+    from qnav.tracking.sweeps import open_experiment
+    from qnav.training.loop import CHECKPOINT
+    from qnav.training.run import run_training
+
     experiment_id, sweep_tags = open_experiment(cfg.tracking, cfg.scenario.name, multirun_job())
     out_dir, run_id = run_dir(), None
     if cfg.resume:
