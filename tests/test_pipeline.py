@@ -75,13 +75,14 @@ def test_a_killed_learner_leaves_no_collector_process():
         "    policy, update = learner()\n"
         "    factories = env_factories(2, make_scenario('dynamic'), 8, seed=0, threads=1)\n"
         "    c = PipelinedCollector(factories, policy, 256, 10**9)\n"
-        "    print(*(p.pid for p in c.processes), flush=True)\n"
-        "    for k, b in enumerate(c): update(k); c.update_policy_weights_()\n"
-    )
+        "    for k, b in enumerate(c):\n"
+        "        update(k); c.update_policy_weights_()\n"
+        "        if k == 0: print(*(p.pid for p in c.processes), flush=True)\n"
+    )  # the pids once the workers collect: a start-up on a loaded machine takes longer than the wait below
     learner_process = subprocess.Popen([sys.executable, "-c", probe], stdout=subprocess.PIPE, text=True)
     pids = [int(p) for p in learner_process.stdout.readline().split()]
     assert len(pids) == 2
-    time.sleep(3)  # collecting
+    time.sleep(1)  # collecting the next batch
     os.kill(learner_process.pid, signal.SIGKILL)
     learner_process.wait()
     deadline = time.monotonic() + 30

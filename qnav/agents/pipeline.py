@@ -68,7 +68,7 @@ def collect_in_worker(connection, make_env: Callable, policy: TensorDictModuleBa
                 connection.send(True)
             else:
                 break
-    except (EOFError, BrokenPipeError, ConnectionResetError):
+    except (EOFError, OSError):  # a closed pipe, or weights whose sender died before they were fetched
         pass  # the learner is gone (killed): so is this worker
     finally:
         with contextlib.suppress(Exception):
