@@ -97,6 +97,7 @@ STATIONARY = {
 IDLE_RECIPE = "algo.loss=smooth_l1 shaping.safety_step=0.3 shaping.idle_step=0.05"
 STATIONARY_SEEDS = [f"outputs/s13/{run}" for run in ("st_l2_step6_idle10", *(f"st_new_s{s}" for s in range(1, 5)))]
 STATIONARY_7M = [f"outputs/s14/st7m_s{seed}" for seed in (0, 1, 2)]  # the defaults since session 14: 7M frames
+STATIONARY_COSINE = [f"outputs/s15/st_cos_s{seed}" for seed in (0, 1, 2)]  # session 15: + algo.lr_schedule=cosine
 STATIONARY_LOSS = {
     "the defaults since 2026-12-20, later (squared TD error, 0.6 per unsafe step, 0.1 per idle step), 8M frames": (
         "scenario=stationary algo.total_frames=8000000",
@@ -107,6 +108,10 @@ STATIONARY_LOSS = {
         STATIONARY_SEEDS,
     ),
     "the same in 7M frames (the defaults since, 3 new runs of seeds 0-2)": ("scenario=stationary", STATIONARY_7M),
+    "the same with a cosine learning-rate schedule (to 0.1 x lr)": (
+        "scenario=stationary algo.lr_schedule=cosine",
+        STATIONARY_COSINE,
+    ),
     "the same with 0.05 per idle step": ("shaping.idle_step=0.05", ["outputs/s13/st_l2_step6"]),
     "the same with 0.3 per unsafe step and 0.05 per idle step": (
         "shaping.safety_step=0.3 shaping.idle_step=0.05",
