@@ -11,7 +11,7 @@ from qnav.cli.app import hydra_app, multirun_job, run_dir
 from qnav.cli.schema import TrainConfig
 
 # MLflow and the training stack are imported once the config is composed and checked: a bad override fails in a
-# few seconds, not after the 10 s or so that importing them takes.
+# few seconds (5 s here, against 12 s when they were imported first: BENCHMARKS.md, session 15).
 
 
 def resolve_resume(resume: str) -> Path:
