@@ -39,13 +39,14 @@ CASES = [
     ("train", ["tracking.tracking_uri=bogus://x"], "tracking.tracking_uri: 'bogus://x' is not an MLflow tracking URI"),
     ("train", ["scenario.sensor.goal_inputs=true"], "sensor.goal_inputs: needs task: goal"),
     ("train", [*GOAL_INPUTS, "eval.scenarios=[dynamic]"], "eval.scenarios: 'dynamic' is a chase task"),
-    # the optional levers: prioritised replay, the lr schedule
+    # the optional levers: prioritised replay, the lr schedule, the weights' moving average
     ("train", ["algo.priority_alpha=1.5"], "algo.priority_alpha: must be in [0, 1], got 1.5"),
     ("train", ["algo.priority_beta=-0.1"], "algo.priority_beta: must be in [0, 1], got -0.1"),
     ("train", ["algo.priority_beta_end=2"], "algo.priority_beta_end: must be in [0, 1], got 2"),
     ("train", ["algo.priority_eps=0"], "algo.priority_eps: must be > 0, got 0"),
     ("train", ["algo.lr_end=1.5"], "algo.lr_end: must be in [0, 1], got 1.5"),
     ("train", ["algo.lr_schedule=cosin"], "algo.lr_schedule: unknown lr_schedule 'cosin' (choose from constant,"),
+    ("train", ["algo.ema_decay=1"], "algo.ema_decay: must be in [0, 1), got 1"),
     ("train", ["algo.lrr=0.1"], "lrr"),  # Hydra's own messages for names and types
     ("train", ["network=papper"], "papper"),
     ("train", ["algo.batch_size=many"], "many"),

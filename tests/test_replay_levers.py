@@ -1,5 +1,5 @@
-"""The optional DQN levers: prioritised replay (its sampler, with DQNLoss's TD errors and importance weights) and
-the lr schedule; both off by default. Their resume-exactness: tests/test_train.py."""
+"""The optional DQN levers: prioritised replay (its sampler, with DQNLoss's TD errors and importance weights), the
+lr schedule and the moving average of the weights; all off by default. Their resume-exactness: tests/test_train.py."""
 
 import math
 
@@ -16,6 +16,7 @@ from qnav.agents.dqn import (
     make_lr_schedule,
     make_optimizer,
     make_replay,
+    make_weight_average,
     planned_updates,
     replay_state,
     update,
@@ -138,3 +139,17 @@ def test_the_schedule_spans_the_updates_the_loop_makes():
     assert planned_updates(algo, 256) == 11 * 2  # batches 2..12 end at or past warm-up
     assert planned_updates(DQNConfig(total_frames=3000, warmup_frames=0, updates_per_batch=3), 256) == 12 * 3
     assert planned_updates(DQNConfig(total_frames=512, warmup_frames=10_000), 256) == 0
+
+
+def test_the_brain_is_a_moving_average_of_the_online_weights_when_asked():
+    assert make_weight_average(torch.nn.Linear(2, 2), DQNConfig()) is None  # the default: the last weights
+    network = torch.nn.Linear(2, 2)
+    average = make_weight_average(network, DQNConfig(ema_decay=0.9))
+    expected = None
+    for _ in range(5):
+        with torch.no_grad():
+            network.weight.mul_(-2.0).add_(1.0)
+        average.update_parameters(network)
+        expected = network.weight.clone() if expected is None else 0.9 * expected + 0.1 * network.weight
+    assert torch.allclose(average.module.weight, expected)
+    assert not torch.allclose(average.module.weight, network.weight)

@@ -252,7 +252,21 @@ def test_shaping_changes_the_reward_trained_on_not_the_one_evaluated(tmp_path):
     assert load_brain(tmp_path / "run" / "brain").spec["scenario"]["reward"]["safety_penalty"] == 0.1
 
 
-LEVERS = ["algo.prioritized=true", "algo.lr_schedule=cosine"]  # the optional DQN levers, in one run
+def test_with_a_moving_average_the_brain_is_the_average_of_the_weights_not_the_last(tmp_path):
+    from safetensors.torch import load_file
+
+    result = train_cli(tmp_path, "algo.ema_decay=0.9", f"hydra.run.dir={tmp_path / 'run'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    brain = load_file(tmp_path / "run" / "brain" / "brain.safetensors")
+    average = {k.removeprefix("module."): v for k, v in state["weight_average"].items() if k != "n_averaged"}
+    online = {k.removeprefix("value_network_params.module.0.module."): v for k, v in state["loss"].items()}
+    assert state["weight_average"]["n_averaged"] == state["updates"] == 22  # one average per gradient step
+    assert brain.keys() == average.keys() and all(torch.equal(brain[k], average[k]) for k in brain)
+    assert not any(torch.equal(brain[k], online[k]) for k in brain)
+
+
+LEVERS = ["algo.prioritized=true", "algo.lr_schedule=cosine", "algo.ema_decay=0.99"]  # the optional DQN levers
 
 
 @pytest.mark.parametrize(
@@ -267,8 +281,8 @@ LEVERS = ["algo.prioritized=true", "algo.lr_schedule=cosine"]  # the optional DQ
 )
 def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when, workers, levers):
     """The checkpoint holds the replay memory (with its priorities), the worlds (in this process, or in the
-    collector processes), the collector's carried step and batches asked for, the lr schedule, every generator
-    and counter: the resumed run is the uninterrupted one."""
+    collector processes), the collector's carried step and batches asked for, the lr schedule, the weights' moving
+    average, every generator and counter: the resumed run is the uninterrupted one."""
     budget = ["algo.total_frames=8192", "tracking.checkpoint_every=1024", f"collector.workers={workers}", *levers]
     result = train_cli(tmp_path, *budget, f"hydra.run.dir={tmp_path / 'whole'}")
     assert result.returncode == 0, result.stderr[-3000:]
@@ -285,7 +299,7 @@ def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when, work
     state = torch.load(checkpoint, weights_only=True)
     saved = state["frames"]
     assert 2048 <= saved < 8192, saved  # killed while training, not after
-    assert ("lr_schedule" in state and "sampler" in state["replay"]) == bool(levers)
+    assert ("lr_schedule" in state and "sampler" in state["replay"] and "weight_average" in state) == bool(levers)
     if when == "while writing one":  # what a kill inside torch.save leaves: a partial file beside the last one
         checkpoint.with_suffix(".tmp").write_bytes(checkpoint.read_bytes()[:1000])
 

@@ -173,6 +173,7 @@ class DQNConfig:
     alpha: float = 0.1  # tabular_q: the table's learning rate
     lr_schedule: LRSchedule = LRSchedule.constant  # lr over the run's updates, stepped after each one
     lr_end: float = 0.1  # linear, cosine: the last update's lr as a fraction of `lr`
+    ema_decay: float = 0.0  # > 0: the brain is a moving average of the weights, this decay per update; 0: the last
     prioritized: bool = False  # prioritised replay (Schaul et al. 2016): sample by |TD error|, importance-weighted
     priority_alpha: float = 0.6  # prioritized: P(i) ~ (|TD error| + priority_eps) ^ priority_alpha; 0: uniform
     priority_beta: float = 0.4  # prioritized: importance-weight exponent at the first frame
@@ -189,6 +190,7 @@ class DQNConfig:
         check(self.lr > 0, "algo.lr", f"must be > 0, got {self.lr}")
         for key in ("lr_end", "priority_alpha", "priority_beta", "priority_beta_end"):
             check(0 <= getattr(self, key) <= 1, f"algo.{key}", f"must be in [0, 1], got {getattr(self, key)}")
+        check(0 <= self.ema_decay < 1, "algo.ema_decay", f"must be in [0, 1), got {self.ema_decay}")
         check(self.priority_eps > 0, "algo.priority_eps", f"must be > 0, got {self.priority_eps}")
         check(0 < self.tau <= 1, "algo.tau", f"must be in (0, 1], got {self.tau}")
         for key in ("replay_capacity", "batch_size", "updates_per_batch", "hard_every", "total_frames", "n_step"):

@@ -11,6 +11,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torch.optim.lr_scheduler import LambdaLR
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.postprocs import MultiStep
@@ -154,6 +155,15 @@ def make_lr_schedule(optimizer: torch.optim.Optimizer, algo: DQNConfig, updates:
     if algo.lr_schedule is LRSchedule.constant:
         return None
     return LambdaLR(optimizer, lambda step: algo.lr_factor(step / max(updates, 1)))
+
+
+def make_weight_average(network: QNetwork, algo: DQNConfig) -> AveragedModel | None:
+    """`algo.ema_decay` > 0: an exponential moving average of the online network's weights (torch's
+    `AveragedModel`), updated after each gradient step; the brain saved and evaluated is its `.module`, while the
+    online network goes on acting and learning. None: the brain is the last weights."""
+    if algo.ema_decay == 0:
+        return None
+    return AveragedModel(network, multi_avg_fn=get_ema_multi_avg_fn(algo.ema_decay))
 
 
 def make_replay(algo: DQNConfig, device: str | torch.device = "cpu") -> TensorDictReplayBuffer:

@@ -33,6 +33,7 @@ from qnav.agents.dqn import (
     make_optimizer,
     make_replay,
     make_transitions,
+    make_weight_average,
     planned_updates,
     replay_state,
     update,
@@ -116,6 +117,9 @@ def train(
     optimizer = make_optimizer(loss, algo)
     lr_schedule = make_lr_schedule(optimizer, algo, planned_updates(algo, cfg.collector.frames_per_batch))
     replay = make_replay(algo, device)
+    network = actor.module[0].module  # QValueActor = (TensorDictModule(QNetwork), QValueModule)
+    average = make_weight_average(network, algo)
+    brain = network if average is None else average.module  # what the interim evaluations and the brain use
 
     frames, updates, batches, history, logged_until = 0, 0, 0, [], -1
     warmup_until = algo.warmup_frames
@@ -129,6 +133,8 @@ def train(
         egreedy.load_state_dict(state["egreedy"])
         if "target_counter" in state:
             updater.counter = state["target_counter"]
+        if average is not None and "weight_average" in state:
+            average.load_state_dict(state["weight_average"])
         frames, updates = state["frames"], state["updates"]
         batches, history = state.get("batches", 0), state.get("history", [])
         if "replay" in state:
@@ -174,6 +180,8 @@ def train(
             saved["target_counter"] = updater.counter
         if lr_schedule is not None:
             saved["lr_schedule"] = lr_schedule.state_dict()
+        if average is not None:
+            saved["weight_average"] = average.state_dict()
         if cfg.tracking.checkpoint_replay:
             saved["replay"] = replay_state(replay)
         if workers:
@@ -192,7 +200,6 @@ def train(
     )
     next_checkpoint = frames + cfg.tracking.checkpoint_every
     interim_every = cfg.eval.interim_every
-    network = actor.module[0].module  # QValueActor = (TensorDictModule(QNetwork), QValueModule)
     next_interim = frames + interim_every
     started, start_frames = time.perf_counter(), frames
     first = batches + 1  # batches counts on over a resume
@@ -211,6 +218,8 @@ def train(
                     sample = replay.sample()
                     losses.append(update(loss, optimizer, updater, sample, algo.grad_clip, lr_schedule))
                     write_priorities(replay, sample)
+                    if average is not None:
+                        average.update_parameters(network)
                     updates += 1
             if workers:  # the collector processes act with the new weights and epsilon
                 collector.update_policy_weights_()
@@ -241,7 +250,7 @@ def train(
             bar.update(n)
             if interim_every and frames >= next_interim:
                 next_interim += interim_every
-                figures = interim_figures(cfg, network)
+                figures = interim_figures(cfg, brain)
                 if frames > logged_until:
                     mlflow.log_metrics({f"interim.{k}": v for k, v in figures.items() if v == v}, step=frames)
                 if on_eval is not None:
@@ -257,7 +266,7 @@ def train(
     log.info("trained %d frames, %d updates in %.0f s", frames, updates, elapsed)
 
     extra = {"frames": frames, "mlflow_run_id": run_id, "planner": str(cfg.planner.mode)}
-    brain_dir = save_brain(out_dir / "brain", network, cfg.scenario, extra)
+    brain_dir = save_brain(out_dir / "brain", brain, cfg.scenario, extra)
     return TrainingResult(
         frames=frames,
         seconds=elapsed,
@@ -265,5 +274,5 @@ def train(
         brain_dir=brain_dir,
         frames_per_s=(frames - start_frames) / max(elapsed, 1e-9),
         updates=updates,
-        network=network,
+        network=brain,
     )
