@@ -98,6 +98,7 @@ IDLE_RECIPE = "algo.loss=smooth_l1 shaping.safety_step=0.3 shaping.idle_step=0.0
 STATIONARY_SEEDS = [f"outputs/s13/{run}" for run in ("st_l2_step6_idle10", *(f"st_new_s{s}" for s in range(1, 5)))]
 STATIONARY_7M = [f"outputs/s14/st7m_s{seed}" for seed in (0, 1, 2)]  # the defaults since session 14: 7M frames
 STATIONARY_COSINE = [f"outputs/s15/st_cos_s{seed}" for seed in (0, 1, 2)]  # session 15: + algo.lr_schedule=cosine
+STATIONARY_EMA = [f"outputs/s16/ema_s{seed}" for seed in (0, 1, 2)]  # session 16: + algo.ema_decay (the defaults)
 STATIONARY_LOSS = {
     "the defaults since 2026-12-20, later (squared TD error, 0.6 per unsafe step, 0.1 per idle step), 8M frames": (
         "scenario=stationary algo.total_frames=8000000",
@@ -111,6 +112,10 @@ STATIONARY_LOSS = {
     "the same with a cosine learning-rate schedule (to 0.1 x lr)": (
         "scenario=stationary algo.lr_schedule=cosine",
         STATIONARY_COSINE,
+    ),
+    "the 7M defaults with a moving average of the weights (the defaults since 2026-12-21)": (
+        "scenario=stationary algo.ema_decay=0.9995",
+        STATIONARY_EMA,
     ),
     "the same with 0.05 per idle step": ("shaping.idle_step=0.05", ["outputs/s13/st_l2_step6"]),
     "the same with 0.3 per unsafe step and 0.05 per idle step": (
@@ -129,7 +134,7 @@ STATIONARY_LOSS = {
 # The final table (`final`): what a plain `qnav train` (with the preset) gives, against every baseline, per preset.
 FINAL = {
     "dynamic": RECIPES["G: E trained with 3x the safety penalty (the defaults)"][1],
-    "stationary": STATIONARY_7M,
+    "stationary": STATIONARY_EMA,
     "waterworld": WATERWORLD["the defaults' dueling network and gamma 0.98, 2M frames (experiment=waterworld)"][1],
 }
 CURVELESS = {"C: B + 3-step returns"}  # trained before the fix that logs per-tick rewards with n-step returns
