@@ -99,6 +99,7 @@ STATIONARY_SEEDS = [f"outputs/s13/{run}" for run in ("st_l2_step6_idle10", *(f"s
 STATIONARY_7M = [f"outputs/s14/st7m_s{seed}" for seed in (0, 1, 2)]  # the defaults since session 14: 7M frames
 STATIONARY_COSINE = [f"outputs/s15/st_cos_s{seed}" for seed in (0, 1, 2)]  # session 15: + algo.lr_schedule=cosine
 STATIONARY_EMA = [f"outputs/s16/ema_s{seed}" for seed in (0, 1, 2)]  # session 16: + algo.ema_decay (the defaults)
+WATERWORLD_EMA = [f"outputs/s16/ww_ema_s{seed}" for seed in (0, 1, 2)]  # session 16: + algo.ema_decay (the defaults)
 STATIONARY_LOSS = {
     "the defaults since 2026-12-20, later (squared TD error, 0.6 per unsafe step, 0.1 per idle step), 8M frames": (
         "scenario=stationary algo.total_frames=8000000",
@@ -135,7 +136,7 @@ STATIONARY_LOSS = {
 FINAL = {
     "dynamic": RECIPES["G: E trained with 3x the safety penalty (the defaults)"][1],
     "stationary": STATIONARY_EMA,
-    "waterworld": WATERWORLD["the defaults' dueling network and gamma 0.98, 2M frames (experiment=waterworld)"][1],
+    "waterworld": WATERWORLD_EMA,
 }
 CURVELESS = {"C: B + 3-step returns"}  # trained before the fix that logs per-tick rewards with n-step returns
 BASELINES = {  # `qnav evaluate` on the final evaluation's seeds [0, 1, 2], 64 worlds x 1000 steps
