@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q torch==2.13.0  # the CPU build; a plain `torch` requirement would pull CUDA
-	$(BIN)/pip install -q -e ".[dev]"
+	$(BIN)/pip install -q -e ".[platform,sb3,export,dev]"  # every extra: the light core alone is `pip install qnav`
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -1,5 +1,6 @@
 """The wheel: built from the repository and installed (not editable), qnav trains, sweeps and evaluates from an
-unrelated directory with the conf/, sweeps/ and brains the build ships."""
+unrelated directory with the conf/, sweeps/ and brains the build ships. The light core: `import qnav` and the
+Gymnasium envs need none of the platform's libraries."""
 
 import subprocess
 import sys
@@ -9,6 +10,17 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+PLATFORM = ("torchrl", "tensordict", "mlflow", "hydra", "omegaconf", "pandas", "optuna", "scipy", "safetensors")
+LIGHT_USE = """
+import sys, gymnasium as gym, qnav
+env = gym.make("qnav/Navigation-v0")
+env.reset(seed=0)
+env.step(0)
+envs = gym.make_vec("qnav/Navigation-v0", num_envs=8)
+envs.reset(seed=0)
+envs.step([0] * 8)
+print(" ".join(sorted({name.split(".")[0] for name in sys.modules})))
+"""
 TINY = [
     "algo.total_frames=1024",
     "algo.warmup_frames=256",
@@ -56,3 +68,30 @@ def test_an_installed_wheel_has_its_configs_sweeps_and_brains(tmp_path):
         evaluated = qnav("evaluate", f"brain={brain}", "num_envs=2", "steps=20", "seeds=[0]", "scenario.max_steps=40")
         assert evaluated.returncode == 0, evaluated.stderr[-2000:]
     assert "qnav/brains/dynamic/brain.safetensors" in names
+
+
+def test_import_qnav_and_gym_make_import_none_of_the_platform():
+    used = subprocess.run([sys.executable, "-c", LIGHT_USE], capture_output=True, text=True, timeout=300)
+    assert used.returncode == 0, used.stderr[-2000:]
+    imported = set(used.stdout.split())
+    assert "torch" in imported and "gymnasium" in imported
+    assert not imported & set(PLATFORM), imported & set(PLATFORM)
+
+
+def test_the_core_requires_torch_numpy_and_gymnasium_only():
+    import tomllib
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    names = {requirement.split(">")[0].split("=")[0].split("<")[0] for requirement in project["dependencies"]}
+    assert names == {"torch", "numpy", "gymnasium"}
+    assert {"torchrl", "platform", "sb3", "export", "dev"} <= set(project["optional-dependencies"])
+    assert project["license"] == "MIT" and (REPO / "LICENSE").read_text().startswith("MIT License")
+
+
+def test_version_and_a_command_whose_extra_is_missing():
+    version = subprocess.run([sys.executable, "-m", "qnav.cli", "--version"], capture_output=True, text=True)
+    assert version.returncode == 0 and version.stdout.strip() == "qnav 0.1.0"
+    without_hydra = "import sys; sys.modules['hydra'] = None; import qnav.cli; qnav.cli.main(['train'])"
+    refused = subprocess.run([sys.executable, "-c", without_hydra], capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2, refused.stderr[-2000:]
+    assert refused.stderr.strip().splitlines()[-1] == "qnav train needs hydra: pip install 'qnav[platform]'"

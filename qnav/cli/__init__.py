@@ -17,7 +17,15 @@ COMMANDS = {
     "bench": ("qnav.cli.bench", "env-steps per second of the simulator and the TorchRL env"),
 }
 
-USAGE = "usage: qnav <command> [hydra overrides ...]   (qnav <command> --help for its config)\n\ncommands:\n"
+# the commands' imports that the light core (`pip install qnav`) lacks, and the extra that brings each
+PLATFORM = ("hydra", "omegaconf", "mlflow", "torchrl", "tensordict", "pandas", "optuna", "matplotlib", "scipy", "tqdm")
+EXTRA_OF = {name: "platform" for name in (*PLATFORM, "safetensors", "pyarrow", "submitit", "tabulate")}
+EXTRA_OF |= {name: "export" for name in ("onnx", "onnxruntime", "onnxscript")}
+
+USAGE = (
+    "usage: qnav <command> [hydra overrides ...]   (qnav <command> --help for its config; qnav --version)\n\n"
+    "commands:\n"
+)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -25,14 +33,30 @@ def main(argv: list[str] | None = None) -> None:
     if not args or args[0] in ("-h", "--help", "help"):
         print(USAGE + "\n".join(f"  {name:<10} {doc}" for name, (_, doc) in COMMANDS.items()))
         raise SystemExit(0 if args else 2)
+    if args[0] in ("-V", "--version"):
+        from qnav import __version__
+
+        print(f"qnav {__version__}")
+        raise SystemExit(0)
     command = args[0]
     if command not in COMMANDS:
         print(f"qnav: unknown command {command!r}\n\n" + USAGE + "\n".join(f"  {n}" for n in COMMANDS), file=sys.stderr)
         raise SystemExit(2)
     if any(a in ("--help", "-h") for a in args[1:]):  # ours: with each field's comment (Hydra's: --hydra-help)
-        from qnav.cli.help import show
-
+        show = _load("qnav.cli.help", command).show
         print(show(command, COMMANDS[command][1], [a for a in args[1:] if a not in ("--help", "-h")]))
         raise SystemExit(0)
     sys.argv = [f"qnav {command}", *args[1:]]  # Hydra reads sys.argv
-    importlib.import_module(COMMANDS[command][0]).main()
+    _load(COMMANDS[command][0], command).main()
+
+
+def _load(module: str, command: str):
+    """The command's module; where the installed extras lack one of its imports, one line naming the extra."""
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as error:
+        extra = EXTRA_OF.get((error.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"qnav {command} needs {error.name}: pip install 'qnav[{extra}]'", file=sys.stderr)
+        raise SystemExit(2) from None
