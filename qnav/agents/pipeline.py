@@ -75,6 +75,18 @@ def collect_in_worker(connection, make_env: Callable, policy: TensorDictModuleBa
             collector.shutdown()
 
 
+@contextlib.contextmanager
+def default_start_method(method: str) -> Iterator[None]:
+    """The process-wide default start method set to `method` meanwhile: a spawned process first adopts its
+    parent's default, and inside a joblib (loky) worker that is 'loky', which a fresh interpreter cannot find."""
+    inherited = mp.get_start_method(allow_none=True)
+    mp.set_start_method(method, force=True)
+    try:
+        yield
+    finally:
+        mp.set_start_method(inherited, force=True)
+
+
 class PipelinedCollector:
     """Batches of `frames_per_batch` frames from `len(env_factories)` worker processes, as an iterator over
     `total_frames`; call `update_policy_weights_()` after each round of updates (it asks for the next batch)."""
@@ -100,7 +112,8 @@ class PipelinedCollector:
             own = copy.deepcopy(policy)
             args = (theirs, make_env, own, frames_per_batch // workers, seed + i)
             process = context.Process(target=collect_in_worker, args=args, daemon=True)
-            process.start()
+            with default_start_method("spawn"):
+                process.start()
             theirs.close()
             self.connections.append(mine)
             self.processes.append(process)
