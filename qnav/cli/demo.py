@@ -1,4 +1,5 @@
-"""`qnav demo`: a few worlds under a random policy or a brain; a top-down picture and a GIF of the first."""
+"""`qnav demo`: a few worlds under a random policy or a brain, in any layout; a top-down picture and a GIF of the
+first, with its rays up to what each senses and its path since its episode began."""
 
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ def main(cfg: DemoConfig) -> None:
             fail(str(error))
     world = World(cfg.scenario, cfg.num_worlds, device=cfg.device, seed=cfg.seed)
     generator = torch.Generator(device=world.device).manual_seed(cfg.seed + 1)
-    frames, caught, contacts = [Image.fromarray(render_world(world))], 0, 0
+    path = [world.robot_pos[0].tolist()]  # world 0's positions since its episode began
+    frames, caught, contacts = [Image.fromarray(render_world(world, path=path))], 0, 0
     for step in tqdm(range(cfg.steps), desc="demo", unit="step"):
         if brain is not None:
             action = brain.act(world.obs)
@@ -36,8 +38,11 @@ def main(cfg: DemoConfig) -> None:
         done = out.terminated | out.truncated
         if bool(done.any()):
             world.reset(done)
+        if bool(done[0]):
+            path = []
+        path.append(world.robot_pos[0].tolist())
         if (step + 1) % cfg.gif_every == 0:
-            frames.append(Image.fromarray(render_world(world)))
+            frames.append(Image.fromarray(render_world(world, path=path)))
     out_dir = run_dir()
     frames[-1].save(out_dir / "demo.png")
     frames[0].save(out_dir / "demo.gif", save_all=True, append_images=frames[1:], duration=40, loop=0)

@@ -13,7 +13,9 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from enum import StrEnum
 from typing import Any
 
-from qnav.sim.layouts import Layout, object_capacity
+from qnav.sim import maps
+from qnav.sim.errors import ConfigError
+from qnav.sim.layouts import GRID_LAYOUTS, Layout, free_area, grid_of, object_capacity, office_free_area
 
 
 class Boundary(StrEnum):
@@ -56,8 +58,11 @@ class RayDirection(StrEnum):
 GOAL_INPUTS = ("beacon_cos", "beacon_sin", "beacon_distance")  # `sensor.goal_inputs`: after the laser's values
 
 
-class ConfigError(ValueError):
-    """A setting that cannot describe a world; the message names the field."""
+class ObjectCounts(StrEnum):
+    """What the object counts mean in a layout other than the presets' office."""
+
+    fixed = "fixed"  # the counts as given, in any layout
+    free_area = "free_area"  # the counts are the 700 x 500 office's; they scale with this layout's free area
 
 
 def _check(condition: bool, name: str, message: str) -> None:
@@ -121,6 +126,37 @@ class RewardConfig:
 
 
 @dataclass
+class FloorPlanConfig:
+    """The generator of the `procedural` layout (qnav.sim.floorplan); `layout_seed` picks the plan."""
+
+    room_min: float = 120.0  # no room side is shorter (a room is split while it is twice as long)
+    corridor_width: float = 80.0  # the corridor along the longer side; 0: rooms only
+    door_width: float = 50.0  # every doorway
+    clutter: int = 6  # pieces of furniture (closed square boxes), each door_width clear of walls and each other
+    clutter_size: float = 30.0  # a piece's side, drawn in [clutter_size / 2, clutter_size]
+
+    def __post_init__(self) -> None:
+        _check(self.door_width > 0, "floorplan.door_width", f"must be > 0, got {self.door_width}")
+        _check(
+            self.room_min >= self.door_width + 20,
+            "floorplan.room_min",
+            f"must be at least door_width + 20 (a doorway and its jambs), got {self.room_min}",
+        )
+        _check(self.corridor_width >= 0, "floorplan.corridor_width", f"must be >= 0, got {self.corridor_width}")
+        _check(self.clutter >= 0, "floorplan.clutter", f"must be >= 0, got {self.clutter}")
+        _check(self.clutter_size > 0, "floorplan.clutter_size", f"must be > 0, got {self.clutter_size}")
+
+
+def _coordinates(name: str, value: Any) -> list[float]:
+    """`value` as a list of floats (ints accepted), or a ConfigError naming `name`."""
+    numbers = isinstance(value, list | tuple) and all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in value
+    )
+    _check(numbers, name, f"must be a list of numbers, got {value!r}")
+    return [float(v) for v in value]
+
+
+@dataclass
 class ScenarioConfig:
     """A world of docs/world.md. Defaults are the `dynamic` preset's but for its safety penalty (0 here)."""
 
@@ -128,7 +164,13 @@ class ScenarioConfig:
     width: float = 700.0
     height: float = 500.0
     layout: Layout = Layout.office
-    walls: list[list[float]] = field(default_factory=list)  # custom layout: [x1, y1, x2, y2] per segment
+    # custom layout: [x1, y1, x2, y2] per segment (Any: OmegaConf refuses ints in a list of lists of floats)
+    walls: list[Any] = field(default_factory=list)
+    layout_seed: int = 0  # procedural layout: the plan's seed
+    floorplan: FloorPlanConfig = field(default_factory=FloorPlanConfig)  # procedural layout: the generator
+    map: str | None = None  # map layout: a ROS map's YAML, a segment file (.json/.yaml) or a shipped map's name
+    map_scale: float = 40.0  # map layout: world units per map metre (a robot of radius 10 is 0.25 m)
+    object_counts: ObjectCounts = ObjectCounts.fixed  # free_area: the counts scale with the layout's free area
     boundary: Boundary = Boundary.walls
     # objects
     n_targets: int | None = 25
@@ -175,12 +217,23 @@ class ScenarioConfig:
         )
         self.respawn = Respawn(self.respawn)
         self.task = Task(self.task)
+        self.object_counts = ObjectCounts(self.object_counts)
+        if isinstance(self.floorplan, dict):
+            self.floorplan = FloorPlanConfig(**self.floorplan)
         if isinstance(self.sensor, dict):
             self.sensor = SensorConfig(**self.sensor)
         if isinstance(self.reward, dict):
             self.reward = RewardConfig(**self.reward)
         self.sensor.direction = RayDirection(self.sensor.direction)
         self.sensor.circle_range = CircleRange(self.sensor.circle_range)
+        self.walls = [_coordinates(f"walls[{i}]", seg) for i, seg in enumerate(self.walls)]
+        if self.robot_start is not None:
+            self.robot_start = _coordinates("robot_start", self.robot_start)
+        _check(self.map_scale > 0, "map_scale", f"must be > 0, got {self.map_scale}")
+        if self.layout is Layout.map:  # the map sets the world's size
+            _check(self.map is not None, "map", "the map layout needs a map file: scenario.map=<file.yaml or .json>")
+            loaded = maps.load(self.map, self.map_scale)
+            self.width, self.height = loaded.width, loaded.height
         for name in ("width", "height", "object_radius", "robot_radius", "accel"):
             _check(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")
         for name in ("object_speed", "spawn_margin", "safety_distance"):
@@ -232,6 +285,23 @@ class ScenarioConfig:
             _check(inside, f"walls[{i}]", f"{seg} lies outside the {self.width} x {self.height} world")
         if self.layout is Layout.office:
             _check(self.width >= 600 and self.height >= 400, "layout", "office needs a world of at least 600 x 400")
+        least = {Layout.corridor: (200, 300), Layout.warehouse: (210, 300)}.get(self.layout)
+        if self.layout is Layout.procedural:
+            least = (self.floorplan.room_min, self.floorplan.room_min)
+            _check(
+                self.floorplan.door_width >= 2 * self.robot_radius + 10,
+                "floorplan.door_width",
+                f"must be at least the robot's diameter + 10, got {self.floorplan.door_width}",
+            )
+        if least is not None:
+            _check(
+                self.width >= least[0] and self.height >= least[1],
+                "layout",
+                f"{self.layout} needs a world of at least {least[0]:g} x {least[1]:g}",
+            )
+        if self.layout in GRID_LAYOUTS:
+            where = f"map: {self.map}" if self.layout is Layout.map else f"layout: {self.layout}"
+            _check(bool((~grid_of(self).blocked).any()), where, "leaves no free space that the robot fits in")
         if self.boundary is Boundary.clamp:
             _check(self.layout is Layout.open, "boundary", "clamp (the WaterWorld rule) needs layout open")
         capacity = object_capacity(self)
@@ -242,10 +312,25 @@ class ScenarioConfig:
         )
 
     @property
+    def count_scale(self) -> float:
+        """What the object counts are multiplied by: the layout's free area over the office's (`object_counts`)."""
+        if self.object_counts is ObjectCounts.fixed:
+            return 1.0
+        return free_area(self) / office_free_area(self.object_radius + self.spawn_margin)
+
+    @property
     def total_objects(self) -> int:
+        scale = self.count_scale
         if self.n_objects is not None:
-            return self.n_objects
-        return self.n_targets + self.n_obstacles
+            return round(self.n_objects * scale)
+        return round(self.n_targets * scale) + round(self.n_obstacles * scale)
+
+    @property
+    def num_targets(self) -> int:
+        """How many object slots are targets (with `random_types`, the types drawn at the first spawn instead)."""
+        if self.n_objects is not None:
+            return round(self.total_objects * self.target_fraction)
+        return round(self.n_targets * self.count_scale)
 
     @property
     def diagonal(self) -> float:

@@ -1,7 +1,8 @@
 """Free positions by rejection sampling: robot starts, goals, object spawns and respawns (docs/world.md).
 
-Free space is `reach` away from every wall and clear of the robot; the WaterWorld rule (`boundary: clamp`)
-checks neither, as the demo does not.
+Free space is `reach` away from every wall, clear of the robot and, in a layout with a reachable grid
+(`layouts.grid_of`), on one of its reachable cells; the WaterWorld rule (`boundary: clamp`) checks none of it, as
+the demo does not.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from torch import Tensor
 from qnav.sim import geometry
 from qnav.sim.config import Boundary, ConfigError, ScenarioConfig
 from qnav.sim.graphs import dynamic_batch
+from qnav.sim.layouts import grid_of
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,11 +34,14 @@ class FreeSpace:
     object_reach: float  # an object's likewise: object_radius + spawn_margin
     goal_min_distance: float
     goal_behind_wall: bool
+    blocked: Tensor | None  # (rows, cols) bool: cells outside the reachable free space (None: no such grid)
+    cell: float  # the grid's cell side in world units
 
     @classmethod
     def of(cls, config: ScenarioConfig, segments: Tensor) -> FreeSpace:
         c = config
         inner = segments[4:]  # the border box comes first
+        grid = grid_of(c)
         return cls(
             width=c.width,
             height=c.height,
@@ -50,7 +55,17 @@ class FreeSpace:
             object_reach=c.object_radius + c.spawn_margin,
             goal_min_distance=c.goal_min_distance,
             goal_behind_wall=c.goal_behind_wall,
+            blocked=None if grid is None else grid.blocked.to(segments.device),
+            cell=0.0 if grid is None else grid.cell,
         )
+
+
+def on_reachable_cells(space: FreeSpace, px: Tensor, py: Tensor) -> Tensor:
+    """Whether the points (x, y) lie on reachable cells of the layout's grid."""
+    rows, cols = space.blocked.shape
+    row = (py / space.cell).long().clamp(0, rows - 1)
+    col = (px / space.cell).long().clamp(0, cols - 1)
+    return ~space.blocked[row, col]
 
 
 def at_least(fast: Tensor, bound: float, exact) -> tuple[Tensor, Tensor | None]:
@@ -79,6 +94,8 @@ def is_free(
     ok, close = at_least(
         wall, reach, (lambda: geometry.segment_distance(points, space.seg_a, space.seg_e)) if exact else None
     )
+    if space.blocked is not None:
+        ok = ok & on_reachable_cells(space, px, py)
     if robot is not None:
         places = robot if robot.dim() == 3 else robot[:, None, :]
         dx, dy = px[:, :, None] - places[:, None, :, 0], py[:, :, None] - places[:, None, :, 1]

@@ -174,7 +174,7 @@ class World:
         self.generator.manual_seed(seed if seed is not None else torch.seed())
         c = config
         self.num_objects = c.total_objects
-        self.num_targets = c.n_targets if c.n_objects is None else round(c.n_objects * c.target_fraction)
+        self.num_targets = c.num_targets
         self.obs_dim = c.sensor.obs_dim
         self.goal_task = c.task is Task.goal
         self.show_beacon = self.goal_task and c.goal_visible
