@@ -155,3 +155,23 @@ def test_sb3_ppo_trains_on_the_batched_world():
     assert len(model.ep_info_buffer) >= 16 and model.num_timesteps >= 8192  # whole episodes were played
     actions, _ = model.predict(env.reset(), deterministic=True)
     assert actions.shape == (16,) and set(actions.tolist()) <= {0, 1, 2, 3}
+
+
+def test_make_vec_follows_the_vector_api_seed_lists_reset_mask_final_info_time_limit():
+    envs = gym.make_vec(qnav.GYM_ID, num_envs=4, scenario="stationary", max_episode_steps=5)
+    assert envs.spec.max_episode_steps == 5 and gym.make(qnav.GYM_ID).spec.max_episode_steps == 1000
+    assert gym.make(qnav.GYM_ID, scenario="waterworld").spec.max_episode_steps is None  # a continuing task
+    obs, _ = envs.reset(seed=[5, 6, 7, 8])
+    single, _ = gym.make(qnav.GYM_ID, scenario="stationary").reset(seed=7)
+    assert np.array_equal(obs[2], single)  # world i starts as a single env seeded with seeds[i]
+    assert np.array_equal(envs.reset(seed=[5, 6, 7, 8])[0], obs)
+    with pytest.raises(ValueError, match="a list of 4 seeds"):
+        envs.reset(seed=[1, 2])
+    for _ in range(5):
+        last, _, _, truncated, info = envs.step(np.zeros(4, dtype=np.int64))
+    assert truncated.all() and info["_final_info"].all() and info["final_info"]["_caught"].all()
+    assert info["final_obs"].shape == (4, 152)
+    kept = envs.reset(options={"reset_mask": np.array([True, False, False, True])})[0]
+    assert [np.array_equal(a, b) for a, b in zip(kept, last, strict=True)] == [False, True, True, False]
+    with pytest.raises(TypeError, match="reset_mask"):
+        envs.reset(options={"reset_mask": [True, False, False, True]})

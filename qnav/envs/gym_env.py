@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -9,6 +10,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
+from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from qnav.envs.render import render_world
@@ -55,6 +58,30 @@ def scenario_of(scenario: str | ScenarioConfig, overrides: dict[str, Any]) -> Sc
 
 
 INFO = ("caught", "contacts", "clearance", "wall_contact")  # a step's info: StepOutput's events
+
+
+def start_seed(seed: int) -> int:
+    """The world seed a single env's `reset(seed=seed)` starts its world from (its `np_random`'s first draw)."""
+    return int(seeding.np_random(seed)[0].integers(0, 2**62))
+
+
+def with_time_limit(spec: EnvSpec | None, env: NavigationGymEnv | NavigationVectorEnv) -> EnvSpec | None:
+    """`spec` with the world's own time limit as `max_episode_steps`: Gymnasium's `make` stores None there, the
+    id being registered without a `TimeLimit` (the world ends episodes itself, and a continuing one never)."""
+    if spec is None or spec.max_episode_steps is not None:
+        return spec
+    return dataclasses.replace(spec, max_episode_steps=env.scenario.max_steps)
+
+
+def _reset_mask(mask: Any, num_envs: int) -> np.ndarray | None:
+    """`options["reset_mask"]` checked as Gymnasium's own vector envs check it."""
+    if mask is None:
+        return None
+    if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (num_envs,):
+        raise TypeError(f"options['reset_mask']: a numpy bool array of shape ({num_envs},), got {mask!r}")
+    if not mask.any():
+        raise ValueError("options['reset_mask']: at least one world to reset, got none")
+    return mask
 
 
 def _info(out: StepOutput, i: int | slice) -> dict[str, Any]:
@@ -182,6 +209,9 @@ class NavigationGymEnv(gym.Env):
         self.world = World(self.scenario, 1, device=device, seed=0, compile=compile_sim)
         self._action = torch.zeros(1, dtype=torch.long)  # refilled each step: a step's Python costs count at B = 1
 
+    spec = property(lambda self: self._spec, lambda self, spec: setattr(self, "_spec", with_time_limit(spec, self)))
+    _spec: EnvSpec | None = None
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         world_seed = int(self.np_random.integers(0, 2**62))
@@ -198,7 +228,19 @@ class NavigationGymEnv(gym.Env):
 
 
 class NavigationVectorEnv(VectorEnv):
-    """B robots in B worlds stepped as one batch; finished worlds reset in the same step (`final_obs` in info)."""
+    """B robots in B worlds stepped as one batch: `gym.make_vec("qnav/Navigation-v0", num_envs=B)`.
+
+    The vector API as Gymnasium defines it for same-step autoreset (`metadata["autoreset_mode"]`):
+    - `step`: a world whose episode ended starts a new one in the same step; its last observation is
+      `info["final_obs"]` and its last step's info `info["final_info"]`, where `info["_final_obs"]` and
+      `info["_final_info"]` are true (the arrays hold every world's; read only those rows). `info` itself holds
+      every world's `caught`, `contacts`, `clearance` and `wall_contact` of this step.
+    - `reset(seed=s)`: one generator seeded from `s` starts the whole batch (fast at any B);
+      `reset(seed=[s0, s1, ...])`: world i starts as `gym.make(id).reset(seed=si)` would (a None: at random),
+      one world after another, and the batch's later draws come from a generator seeded by the whole list.
+    - `reset(options={"reset_mask": mask})`: only the worlds where the (B,) bool array is true start anew.
+    - `max_episode_steps=N` sets the scenario's `max_steps`; `spec.max_episode_steps` reads the world's limit.
+    """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.SAME_STEP}
 
@@ -209,8 +251,11 @@ class NavigationVectorEnv(VectorEnv):
         device: str = "cpu",
         compile_sim: bool = False,
         render_mode: str | None = "rgb_array",
+        max_episode_steps: int | None = None,
         **overrides: Any,
     ) -> None:
+        if max_episode_steps is not None:
+            overrides["max_steps"] = max_episode_steps
         self.scenario = scenario_of(scenario, overrides)
         self.num_envs = num_envs
         self.world = World(self.scenario, num_envs, device=device, seed=0, compile=compile_sim)
@@ -221,18 +266,40 @@ class NavigationVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self.autoreset_mode = AutoresetMode.SAME_STEP  # where TorchRL's GymWrapper looks for it
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        world_seed = int(self.np_random.integers(0, 2**62))
-        return self.world.reset(seed=world_seed).cpu().numpy(), {}
+    spec = property(lambda self: self._spec, lambda self, spec: setattr(self, "_spec", with_time_limit(spec, self)))
+    _spec: EnvSpec | None = None
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        mask = _reset_mask((options or {}).get("reset_mask"), self.num_envs)
+        if seed is None or isinstance(seed, int):
+            super().reset(seed=seed)
+            world_seed = int(self.np_random.integers(0, 2**62))
+            self.world.reset(None if mask is None else torch.as_tensor(mask), seed=world_seed)
+        else:
+            self._reset_each(list(seed), mask)
+        return self.world.obs.cpu().numpy(), {"clearance": self.world.clearance().cpu().numpy()}
+
+    def _reset_each(self, seeds: list[int | None], mask: np.ndarray | None) -> None:
+        """World i starts from seeds[i] as a single env's reset would; then one generator for the batch."""
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seed: a list of {self.num_envs} seeds (one per world), got {len(seeds)}")
+        seeds = [int(self.np_random.integers(0, 2**62)) if s is None else s for s in seeds]
+        one = torch.zeros(self.num_envs, dtype=torch.bool)
+        for i in np.flatnonzero(mask) if mask is not None else range(self.num_envs):
+            one[i] = True
+            self.world.reset(one, seed=start_seed(seeds[i]))
+            one[i] = False
+        self.world.generator.manual_seed(int(np.random.SeedSequence(seeds).generate_state(1, np.uint64)[0] >> 2))
 
     def step(self, actions):
         out = self.world.step(torch.as_tensor(np.asarray(actions)))
         done = out.terminated | out.truncated
         info = _info(out, slice(None))
         if bool(done.any()):
-            info["final_obs"] = out.obs.cpu().numpy()
-            info["_final_obs"] = done.cpu().numpy()
+            ended = done.cpu().numpy()
+            info["final_info"] = info | {f"_{key}": ended for key in INFO}
+            info["_final_info"] = ended
+            info["final_obs"], info["_final_obs"] = out.obs.cpu().numpy(), ended
             self.world.reset(done)
         return (
             self.world.obs.cpu().numpy(),
