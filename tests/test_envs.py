@@ -175,3 +175,18 @@ def test_make_vec_follows_the_vector_api_seed_lists_reset_mask_final_info_time_l
     assert [np.array_equal(a, b) for a, b in zip(kept, last, strict=True)] == [False, True, True, False]
     with pytest.raises(TypeError, match="reset_mask"):
         envs.reset(options={"reset_mask": [True, False, False, True]})
+
+
+def test_sb3_make_vec_env_from_the_id_is_one_batch_with_episode_records():
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from qnav.envs.sb3_env import NavigationSB3VecEnv, make_vec_env
+
+    env = make_vec_env(qnav.GYM_ID, n_envs=4, seed=7, env_kwargs={"scenario": "stationary", "max_steps": 5})
+    assert isinstance(env, VecMonitor) and isinstance(env.venv, NavigationSB3VecEnv) and env.num_envs == 4
+    env.reset()
+    for _ in range(5):
+        _, _, done, infos = env.step(np.zeros(4, dtype=np.int64))
+    assert done.all() and all(info["episode"]["l"] == 5 for info in infos)
+    with pytest.raises(ValueError, match="env_id"):
+        make_vec_env("CartPole-v1", n_envs=2)

@@ -2,8 +2,10 @@
 (`pip install qnav[sb3]`).
 
     from stable_baselines3 import PPO
-    from qnav.envs.sb3_env import NavigationSB3VecEnv
-    PPO("MlpPolicy", NavigationSB3VecEnv(64, "dynamic", compile_sim=True)).learn(200_000)
+    from qnav.envs.sb3_env import make_vec_env
+    PPO("MlpPolicy", make_vec_env("qnav/Navigation-v0", n_envs=64)).learn(200_000)
+
+SB3's own `make_vec_env(id, n_envs=64)` would step 64 single-world copies one after another (`DummyVecEnv`).
 
 Finished worlds reset in the same step, as SB3 expects: `infos[i]["terminal_observation"]` holds the last
 observation and `infos[i]["TimeLimit.truncated"]` says whether the episode was cut by `max_steps`.
@@ -14,13 +16,29 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
+from qnav import GYM_ID
 from qnav.envs.gym_env import NavigationVectorEnv
 from qnav.sim import ScenarioConfig
 
 
+def make_vec_env(
+    env_id: str = GYM_ID, n_envs: int = 1, seed: int | None = None, env_kwargs: dict[str, Any] | None = None
+) -> VecEnv:
+    """SB3's `make_vec_env` for qnav's id: the n_envs worlds as one batch, with `VecMonitor` recording episodes
+    as SB3's per-env `Monitor` would; `env_kwargs` are `gym.make`'s (`scenario=`, `compile_sim=`, fields)."""
+    if env_id != GYM_ID:
+        raise ValueError(f"env_id: qnav's batched VecEnv is {GYM_ID!r}, got {env_id!r} (use SB3's make_vec_env)")
+    env = NavigationSB3VecEnv(n_envs, **(env_kwargs or {}))
+    if seed is not None:
+        env.seed(seed)
+    return VecMonitor(env)
+
+
 class NavigationSB3VecEnv(VecEnv):
+    """`num_envs` worlds of one scenario as an SB3 `VecEnv`, stepped as one batch (`NavigationVectorEnv`)."""
+
     def __init__(
         self,
         num_envs: int,
