@@ -95,7 +95,7 @@ CASES = [
     ("ui", ["tracking_uri=sqlite:///a.db", "tracking.tracking_uri=sqlite:///b.db"], "tracking_uri: the deprecated"),
     ("report", ["baselines=[random,potentail_field]"], "baselines: unknown baselines 'potentail_field' (choose from"),
     ("tune", ["space=dqn_dynamic", "n_trials=0"], "n_trials: must be > 0"),
-    ("tune", ["space=dqn_dynamic", "eval_seeds=[0,1]"], "eval_seeds: [0, 1] are evaluation seeds of the reports"),
+    ("tune", ["space=dqn_dynamic", "eval_seeds=[1000,1]"], "eval_seeds: [1000] are report seeds"),
     ("tune", ["space=dqn_dynamic", "interim_every=-1"], "interim_every: must be >= 0"),
     ("tune", ["space=dqn_dynamic", "tracking.tracking_uri=bogus:x"], "tracking.tracking_uri"),
     ("tune", ["space=dqn_dynamic", "pruner.kind=mediam"], "pruner.kind: unknown kind 'mediam' (choose from median,"),

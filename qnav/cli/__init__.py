@@ -12,6 +12,7 @@ COMMANDS = {
     "report": ("qnav.cli.report", "the paper's experiments: brains vs baselines per scenario, table and Fig. 5"),
     "compare": ("qnav.cli.compare", "compare MLflow runs: a table (CSV, Markdown) and a chart of chosen metrics"),
     "tune": ("qnav.cli.tune", "an Optuna study over a search space of sweeps/tune/, each trial a training run"),
+    "study": ("qnav.cli.study", "a question answered on report seeds: arms x training seeds vs baselines, paired"),
     "ui": ("qnav.cli.ui", "the MLflow UI on 127.0.0.1 over the project's store; prints the runs table's URL"),
     "bench-train": ("qnav.cli.bench_train", "training frames/s: the TorchRL pipeline vs a pure torch loop"),
     "bench": ("qnav.cli.bench", "env-steps per second of the simulator and the TorchRL env"),

@@ -38,8 +38,12 @@ if not (ROOT / "conf" / "train.yaml").is_file():  # an installed qnav: the build
     ROOT = Path(__file__).resolve().parents[1] / "_data"
 CONF_DIR = str(ROOT / "conf")
 SWEEPS_DIR = ROOT / "sweeps"  # `+sweep=<name>`: sweeps/<name>.yaml; `qnav tune space=<name>`: sweeps/tune/<name>.yaml
-REPORT_SEEDS = (0, 1, 2, 3, 4)  # the evaluation seeds `qnav evaluate` and `qnav report` use by default
-TUNE_SEEDS = (100, 101, 102)  # the evaluation seeds `qnav tune` scores trials on: never a report's
+# Evaluation seeds come in two disjoint sets (docs/metrics.md, "The protocol"). Development seeds are what
+# `qnav evaluate`, `qnav tune`, training's own evaluation and every search over levers look at; report seeds
+# only `qnav study` and `qnav report` use, so no choice is ever made on the worlds a published figure comes from.
+DEV_SEEDS = (0, 1, 2, 3, 4)  # the default of `qnav evaluate`
+TUNE_SEEDS = (100, 101, 102)  # development seeds too: those `qnav tune` scores trials on
+REPORT_SEEDS = (1000, 1001, 1002, 1003, 1004)  # `qnav study`, `qnav report`; a choice made on them moves to 1005-
 
 
 class PolicyKind(StrEnum):
@@ -106,7 +110,7 @@ class EvaluateConfig:
     explore: float = 0.0  # epsilon while evaluating a brain: random actions at this rate (0: greedy)
     num_envs: int = 64  # worlds per seed, stepped together
     steps: int = 1000  # recorded ticks per world and seed (continuing scenarios: raised to reach 500k in all)
-    seeds: list[int] = field(default_factory=lambda: list(REPORT_SEEDS))  # independent, disjoint from training
+    seeds: list[int] = field(default_factory=lambda: list(DEV_SEEDS))  # development seeds; disjoint from training
     burn_in: int | None = None  # unrecorded ticks first; null: 10,000 for a continuing scenario, else 0
     min_ticks: int = 500_000  # continuing scenarios: the fewest robot-ticks measured, all seeds together
     record_steps: int = 1000  # ticks of world 0's first episode kept for Fig. 5, the trajectory and the GIF
@@ -283,7 +287,7 @@ class TuneConfig:
             raise ConfigError("eval_seeds: a trial needs at least one evaluation seed")
         shared = sorted(set(self.eval_seeds) & set(REPORT_SEEDS))
         if shared:  # metrics.md: a tuner's seeds are disjoint from the ones reports use
-            raise ConfigError(f"eval_seeds: {shared} are evaluation seeds of the reports (0-4): choose others")
+            raise ConfigError(f"eval_seeds: {shared} are report seeds ({report_seed_range()}): choose others")
 
 
 @dataclass
@@ -300,6 +304,96 @@ class UIConfig:
         check_positive(self, "", "port", "startup_timeout")
 
 
+def report_seed_range() -> str:
+    return f"{REPORT_SEEDS[0]}-{REPORT_SEEDS[-1]}"
+
+
+class LauncherKind(StrEnum):
+    """Where a study's training jobs run: Hydra's launchers (`hydra/launcher=<name>`)."""
+
+    basic = "basic"  # one after another, in a `qnav train -m` process of their own
+    joblib = "joblib"  # in parallel on this machine (`launcher_overrides=[hydra.launcher.n_jobs=2]`)
+    submitit_local = "submitit_local"
+    slurm = "slurm"  # as SLURM jobs (conf/hydra/launcher/slurm.yaml)
+
+
+@dataclass
+class StudySpec:
+    """A question put to the platform (`conf/study/<name>.yaml`): its arms, how many training seeds each gets and
+    where they are judged, all fixed before anything runs (metrics.md)."""
+
+    name: str = MISSING  # the study's folder (outputs/study/<name>) and MLflow parent run; a rerun resumes it
+    arms: dict[str, list[str]] = field(default_factory=dict)  # learned arms: label -> its `qnav train` overrides
+    baselines: list[Baseline] = field(default_factory=lambda: [Baseline.potential_field, Baseline.greedy])
+    train_seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # each learned arm trains one brain per seed
+    train: list[str] = field(default_factory=list)  # `qnav train` overrides every arm shares (before the arm's own)
+    scenarios: list[str] = field(default_factory=list)  # presets judged on; empty: the reference arm's own scenario
+    reference: str | None = None  # the arm the others are compared with first; null: the first arm
+    metrics: list[str] = field(
+        default_factory=lambda: ["reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate"]
+    )  # the figures tabulated and compared (the first one is the headline)
+
+    def __post_init__(self) -> None:
+        self.baselines = [choice(Baseline, b, f"study.baselines[{i}]") for i, b in enumerate(self.baselines)]
+        if not self.arms and not self.baselines:
+            raise ConfigError("study.arms: a study needs at least one arm or baseline")
+        for label in [*self.arms, *map(str, self.baselines)]:
+            if not label or not all(c.isalnum() or c in "_-+." for c in label):
+                raise ConfigError(f"study.arms: {label!r} is no name for an arm (letters, digits, _-+. only)")
+        clash = sorted(set(self.arms) & set(map(str, self.baselines)))
+        if clash:
+            raise ConfigError(f"study.arms: {clash} name a baseline too")
+        if self.arms and not self.train_seeds:
+            raise ConfigError("study.train_seeds: a learned arm needs at least one training seed")
+        if len(set(self.train_seeds)) != len(self.train_seeds):
+            raise ConfigError(f"study.train_seeds: {self.train_seeds} repeats a seed")
+        if self.reference is not None and self.reference not in self.arms:
+            raise ConfigError(f"study.reference: {self.reference!r} is not one of the arms {sorted(self.arms)}")
+        if not self.metrics:
+            raise ConfigError("study.metrics: a study compares at least one figure")
+
+
+@dataclass
+class StudyConfig:
+    """`qnav study`: train every arm's seeds, evaluate every brain and baseline on the same report seeds, and
+    write the paired comparison (docs/metrics.md, "The protocol")."""
+
+    study: StudySpec = MISSING
+    seeds: list[int] = field(default_factory=lambda: list(REPORT_SEEDS))  # the report seeds every arm is judged on
+    num_envs: int = 64  # worlds per evaluation seed
+    steps: int = 1000  # recorded ticks per world (continuing scenarios: raised to reach min_ticks)
+    burn_in: int | None = None  # null: 10,000 ticks for a continuing scenario, else 0
+    min_ticks: int = 500_000  # continuing scenarios: the fewest robot-ticks measured, all seeds together
+    launcher: LauncherKind = LauncherKind.basic  # where the training jobs run
+    launcher_overrides: list[str] = field(default_factory=list)  # e.g. [hydra.launcher.n_jobs=2]
+    retrain: bool = False  # train again even where a finished run of the same config and commit exists
+    compile_sim: bool = True  # torch.compile the evaluation worlds (a build once, far faster ticks)
+    device: str = "cpu"
+    threads: int = 1
+    output: str | None = None  # also copy the report into this folder (e.g. docs/results/studies/<name>)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    progress: bool = True  # progress bars over the evaluations
+
+    def __post_init__(self) -> None:
+        self.launcher = choice(LauncherKind, self.launcher, "launcher")
+        check_positive(self, "", "num_envs", "steps", "min_ticks", "threads")
+        check_device("device", self.device)
+        if not self.seeds:
+            raise ConfigError("seeds: a study is judged on at least one evaluation seed")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ConfigError(f"seeds: {self.seeds} repeats a seed")
+        if self.burn_in is not None and self.burn_in < 0:
+            raise ConfigError(f"burn_in: must be >= 0 or null, got {self.burn_in}")
+
+    @property
+    def seed_set(self) -> str:
+        """Which of metrics.md's two sets the evaluation seeds belong to."""
+        development = set(self.seeds) & {*DEV_SEEDS, *TUNE_SEEDS}
+        if not development:
+            return "report"
+        return "development" if development == set(self.seeds) else "mixed"
+
+
 SWEEP_COMMANDS = ("train", "evaluate")  # the commands that take `-m +sweep=<name>`
 SCHEMAS = {  # primary config -> its dataclass (conf/<name>.yaml lists <name>_schema first)
     "demo": DemoConfig,
@@ -310,6 +404,7 @@ SCHEMAS = {  # primary config -> its dataclass (conf/<name>.yaml lists <name>_sc
     "report": ReportConfig,
     "tune": TuneConfig,
     "ui": UIConfig,
+    "study": StudyConfig,
 }
 
 

@@ -24,7 +24,7 @@ from omegaconf import DictConfig
 from qnav import tracking
 from qnav.cli.app import job_configs, mark_started, sweep_overrides
 from qnav.tracking import experiment_name
-from qnav.tracking.sweeps import ENV, Sweep, finish_parent, start_parent
+from qnav.tracking.sweeps import ENV, STUDY_PARENT_ENV, Sweep, finish_parent, start_parent
 
 
 def sweep_definition(config: DictConfig) -> tuple[dict[str, str], tuple[str, ...]]:
@@ -66,6 +66,8 @@ class SweepCallback(Callback):
         sweep_id = f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(2)}"
         sweep_dir = str(Path(str(config.hydra.sweep.dir)).resolve())
         tags = {"qnav.sweep_command": self.command, "qnav.sweep_dir": sweep_dir}
+        if os.environ.get(STUDY_PARENT_ENV):  # an arm of `qnav study`: its sweep folds under the study's run
+            tags["mlflow.parentRunId"] = os.environ[STUDY_PARENT_ENV]
         params, swept = sweep_definition(config)
         self.sweep = start_parent(uri, experiment_id, sweep_id, sweep_id, params, tags, swept)
         self.sweep.export()

@@ -21,6 +21,7 @@ from qnav.eval.metrics import POOL_IGNORE
 from qnav.tracking import experiment_name, setup_experiment
 
 ENV = "QNAV_SWEEP"  # how a sweep's jobs, in whatever process a launcher starts, find their parent run
+STUDY_PARENT_ENV = "QNAV_STUDY_PARENT"  # `qnav study` runs each arm as a sweep folded under the study's run
 SUMMARY_COLUMNS = ("run_id", "tags.mlflow.runName", "tags.qnav.job_overrides", "status")
 
 

@@ -1,0 +1,378 @@
+"""`qnav study`: a question answered by the protocol of docs/metrics.md.
+
+A study (`conf/study/<name>.yaml`) names learned arms (`qnav train` override lists), fixed baselines, the
+training seeds and the scenarios to judge on, all before anything runs. The command
+
+1. composes and checks every job's training config (a bad override ends it before anything exists);
+2. trains the seeds each arm is missing, one `qnav train -m seed=...` per arm under the chosen Hydra launcher
+   (basic, joblib, submitit_local, slurm), into `outputs/study/<name>/train/<arm>/s<seed>`; a finished run of
+   the same config and commit is reused, a run killed after a checkpoint is resumed;
+3. evaluates every brain and baseline on the same report seeds (`seeds`), each evaluation a child run;
+4. writes the report (per-scenario tables, the paired comparisons, IQM and probability of improvement, CSVs,
+   learning curves with bands over seeds, a reward-against-contacts scatter) into the study's parent run.
+
+The MLflow tree: the study's parent run, under it one sweep per arm (its training runs under that) and the
+evaluations.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+from hydra import compose
+from omegaconf import OmegaConf
+
+from qnav.cli.app import fail, hydra_app, log
+from qnav.cli.schema import StudyConfig, TrainConfig
+from qnav.sim import ConfigError, ScenarioConfig, make_scenario
+from qnav.tracking.sweeps import STUDY_PARENT_ENV
+
+JOB_FILE = "study_job.json"  # a finished training job: its overrides, the commit that trained it, its run
+
+
+def arm_jobs(cfg: StudyConfig) -> dict[str, dict[int, tuple[list[str], TrainConfig]]]:
+    """Every arm's training job per seed: its overrides and its composed, checked config (exit 2 if one fails)."""
+    jobs: dict[str, dict[int, tuple[list[str], TrainConfig]]] = {}
+    for arm, own in cfg.study.arms.items():
+        jobs[arm] = {}
+        overrides = [*cfg.study.train, *own]
+        for seed in cfg.study.train_seeds:
+            try:
+                job = OmegaConf.to_object(compose("train", overrides=[*overrides, f"seed={seed}"]))
+            except Exception as error:  # Hydra's and OmegaConf's errors, and our ConfigError
+                fail(f"study.arms.{arm}: {' '.join(overrides) or '(defaults)'}: {error}".splitlines()[0])
+            jobs[arm][seed] = (overrides, job)
+    return jobs
+
+
+def judged_scenarios(cfg: StudyConfig, jobs: dict) -> dict[str, ScenarioConfig]:
+    """The scenarios every method is judged on: the named presets, else the reference arm's training scenario."""
+    if cfg.study.scenarios:
+        try:
+            return {name: make_scenario(name) for name in cfg.study.scenarios}
+        except (ConfigError, KeyError, ValueError) as error:
+            fail(f"study.scenarios: {error}")
+    if not jobs:
+        fail("study.scenarios: a study of baselines alone names the scenarios to judge them on")
+    reference = cfg.study.reference or next(iter(jobs))
+    scenario = next(iter(jobs[reference].values()))[1].scenario
+    return {scenario.name: scenario}
+
+
+def code_state() -> tuple[str, bool]:
+    from qnav import tracking
+
+    return tracking.git_commit(), tracking.git_dirty()
+
+
+def saved_config(job_dir: Path) -> dict | None:
+    path = job_dir / "config.yaml"
+    return OmegaConf.to_container(OmegaConf.load(path), resolve=True) if path.exists() else None
+
+
+def as_dict(job: TrainConfig) -> dict:
+    return OmegaConf.to_container(OmegaConf.structured(job), resolve=True)
+
+
+def job_state(job_dir: Path, job: TrainConfig, commit: str, retrain: bool) -> str:
+    """`done` (reusable: the same config and commit, finished), `resume` (a checkpoint of the same config),
+    `stale` (something else is there), or `new`."""
+    if not job_dir.exists():
+        return "new"
+    same_config = saved_config(job_dir) == as_dict(job)
+    marker = job_dir / JOB_FILE
+    if same_config and not retrain and marker.exists() and json.loads(marker.read_text())["commit"] == commit:
+        return "done"
+    if same_config and not retrain and (job_dir / "checkpoint.pt").exists() and not marker.exists():
+        return "resume"
+    return "stale"
+
+
+def trained_artifact(job_dir: Path) -> Path | None:
+    """The brain folder (or the Q-table's) that a finished training job left."""
+    for name in ("brain", "tabular_q"):
+        if (job_dir / name).is_dir():
+            return job_dir / name
+    return None
+
+
+def train_arms(cfg: StudyConfig, jobs: dict, study_dir: Path, uri: str, experiment: str, parent: str) -> dict:
+    """Train what is missing; returns {arm: {seed: job dir}} of every finished job. Exits 1 if a job failed."""
+    commit, dirty = code_state()
+    if dirty:
+        log.warning("the working tree has uncommitted changes: runs are matched by commit %s alone", commit[:10])
+    qnav = [sys.executable, "-m", "qnav.cli"]
+    env = {**os.environ, STUDY_PARENT_ENV: parent}
+    tracking = [f"tracking.tracking_uri={uri}", f"tracking.experiment={experiment}"]
+    finished: dict[str, dict[int, Path]] = {}
+    failed = []
+    for arm, seeds in jobs.items():
+        arm_dir = study_dir / "train" / arm
+        todo = []
+        for seed, (_, job) in seeds.items():
+            job_dir = arm_dir / f"s{seed}"
+            state = job_state(job_dir, job, commit, cfg.retrain)
+            if state == "done":
+                print(f"qnav: {arm} seed {seed}: reused ({job_dir})")
+                continue
+            if state == "stale":
+                aside = job_dir.with_name(f"{job_dir.name}.stale-{time.strftime('%Y%m%d-%H%M%S')}")
+                print(f"qnav: {arm} seed {seed}: another config or commit was there, moved to {aside.name}")
+                job_dir.rename(aside)
+            if state == "resume":
+                print(f"qnav: {arm} seed {seed}: resuming the run killed in {job_dir}")
+                code = subprocess.call([*qnav, "train", f"resume={job_dir}"], env=env)
+                failed += [f"{arm} seed {seed}"] if code else []
+                continue
+            todo.append(seed)
+        if todo:
+            overrides = next(iter(seeds.values()))[0]
+            command = [
+                *qnav,
+                "train",
+                "-m",
+                *overrides,
+                *tracking,
+                f"tracking.run_name={cfg.study.name}-{arm}",
+                f"seed={','.join(map(str, todo))}",
+                f"hydra.sweep.dir={arm_dir}",
+                "hydra.sweep.subdir=s${seed}",
+            ]
+            if cfg.launcher != "basic":
+                command += [f"hydra/launcher={cfg.launcher}", *cfg.launcher_overrides]
+            print(f"qnav: training {arm}, seeds {todo}: {shlex.join(command[2:])}")
+            if subprocess.call(command, env=env):
+                failed.append(f"{arm} (seeds {todo})")
+        for seed in seeds:
+            job_dir = arm_dir / f"s{seed}"
+            if trained_artifact(job_dir) is None:
+                continue
+            if not (job_dir / JOB_FILE).exists():
+                marker = {"arm": arm, "seed": seed, "overrides": seeds[seed][0], "commit": commit, "dirty": dirty}
+                (job_dir / JOB_FILE).write_text(json.dumps(marker, indent=1) + "\n")
+            finished.setdefault(arm, {})[seed] = job_dir
+    if failed:
+        print(f"qnav: training failed for {', '.join(failed)}; rerun the same command to resume", file=sys.stderr)
+        raise SystemExit(1)
+    return finished
+
+
+def make_policy(artifact: Path, scenario: ScenarioConfig, device: str):
+    """The greedy policy of a brain folder or a Q-table folder, checked against the scenario."""
+    from qnav.agents.brain import load_brain
+    from qnav.baselines.tabular import TabularQ
+
+    if artifact.name == "tabular_q":
+        return TabularQ.load(artifact, scenario).act
+    brain = load_brain(artifact, device)
+    brain.check_compatible(scenario)
+    return brain.act
+
+
+def evaluation_key(cfg: StudyConfig, scenario: ScenarioConfig, source: str) -> dict:
+    """What an evaluation's figures depend on: reused only when all of it matches."""
+    return {
+        "source": source,
+        "scenario": OmegaConf.to_container(OmegaConf.structured(scenario), resolve=True),
+        "seeds": list(cfg.seeds),
+        "num_envs": cfg.num_envs,
+        "steps": cfg.steps,
+        "burn_in": cfg.burn_in,
+        "min_ticks": cfg.min_ticks,
+    }
+
+
+def evaluate_one(cfg, scenario, name, policy_factory, source, out_dir, tags, experiment_id) -> pd.DataFrame:
+    """One method on one scenario over the report seeds, as a child run; reused when its key matches."""
+    import mlflow
+
+    from qnav import tracking
+    from qnav.eval import evaluate
+    from qnav.eval.summary import log_evaluation
+
+    key = evaluation_key(cfg, scenario, source)
+    done = out_dir / "evaluation.json"
+    if done.exists() and json.loads(done.read_text()) == key and (out_dir / "seeds.csv").exists():
+        return pd.read_csv(out_dir / "seeds.csv")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    result = evaluate(
+        scenario,
+        policy_factory(),
+        cfg.num_envs,
+        cfg.steps,
+        tuple(cfg.seeds),
+        cfg.device,
+        burn_in=cfg.burn_in,
+        compile=cfg.compile_sim,
+        min_ticks=cfg.min_ticks,
+        progress=f"{name} on {scenario.name}" if cfg.progress else None,
+    )
+    label = f"eval-{name}-{scenario.name}"
+    with tracking.tracked_run(run_name=label, tags=tags, experiment_id=experiment_id):
+        mlflow.log_params({"seeds": list(cfg.seeds), "num_envs": cfg.num_envs, "source": source})
+        log_evaluation(result, scenario, name, label, out_dir)
+    done.write_text(json.dumps(key, indent=1) + "\n")
+    return result.seed_table()
+
+
+def evaluate_all(cfg, scenarios, finished, study_dir, experiment_id, parent) -> list:
+    """Every brain and baseline on every judged scenario: the study's `Scenario` books."""
+    from qnav.baselines import make_baseline
+    from qnav.eval.study import Method, Scenario
+
+    books = []
+    base = {"qnav.command": "evaluate", "qnav.study": cfg.study.name, "mlflow.parentRunId": parent}
+    for scenario_name, scenario in scenarios.items():
+        book = Scenario(scenario_name)
+        for arm, seeds in finished.items():
+            method = book.methods.setdefault(arm, Method(arm, learned=True))
+            for seed, job_dir in sorted(seeds.items()):
+                artifact = trained_artifact(job_dir)
+                run = json.loads((job_dir / JOB_FILE).read_text())
+                tags = base | {"qnav.arm": arm, "qnav.train_seed": str(seed), "qnav.scenario": scenario_name}
+                tags |= {"qnav.policy": arm, "qnav.brain": str(artifact), "qnav.train_commit": run["commit"]}
+                out = study_dir / "eval" / scenario_name / arm / f"s{seed}"
+                factory = lambda artifact=artifact, scenario=scenario: make_policy(artifact, scenario, cfg.device)
+                source = f"{artifact} @ {run['commit']}"
+                method.runs[seed] = evaluate_one(
+                    cfg, scenario, f"{arm}-s{seed}", factory, source, out, tags, experiment_id
+                )
+        for baseline in cfg.study.baselines:
+            tags = base | {"qnav.arm": str(baseline), "qnav.policy": str(baseline), "qnav.scenario": scenario_name}
+            out = study_dir / "eval" / scenario_name / str(baseline)
+            factory = lambda b=baseline, scenario=scenario: make_baseline(b, scenario)
+            table = evaluate_one(cfg, scenario, str(baseline), factory, str(baseline), out, tags, experiment_id)
+            book.methods[str(baseline)] = Method(str(baseline), learned=False, runs={0: table})
+        books.append(book)
+    return books
+
+
+def learning_curves(finished: dict) -> dict[str, list[pd.DataFrame]]:
+    """Each arm's training curves (frames, wall seconds from the logged rate, the training figures)."""
+    curves = {}
+    for arm, seeds in finished.items():
+        for job_dir in seeds.values():
+            path = job_dir / "learning_curves.csv"
+            if path.exists():
+                frame = pd.read_csv(path)
+                if "frames_per_s" in frame.columns:
+                    frame["seconds"] = frame["frames"] / frame["frames_per_s"]
+                    curves.setdefault(arm, []).append(frame)
+    return curves
+
+
+def write_report(cfg, books, finished, study_dir: Path, command: str) -> tuple[Path, str]:
+    """The report folder (Markdown, CSVs, PNGs) and its Markdown."""
+    from qnav.eval.study import comparisons, comparisons_markdown, learning_bands, scatter, summary, summary_markdown
+
+    report = study_dir / "report"
+    report.mkdir(exist_ok=True)
+    seeds, metrics = list(cfg.seeds), list(cfg.study.metrics)
+    commit, dirty = code_state()
+    arms = ", ".join(f"{arm} ({len(s)} training seeds)" for arm, s in finished.items()) or "none"
+    lines = [
+        f"# Study `{cfg.study.name}`",
+        "",
+        f"Made by `{command}` at commit {commit[:10]}{' (uncommitted changes)' if dirty else ''}, "
+        f"{time.strftime('%Y-%m-%d')}.",
+        "",
+        f"- Learned arms: {arms}; fixed policies: {', '.join(map(str, cfg.study.baselines)) or 'none'}.",
+        f"- Judged on {cfg.seed_set} seeds {seeds}, {cfg.num_envs} worlds x {cfg.steps} ticks each "
+        "(continuing scenarios: metrics.md's steady state).",
+        "- ± is a 95% Student's t interval: over training seeds (each brain's mean over the evaluation seeds) for "
+        "a learned arm, over evaluation seeds for a fixed policy. n is stated.",
+        "- A beats B when the 95% interval of the paired difference excludes 0 (paired over training seeds when "
+        "either side is learned, over evaluation seeds between two fixed policies). IQM and P(A better) come with "
+        "95% stratified bootstrap intervals over training seeds (rliable's estimators).",
+    ]
+    summaries, compared = [], []
+    for book in books:
+        table = summary(book, metrics, seeds).assign(scenario=book.name)
+        pairs = comparisons(book, metrics, seeds, cfg.study.reference).assign(scenario=book.name)
+        summaries.append(table)
+        compared.append(pairs)
+        lines += ["", f"## {book.name}", "", summary_markdown(table, metrics), "", comparisons_markdown(pairs)]
+    scores = pd.concat(
+        [
+            t.assign(scenario=b.name, method=m.name, train_seed=s if m.learned else None)
+            for b in books
+            for m in b.methods.values()
+            for s, t in m.runs.items()
+        ],
+        ignore_index=True,
+    )
+    scores.to_csv(report / "scores.csv", index=False)
+    pd.concat(summaries, ignore_index=True).to_csv(report / "summary.csv", index=False)
+    pd.concat(compared, ignore_index=True).to_csv(report / "comparisons.csv", index=False)
+    pictures = [scatter(books, seeds, report / "reward_vs_contacts.png")]
+    curves = learning_curves(finished)
+    if curves:
+        pictures.append(learning_bands(curves, report / "learning_curves.png"))
+    lines += ["", "## Pictures", ""] + [f"![{p.stem}]({p.name})" for p in pictures]
+    markdown = "\n".join(lines) + "\n"
+    (report / "report.md").write_text(markdown)
+    return report, markdown
+
+
+def open_parent(cfg: StudyConfig, uri: str, experiment_id: str, study_dir: Path) -> str:
+    """The study's parent run: the one an earlier `qnav study` of this folder made (resumed), or a new one."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient(uri)
+    where = str(study_dir.resolve())
+    found = client.search_runs(
+        [experiment_id], f"tags.`qnav.command` = 'study' and tags.`qnav.study_dir` = '{where}'", max_results=1
+    )
+    if found:
+        client.update_run(found[0].info.run_id, status="RUNNING")
+        return found[0].info.run_id
+    spec = OmegaConf.to_container(OmegaConf.structured(cfg.study), resolve=True)
+    run = client.create_run(
+        experiment_id,
+        run_name=f"study-{cfg.study.name}",
+        tags={"qnav.command": "study", "qnav.study": cfg.study.name, "qnav.study_dir": where},
+    )
+    for key, value in spec.items():
+        client.log_param(run.info.run_id, f"study.{key}", json.dumps(value)[:6000])
+    client.log_param(run.info.run_id, "seeds", json.dumps(list(cfg.seeds)))
+    return run.info.run_id
+
+
+@hydra_app("study")
+def main(cfg: StudyConfig) -> None:
+    import torch
+    from mlflow import MlflowClient
+
+    from qnav import tracking
+    from qnav.cli.app import run_dir
+
+    torch.set_num_threads(cfg.threads)
+    jobs = arm_jobs(cfg)
+    scenarios = judged_scenarios(cfg, jobs)
+    study_dir = run_dir()
+    command = " ".join(["qnav study", *sys.argv[1:]])
+    uri = cfg.tracking.tracking_uri or tracking.default_tracking_uri()
+    experiment = cfg.tracking.experiment or f"qnav-study-{cfg.study.name}"
+    experiment_id = tracking.setup_experiment(uri, experiment)
+    parent = open_parent(cfg, uri, experiment_id, study_dir)
+    client, status = MlflowClient(uri), "FAILED"
+    try:
+        finished = train_arms(cfg, jobs, study_dir, uri, experiment, parent)
+        books = evaluate_all(cfg, scenarios, finished, study_dir, experiment_id, parent)
+        report, markdown = write_report(cfg, books, finished, study_dir, command)
+        client.log_artifacts(parent, str(report), artifact_path="report")
+        if cfg.output:
+            shutil.copytree(report, cfg.output, dirs_exist_ok=True)
+        print(markdown)
+        print(f"qnav: study {cfg.study.name}: parent run {parent}, report in {report}")
+        status = "FINISHED"
+    finally:
+        client.set_terminated(parent, status)

@@ -1,0 +1,152 @@
+"""`qnav study` and its statistics: paired differences, the IQM's stratified bootstrap, the probability of
+improvement, and a whole study (train, reuse, evaluate on report seeds, report, MLflow tree)."""
+
+import subprocess
+import sys
+
+import mlflow
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as scipy_stats
+
+from qnav.eval import stats
+from qnav.eval.study import Method, Scenario, comparisons, pairs
+
+TINY = [  # a study's shared training overrides: seconds, not minutes
+    "algo.total_frames=2048",
+    "algo.warmup_frames=512",
+    "algo.batch_size=64",
+    "algo.updates_per_batch=2",
+    "collector.num_envs=8",
+    "collector.frames_per_batch=256",
+    "collector.compile_sim=false",
+    "collector.workers=0",  # the launcher tests start collector processes; here they would only cost time
+    "eval.steps=50",
+    "eval.num_envs=4",
+    "eval.seeds=[0]",
+    "scenario.max_steps=100",
+    "progress=false",
+]
+
+
+def test_t_interval_matches_scipy():
+    values = [0.1, 0.4, 0.35, 0.2]
+    mean, half, n = stats.t_interval(values)
+    low, high = scipy_stats.t.interval(0.95, 3, loc=np.mean(values), scale=scipy_stats.sem(values))
+    assert (n, mean) == (4, pytest.approx(0.2625)) and half == pytest.approx((high - low) / 2)
+    assert stats.format_interval(*stats.t_interval([0.5])) == "0.5 (n = 1)"  # never "± nan"
+
+
+def test_paired_difference_units_and_verdicts():
+    learned = np.array([[3.0, 3.2, 2.8], [2.9, 3.1, 3.0], [3.3, 3.0, 3.1]])  # 3 training seeds x 3 eval seeds
+    fixed = np.array([[1.0, 2.0, 1.5]])
+    reward = stats.paired_difference("reward_per_step", "dqn", learned, "pf", fixed)
+    assert (reward.n, reward.over) == (3, "training seeds")
+    assert reward.mean == pytest.approx(learned.mean() - fixed.mean()) and reward.verdict == "dqn beats pf"
+    contacts = stats.paired_difference("contacts_per_1k", "dqn", learned, "pf", fixed)
+    assert contacts.verdict == "pf beats dqn"  # fewer contacts is better
+    noisy = stats.paired_difference("reward_per_step", "a", np.array([[1.0], [0.0]]), "b", np.array([[0.5], [0.5]]))
+    assert noisy.verdict == "no difference shown"
+    two_fixed = stats.paired_difference("reward_per_step", "x", fixed, "y", fixed - 0.1)
+    assert (two_fixed.n, two_fixed.over) == (3, "evaluation seeds")
+    with pytest.raises(ValueError, match="same seeds"):
+        stats.paired_difference("reward_per_step", "a", learned, "b", fixed[:, :2])
+    with pytest.raises(ValueError, match="matched"):
+        stats.paired_difference("reward_per_step", "a", learned, "b", learned[:2])
+
+
+def test_iqm_bootstrap_and_probability_of_improvement():
+    scores = np.arange(12, dtype=float).reshape(4, 3)
+    assert stats.iqm(scores) == pytest.approx(np.mean(np.arange(3, 9)))  # the middle half of 0..11
+    value, low, high = stats.stratified_bootstrap(stats.iqm, scores, reps=500)
+    assert value == pytest.approx(5.5) and low < value < high
+    assert stats.stratified_bootstrap(stats.iqm, scores, reps=500) == (value, low, high)  # seeded
+    better, worse = scores + 100, scores
+    assert stats.probability_of_improvement(better, worse) == 1.0
+    assert stats.probability_of_improvement(better, worse, lower_is_better=True) == 0.0
+    assert stats.probability_of_improvement(scores, scores) == pytest.approx(0.5)
+
+
+def book():
+    seeds = [1000, 1001, 1002]
+
+    def table(values):
+        return pd.DataFrame({"seed": seeds, "reward_per_step": values, "contacts_per_1k": [1.0, 1.0, 1.0]})
+
+    learned = Method("dqn", True, {0: table([0.03, 0.031, 0.029]), 1: table([0.028, 0.03, 0.03])})
+    other = Method("dqn_small", True, {0: table([0.01, 0.012, 0.011]), 1: table([0.02, 0.01, 0.015])})
+    fixed = Method("random", False, {0: table([-0.005, -0.004, -0.006])})
+    return Scenario("dynamic", {"dqn": learned, "dqn_small": other, "random": fixed}), seeds
+
+
+def test_comparisons_pair_the_reference_with_everything_and_each_arm_with_the_baselines():
+    scenario, seeds = book()
+    assert pairs(scenario, "dqn") == [("dqn", "dqn_small"), ("dqn", "random"), ("dqn_small", "random")]
+    table = comparisons(scenario, ["reward_per_step"], seeds, "dqn", reps=200).set_index(["a", "b"])
+    assert table.loc[("dqn", "random"), "verdict"] == "dqn beats random"
+    assert table.loc[("dqn", "random"), "p_improvement"] == 1.0
+    assert table.loc[("dqn", "dqn_small"), "n"] == 2 and table.loc[("dqn", "random"), "paired_over"] == "training seeds"
+
+
+def run_study(tmp_path, *overrides, check=True):
+    args = [
+        sys.executable,
+        "-m",
+        "qnav.cli",
+        "study",
+        "study=two_recipes",
+        "study.name=tiny",
+        "study.train=[" + ",".join(f"'{o}'" for o in TINY) + "]",
+        "~study.arms.b",  # one learned arm, a: the defaults
+        "study.baselines=[random]",
+        "study.train_seeds=[0,1]",
+        "seeds=[1000,1001]",
+        "num_envs=4",
+        "steps=60",
+        "compile_sim=false",
+        "progress=false",
+        f"tracking.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}",
+        f"hydra.run.dir={tmp_path / 'study'}",
+        *overrides,
+    ]
+    return subprocess.run(args, capture_output=True, text=True, timeout=600, check=check)
+
+
+def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):
+    first = run_study(tmp_path)
+    report = tmp_path / "study" / "report"
+    markdown = (report / "report.md").read_text()
+    assert "## dynamic" in markdown and "a vs random" in markdown and "report seeds [1000, 1001]" in markdown
+    scores = pd.read_csv(report / "scores.csv")
+    assert sorted(scores.groupby("method")["seed"].apply(sorted).map(tuple)) == [(1000, 1000, 1001, 1001)] + [
+        (1000, 1001)
+    ]
+    compared = pd.read_csv(report / "comparisons.csv")
+    assert set(compared["verdict"]) <= {"a beats random", "random beats a", "no difference shown"}
+    assert (report / "reward_vs_contacts.png").exists() and (report / "learning_curves.png").exists()
+
+    mlflow.set_tracking_uri(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    runs = mlflow.search_runs(experiment_names=["qnav-study-tiny"])
+    parent = runs[runs["tags.qnav.command"] == "study"]
+    assert len(parent) == 1 and parent["status"].item() == "FINISHED"
+    parent_id = parent["run_id"].item()
+    evaluations = runs[runs["tags.qnav.study"].eq("tiny") & runs["tags.qnav.command"].eq("evaluate")]
+    assert len(evaluations) == 3 and (evaluations["tags.mlflow.parentRunId"] == parent_id).all()
+    arm = runs[runs["tags.qnav.command"] == "sweep"]
+    assert (arm["tags.mlflow.parentRunId"] == parent_id).all()
+    trained = runs[runs["tags.qnav.command"] == "train"]
+    assert len(trained) == 2 and set(trained["tags.mlflow.parentRunId"]) == set(arm["run_id"])
+
+    again = run_study(tmp_path)  # the same config and commit: nothing is trained or evaluated again
+    assert again.stdout.count(": reused") == 2 and "qnav: training" not in again.stdout, first.stdout[-2000:]
+    runs = mlflow.search_runs(experiment_names=["qnav-study-tiny"])
+    assert len(runs) == len(parent) + len(evaluations) + len(arm) + len(trained)
+    assert (runs[runs["tags.qnav.command"] == "study"]["status"] == "FINISHED").all()
+
+
+def test_a_bad_arm_override_stops_the_study_before_anything_exists(tmp_path):
+    result = run_study(tmp_path, "study.arms.a=[algo.lrr=1]", check=False)
+    assert result.returncode == 2, result.stderr
+    assert "study.arms.a" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "study").exists() and not (tmp_path / "mlflow.db").exists()
