@@ -15,7 +15,14 @@ from typing import Any
 
 from qnav.sim import maps
 from qnav.sim.errors import ConfigError
-from qnav.sim.layouts import GRID_LAYOUTS, Layout, free_area, grid_of, object_capacity, office_free_area
+from qnav.sim.layouts import (
+    GRID_LAYOUTS,
+    Layout,
+    grid_of,
+    measured_free_area,
+    object_capacity,
+    office_free_area,
+)
 
 
 class Boundary(StrEnum):
@@ -316,7 +323,7 @@ class ScenarioConfig:
         """What the object counts are multiplied by: the layout's free area over the office's (`object_counts`)."""
         if self.object_counts is ObjectCounts.fixed:
             return 1.0
-        return free_area(self) / office_free_area(self.object_radius + self.spawn_margin)
+        return measured_free_area(self) / office_free_area(self.object_radius + self.spawn_margin)
 
     @property
     def total_objects(self) -> int:

@@ -154,13 +154,13 @@ def rasterise_segments(segments: list[list[float]], rows: int, cols: int, cell: 
 
 
 def near(walls: Tensor, radius_cells: float) -> Tensor:
-    """Cells whose centre lies within `radius_cells` (centre to centre) of a wall cell."""
-    k = math.floor(radius_cells)
-    if k < 1:
-        return walls.clone()
+    """Cells whose centre lies within `radius_cells` (centre to centre) of a wall cell, the cells just outside
+    the grid counting as walls (the world's edge)."""
+    k = max(math.floor(radius_cells), 1)
     offsets = torch.arange(-k, k + 1, dtype=torch.float32)
     disc = ((offsets[:, None] ** 2 + offsets[None, :] ** 2) <= radius_cells**2).float()
-    hits = F.conv2d(walls.float()[None, None], disc[None, None], padding=k)[0, 0]
+    edged = F.pad(walls.float()[None, None], (1, 1, 1, 1), value=1.0)
+    hits = F.conv2d(edged, disc[None, None], padding=k)[0, 0, 1:-1, 1:-1]
     return hits > 0
 
 
@@ -256,13 +256,26 @@ def free_area(config: ScenarioConfig) -> float:
     return grid.areas[reach]
 
 
+def measured_free_area(config: ScenarioConfig) -> float:
+    """`free_area` as the grid measures it, for every layout (the paper's too, whose `free_area` is a formula):
+    what `object_counts: free_area` compares."""
+    if config.layout in GRID_LAYOUTS:
+        return free_area(config)
+    segments = tuple(tuple(seg) for seg in wall_segments(config))
+    return segments_free_area(segments, config.width, config.height, config.object_radius + config.spawn_margin)
+
+
 @lru_cache(maxsize=64)
-def office_free_area(reach: float) -> float:
-    """The free area of the presets' 700 x 500 office, measured as `free_area` measures a grid layout's
-    (`object_counts: free_area` scales the counts from it)."""
-    segments = box(0.0, 0.0, 700.0, 500.0) + OFFICE_ROOMS
-    walls = rasterise_segments(segments, math.ceil(500 / RASTER), math.ceil(700 / RASTER), RASTER)
+def segments_free_area(segments: tuple, width: float, height: float, reach: float) -> float:
+    """The area of the grid cells `reach` clear of the segments' cells, in world units squared."""
+    walls = rasterise_segments(list(segments), math.ceil(height / RASTER), math.ceil(width / RASTER), RASTER)
     return float((~near(walls, reach / RASTER)).sum()) * RASTER**2
+
+
+def office_free_area(reach: float) -> float:
+    """The free area of the presets' 700 x 500 office, as `measured_free_area` measures it."""
+    segments = tuple(tuple(seg) for seg in box(0.0, 0.0, 700.0, 500.0) + OFFICE_ROOMS)
+    return segments_free_area(segments, 700.0, 500.0, reach)
 
 
 def object_capacity(config: ScenarioConfig) -> int:
