@@ -9,6 +9,7 @@ from tensordict import TensorDict
 
 from qnav.agents.config import DQNConfig, NetworkConfig
 from qnav.agents.dqn import (
+    Learner,
     load_replay_state,
     make_actor,
     make_env,
@@ -17,6 +18,7 @@ from qnav.agents.dqn import (
     make_optimizer,
     make_replay,
     make_weight_average,
+    minibatches,
     planned_updates,
     replay_state,
     update,
@@ -153,3 +155,100 @@ def test_the_brain_is_a_moving_average_of_the_online_weights_when_asked():
         expected = network.weight.clone() if expected is None else 0.9 * expected + 0.1 * network.weight
     assert torch.allclose(average.module.weight, expected)
     assert not torch.allclose(average.module.weight, network.weight)
+
+
+def learning_setup(algo: DQNConfig, n: int = 2048):
+    """A network, DQNLoss, optimizer, target updater, lr schedule, average and a replay memory of random n-step
+    transitions, all from seed 0 (so two calls build the same)."""
+    torch.manual_seed(0)
+    actor = make_actor(make_env(make_scenario("dynamic"), 1, seed=0), NetworkConfig(hidden=[32, 32], head="dueling"))
+    network = actor.module[0].module
+    loss, updater = make_loss(actor, algo)
+    optimizer = make_optimizer(loss, algo)
+    replay = make_replay(algo)
+    terminated = torch.rand(n, 1) < 0.1
+    nxt = {"observation": torch.randn(n, network.obs_dim), "reward": torch.randn(n, 1), "done": terminated}
+    data = {"observation": torch.randn(n, network.obs_dim), "action": torch.randint(0, 4, (n,))}
+    data |= {"next": nxt | {"terminated": terminated}, "steps_to_next_obs": torch.randint(1, 4, (n, 1))}
+    replay.extend(TensorDict(data, [n]))
+    lr_schedule, average = make_lr_schedule(optimizer, algo, 40), make_weight_average(network, algo)
+    return network, loss, optimizer, updater, lr_schedule, average, replay
+
+
+RECIPES = {
+    "defaults": {},  # double DQN, smooth L1, n-step discounts, Adam, clipping, hard target copies
+    "levers": {"prioritized": True, "lr_schedule": "cosine", "ema_decay": 0.9, "target_update": "soft"},
+    "paper": {"optimizer": "sgd", "lr": 0.005, "loss": "l2", "double_dqn": False, "grad_clip": None},
+}
+
+
+@pytest.mark.parametrize("recipe", RECIPES)
+def test_the_learner_makes_the_updates_of_dqnloss_and_the_optimizer(recipe):
+    """`minibatches` + `Learner` (what the loop runs) against `replay.sample()` + `update` (DQNLoss, backward,
+    clipping, torch.optim's step): the same transitions drawn, the same losses, weights and optimizer state to
+    float32 rounding."""
+    algo = DQNConfig(batch_size=64, updates_per_batch=4, hard_every=3, **RECIPES[recipe])
+    network, loss, optimizer, updater, lr_schedule, average, replay = learning_setup(algo)
+    torch.manual_seed(1)
+    reference, drawn = [], []
+    for _ in range(3 * algo.updates_per_batch):
+        sample = replay.sample()
+        drawn.append(sample["index"])
+        reference.append(update(loss, optimizer, updater, sample, algo.grad_clip, lr_schedule))
+        write_priorities(replay, sample)
+        if average is not None:
+            average.update_parameters(network)
+    expected = (network.state_dict(), optimizer.state_dict()["state"], replay.sampler)
+
+    network, loss, optimizer, updater, lr_schedule, average, replay = learning_setup(algo)
+    learner = Learner(network, loss, optimizer, updater, algo, lr_schedule, average, replay, compile=False)
+    torch.manual_seed(1)
+    losses, indices = [], []
+    for _ in range(3):
+        for minibatch in minibatches(replay, algo):
+            indices.append(minibatch.index)
+            losses.append(learner.step(minibatch))
+    assert all(torch.equal(a, b) for a, b in zip(indices, drawn, strict=True))
+    assert torch.allclose(torch.stack(losses), torch.stack(reference), rtol=1e-5, atol=1e-7)
+    weights, state, sampler = expected
+    for name, value in network.state_dict().items():
+        assert torch.allclose(value, weights[name], rtol=1e-5, atol=1e-6), name
+    assert optimizer.state_dict()["state"].keys() == state.keys()
+    for key, moments in optimizer.state_dict()["state"].items():
+        for name, value in moments.items():
+            assert torch.allclose(value, state[key][name], rtol=1e-4, atol=1e-9), name
+    if algo.prioritized:
+        assert torch.allclose(replay.sampler.priorities, sampler.priorities, rtol=1e-4)
+    if average is not None:
+        assert not torch.allclose(average.module.head.weight, network.head.weight)
+
+
+@pytest.mark.slow  # compiles the update: about a minute here
+def test_the_compiled_learner_matches_the_eager_one_and_resumes_bit_for_bit():
+    """The compiled graph computes the eager update to float32 rounding; and a learner rebuilt from the state
+    dicts (as a resumed run is) continues exactly as the uninterrupted one."""
+    algo = DQNConfig(batch_size=64, updates_per_batch=4, hard_every=3)
+
+    def run(compile: bool, batches: int, state=None):
+        network, loss, optimizer, updater, lr_schedule, average, replay = learning_setup(algo)
+        if state is not None:
+            loss.load_state_dict(state["loss"])
+            optimizer.load_state_dict(state["optimizer"])
+            updater.counter = state["counter"]
+            torch.set_rng_state(state["rng"])
+        else:
+            torch.manual_seed(1)
+        learner = Learner(network, loss, optimizer, updater, algo, lr_schedule, average, replay, compile=compile)
+        losses = [learner.step(minibatch) for _ in range(batches) for minibatch in minibatches(replay, algo)]
+        saved = {"loss": loss.state_dict(), "optimizer": optimizer.state_dict(), "counter": updater.counter}
+        return torch.stack(losses), network.state_dict(), saved | {"rng": torch.get_rng_state()}
+
+    eager, eager_weights, _ = run(False, 4)
+    whole, whole_weights, _ = run(True, 4)
+    assert torch.allclose(whole, eager, rtol=1e-5) and not torch.equal(whole, eager[:0])
+    for name, value in whole_weights.items():
+        assert torch.allclose(value, eager_weights[name], rtol=1e-5, atol=1e-6), name
+    head, _, state = run(True, 2)
+    tail, weights, _ = run(True, 2, state)
+    assert torch.equal(torch.cat([head, tail]), whole)
+    assert all(torch.equal(value, whole_weights[name]) for name, value in weights.items())

@@ -179,6 +179,7 @@ class DQNConfig:
     priority_beta: float = 0.4  # prioritized: importance-weight exponent at the first frame
     priority_beta_end: float = 1.0  # prioritized: ... annealed linearly to this at total_frames (= beta: constant)
     priority_eps: float = 1e-6  # prioritized: added to |TD error|, so no transition's chance is zero
+    compile_update: bool | None = None  # the update as one compiled graph; null: if the run makes 5,000+ updates
 
     def __post_init__(self) -> None:
         self.kind = choice(AlgoKind, self.kind, "algo.kind")

@@ -5,11 +5,14 @@ utils modules do), shared by `qnav train`'s loop (`qnav.training.loop`) and `qna
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from typing import NamedTuple
 
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torch.func import functional_call, grad_and_value
 from torch.optim.lr_scheduler import LambdaLR
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
@@ -22,6 +25,7 @@ from qnav.agents.config import (
     CollectorConfig,
     DQNConfig,
     EpsilonConfig,
+    Loss,
     LRSchedule,
     NetworkConfig,
     Optimizer,
@@ -150,6 +154,15 @@ def planned_updates(algo: DQNConfig, frames_per_batch: int) -> int:
     return max(0, batches - first + 1) * algo.updates_per_batch
 
 
+COMPILE_PAYS_AFTER = 5_000  # updates: the compile (10-30 s) costs less than what its graph saves (2-3 ms each)
+
+
+def compiles_update(algo: DQNConfig, updates: int) -> bool:
+    """Whether `Learner` compiles its update: `algo.compile_update`, or if unset, for a run of `updates` updates
+    or more (a tiny run, a test's, would spend more on the compile than it saves)."""
+    return updates >= COMPILE_PAYS_AFTER if algo.compile_update is None else algo.compile_update
+
+
 def make_lr_schedule(optimizer: torch.optim.Optimizer, algo: DQNConfig, updates: int) -> LambdaLR | None:
     """`algo.lr_schedule` over `updates` gradient steps (`update` steps it), then held at its end; None: constant."""
     if algo.lr_schedule is LRSchedule.constant:
@@ -250,6 +263,156 @@ def make_collector(
 # ====================================================================
 # Update
 # --------------------------------------------------------------------
+class Minibatch(NamedTuple):
+    """One update's transitions as plain tensors (what `DQNLoss` reads from a sample's tensordict)."""
+
+    observation: torch.Tensor
+    action: torch.Tensor
+    next_observation: torch.Tensor
+    reward: torch.Tensor  # (batch, 1)
+    terminated: torch.Tensor  # (batch, 1)
+    steps: torch.Tensor | None  # (batch, 1) transitions' lengths; None: one-step
+    weight: torch.Tensor | None  # prioritised replay's importance weights; None: uniform
+    index: torch.Tensor  # the transitions' slots in the replay memory
+
+
+def _minibatch(transitions: TensorDictBase, index: torch.Tensor, weight: torch.Tensor | None) -> Minibatch:
+    steps = transitions.get("steps_to_next_obs", None)
+    nxt = transitions["next"]
+    obs, action = transitions["observation"], transitions["action"]
+    return Minibatch(obs, action, nxt["observation"], nxt["reward"], nxt["terminated"], steps, weight, index)
+
+
+def minibatches(replay: TensorDictReplayBuffer, algo: DQNConfig) -> Iterator[Minibatch]:
+    """The `algo.updates_per_batch` minibatches of one collected batch, as `replay.sample()` would draw them.
+
+    Uniform: all their indices in one draw and the memory read once (the same numbers from the same
+    generator as one `sample()` per update, without its per-call tensordict work). Prioritised: each drawn
+    after the previous update has written its priorities, so it is read after the consumer's update."""
+    count, size = algo.updates_per_batch, algo.batch_size
+    if isinstance(replay.sampler, PrioritySampler):
+        for _ in range(count):
+            index, info = replay.sampler.sample(replay.storage, size)
+            yield _minibatch(replay.storage[index], index, info["priority_weight"])
+        return
+    index = torch.randint(0, len(replay), (count * size,), device=replay.storage.device)
+    read = replay.storage[index]
+    for k in range(count):
+        part = slice(k * size, (k + 1) * size)
+        yield _minibatch(read[part], index[part], None)
+
+
+class Learner:
+    """One gradient step per minibatch: the update of `update` (DQNLoss's double-DQN targets and loss, backward,
+    clipping, the optimizer's step) written as one function of plain tensors, compiled with `compile` into one
+    graph; then the lr schedule, the target network's update, the priorities and the weights' average.
+
+    It reads and writes the very tensors of `loss` (the online and target networks) and `optimizer` (Adam's
+    `exp_avg`, `exp_avg_sq` and `step`), so their state dicts checkpoint and resume it unchanged."""
+
+    def __init__(
+        self,
+        network: QNetwork,
+        loss: DQNLoss,
+        optimizer: torch.optim.Optimizer,
+        updater,
+        algo: DQNConfig,
+        lr_schedule: LambdaLR | None = None,
+        average: AveragedModel | None = None,
+        replay: TensorDictReplayBuffer | None = None,
+        compile: bool = True,
+    ) -> None:
+        self.network, self.optimizer, self.updater, self.algo = network, optimizer, updater, algo
+        self.lr_schedule, self.average, self.replay = lr_schedule, average, replay
+        self.names = [name for name, _ in network.named_parameters()]
+        self.params = [param for _, param in network.named_parameters()]
+        online = loss.value_network_params.flatten_keys(".")
+        target = loss.target_value_network_params.flatten_keys(".")
+        slot = {id(value): key for key, value in online.items()}  # the loss holds the network's own parameters
+        self.target = [target[slot[id(param)]] for param in self.params]  # updated in place by `updater`
+        self.adam = algo.optimizer is Optimizer.adam
+        self.step_fn = torch.compile(self._step, dynamic=False) if compile else self._step
+
+    def _moments(self) -> tuple[list[torch.Tensor], list[torch.Tensor], list[torch.Tensor]]:
+        """Adam's `exp_avg`, `exp_avg_sq` and `step` per parameter, created as `torch.optim.Adam` creates them (its
+        state dict then holds them); SGD keeps none."""
+        if not self.adam:
+            return [], [], []
+        for param in self.params:
+            state = self.optimizer.state[param]
+            if not state:
+                state["step"] = torch.tensor(0.0)
+                state["exp_avg"] = torch.zeros_like(param, memory_format=torch.preserve_format)
+                state["exp_avg_sq"] = torch.zeros_like(param, memory_format=torch.preserve_format)
+        states = [self.optimizer.state[param] for param in self.params]
+        return [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [s["step"] for s in states]
+
+    def _loss(self, params, target, batch: Minibatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """DQNLoss's loss and squared TD errors: Q(s, a) against r + gamma^k (1 - terminated) Q_target(s', a*)."""
+        algo = self.algo
+        online = dict(zip(self.names, params, strict=True))
+        q = functional_call(self.network, online, (batch.observation,))
+        q_taken = q.gather(-1, batch.action.unsqueeze(-1)).squeeze(-1)
+        target_net = dict(zip(self.names, target, strict=True))
+        next_target = functional_call(self.network, target_net, (batch.next_observation,))
+        if algo.double_dqn:  # the online network picks the action, the target network values it
+            detached = {name: param.detach() for name, param in online.items()}
+            picked = functional_call(self.network, detached, (batch.next_observation,)).argmax(-1, keepdim=True)
+            next_value = next_target.gather(-1, picked)
+        else:
+            next_value = next_target.max(-1, keepdim=True).values
+        gamma = torch.tensor(algo.gamma)
+        discount = gamma if batch.steps is None else gamma**batch.steps
+        target_value = (batch.reward + discount * (~batch.terminated).int() * next_value).squeeze(-1).detach()
+        td_error = (q_taken - target_value).pow(2).detach().unsqueeze(-1)
+        if algo.loss is Loss.l2:
+            per_sample = F.mse_loss(q_taken, target_value, reduction="none")
+        else:
+            per_sample = F.smooth_l1_loss(q_taken, target_value, reduction="none")
+        if batch.weight is None:
+            return per_sample.mean(), td_error
+        return (per_sample * batch.weight).sum() / batch.weight.sum(), td_error
+
+    @torch.no_grad()
+    def _step(self, params, target, exp_avgs, exp_avg_sqs, steps, lr, batch: Minibatch):
+        """Gradients (`torch.func`), clipping as `clip_grad_norm_` does, then Adam's or SGD's step in place, as
+        `torch.optim`'s single-tensor code computes it (its bias corrections in float64)."""
+        grads, (loss_value, td_error) = grad_and_value(self._loss, has_aux=True)(params, target, batch)
+        if self.algo.grad_clip is not None:
+            total = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
+            scale = torch.clamp(self.algo.grad_clip / (total + 1e-6), max=1.0)
+            grads = [g * scale for g in grads]
+        group = self.optimizer.param_groups[0]
+        if not self.adam:
+            for param, grad in zip(params, grads, strict=True):
+                param.sub_(lr.float() * grad)
+            return loss_value, td_error
+        beta1, beta2 = group["betas"]
+        for param, grad, exp_avg, exp_avg_sq, step in zip(params, grads, exp_avgs, exp_avg_sqs, steps, strict=True):
+            step.add_(1)
+            exp_avg.lerp_(grad, 1 - beta1)
+            exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+            count = step.double()
+            step_size = (lr / (1 - beta1**count)).float()
+            correction2_sqrt = ((1 - beta2**count) ** 0.5).float()
+            param.sub_(step_size * (exp_avg / (exp_avg_sq.sqrt() / correction2_sqrt + group["eps"])))
+        return loss_value, td_error
+
+    def step(self, batch: Minibatch) -> torch.Tensor:
+        """One update on `batch`; returns its loss (detached)."""
+        lr = torch.tensor(self.optimizer.param_groups[0]["lr"], dtype=torch.float64)
+        loss_value, td_error = self.step_fn(self.params, self.target, *self._moments(), lr, batch)
+        if self.lr_schedule is not None:
+            self.optimizer._opt_called = True  # the flag `optimizer.step()` sets, which the schedule checks for
+            self.lr_schedule.step()
+        self.updater.step()
+        if self.replay is not None and isinstance(self.replay.sampler, PrioritySampler):
+            self.replay.update_priority(batch.index, td_error.sqrt())
+        if self.average is not None:
+            self.average.update_parameters(self.network)
+        return loss_value
+
+
 def update(
     loss: DQNLoss,
     optimizer: torch.optim.Optimizer,
