@@ -9,7 +9,7 @@ SMOKE := algo.total_frames=40000 collector.compile_sim=false scenario.max_steps=
 	"eval.seeds=[0,1]" \
 	tracking.experiment=qnav-smoke hydra.run.dir=outputs/smoke
 
-.PHONY: setup train smoke demo bench brains paper paper-report goal goal-report test test-slow test-cluster lint clean
+.PHONY: setup train smoke demo bench brains results paper paper-report goal goal-report test test-slow test-cluster lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -44,6 +44,17 @@ brains: $(STAMP)
 	for name in dynamic stationary waterworld; do \
 		rm -rf qnav/brains/$$name && mkdir -p qnav/brains/$$name && \
 		cp $(BRAINS)/$$name/brain/brain.json $(BRAINS)/$$name/brain/brain.safetensors qnav/brains/$$name/ || exit 1; \
+	done
+
+# Every published comparison, regenerated: each study of conf/study/ trained and judged on the report seeds
+# (docs/metrics.md), its report copied into docs/results/studies/<study>. From a clean commit only, since each
+# report names the commit that made it. Hours on a 2-core machine; a study resumes where it stopped, so the
+# target may be run again in several sittings (STUDIES= picks some: make results STUDIES="dynamic ablation").
+STUDIES ?= dynamic stationary waterworld ablation
+results: $(STAMP)
+	@git diff --quiet HEAD || (echo "make results: commit or stash your changes first (a report names its commit)" >&2; exit 2)
+	for study in $(STUDIES); do \
+		$(BIN)/qnav study study=$$study output=docs/results/studies/$$study $(ARGS) || exit 1; \
 	done
 
 # The paper's two experiments (its literal settings), then the report of brains vs baselines in docs/results.

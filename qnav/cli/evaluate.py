@@ -12,7 +12,7 @@ from qnav.agents.brain import BrainError, load_brain
 from qnav.baselines import make_baseline
 from qnav.baselines.tabular import TabularQ
 from qnav.cli.app import fail, hydra_app, log, multirun_job, run_dir
-from qnav.cli.schema import EvaluateConfig, PolicyKind
+from qnav.cli.schema import REPORT_SEEDS, EvaluateConfig, PolicyKind, report_seed_range
 from qnav.eval import evaluate, random_policy
 from qnav.eval.rollout import measurement_window
 from qnav.eval.summary import log_evaluation
@@ -64,6 +64,8 @@ def method_name(policy: PolicyKind, mode: Mode) -> str:
 @hydra_app("evaluate")
 def main(cfg: EvaluateConfig) -> None:
     torch.set_num_threads(cfg.threads)
+    if set(cfg.seeds) & set(REPORT_SEEDS):  # docs/metrics.md: choices are made on development seeds only
+        log.warning("seeds %s include report seeds (%s): choose nothing on them", cfg.seeds, report_seed_range())
     mode = cfg.planner.mode
     policy, brain = make_policy(cfg) if mode not in PLANNERS else (None, None)
     policy, navigator = with_navigator(cfg.planner, policy, brain.network if brain is not None else None)
