@@ -1,6 +1,7 @@
 """Layouts as data (docs/world.md, Layouts): the presets, the procedural floor plan, spawning on the reachable grid,
 worlds of any size, integer coordinates from the command line, and the demo's picture of any layout."""
 
+import subprocess
 import sys
 from pathlib import Path
 
@@ -155,3 +156,15 @@ def test_the_demo_draws_a_generated_or_loaded_layout(tmp_path, monkeypatch, layo
     assert picture.shape[:2] == expected
     assert (picture.reshape(-1, 3) == PATH).all(-1).any()  # the path so far is on it
     assert Path(run / "demo.gif").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_train_on_a_procedural_layout_end_to_end(tmp_path):
+    tiny = ["algo.total_frames=1024", "algo.warmup_frames=256", "algo.batch_size=32", "collector.num_envs=4"]
+    tiny += ["collector.frames_per_batch=256", "collector.compile_sim=false", "collector.workers=0"]
+    tiny += ["eval.steps=30", "eval.num_envs=2", "eval.seeds=[0]", "scenario.max_steps=60", "progress=false"]
+    args = [sys.executable, "-m", "qnav.cli", "train", *tiny, "scenario.layout=procedural", "scenario.layout_seed=5"]
+    args += [f"tracking.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}", f"hydra.run.dir={tmp_path / 'run'}"]
+    result = subprocess.run(args, capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (tmp_path / "run" / "brain" / "brain.safetensors").exists()

@@ -139,3 +139,14 @@ def test_a_ros_map_written_by_qnav_reads_back_as_the_same_grid(tmp_path):
     write_ros_map(tmp_path, "room", blocked, resolution=0.1)
     loaded = load(str(tmp_path / "room.yaml"), scale=40.0)
     assert torch.equal(loaded.blocked, blocked) and loaded.cell == pytest.approx(4.0)
+
+
+@pytest.mark.slow
+def test_evaluate_on_a_loaded_map_end_to_end(tmp_path):
+    tiny = ["num_envs=2", "steps=60", "seeds=[0]", "record_steps=60", "gif_every=20", "scenario.max_steps=80"]
+    args = [sys.executable, "-m", "qnav.cli", "evaluate", "policy=potential_field", *tiny, "progress=false"]
+    args += ["scenario.layout=map", f"scenario.map={SHIPPED / 'depot.yaml'}", f"hydra.run.dir={tmp_path / 'run'}"]
+    args += [f"tracking.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}"]
+    result = subprocess.run(args, capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "| reward_per_step |" in result.stdout and (tmp_path / "run" / "trajectory.png").exists()
