@@ -62,6 +62,8 @@ def step_figures(steps: pd.DataFrame, safety_distance: float) -> dict[str, float
     }
     if "moved" in window.columns:
         out["still_rate"] = float((window["moved"] < STILL_PX).mean())
+    if "targets_added" in window.columns:
+        out |= item_accounting(window)
     episodes = episode_table(steps)
     ended = episodes[episodes["finished"]]
     if len(ended):
@@ -72,6 +74,24 @@ def step_figures(steps: pd.DataFrame, safety_distance: float) -> dict[str, float
         if "reached" in ended.columns:
             out |= goal_figures(ended)
     return {k: float(v) for k, v in out.items()}
+
+
+FLOW_TOLERANCE = 0.03  # a kind's stock may change by at most 3% of its supply over the window (steady state)
+
+
+def item_accounting(window: pd.DataFrame) -> dict[str, float]:
+    """A continuing world's item flow per 1k robot-ticks (metrics.md): per kind, the items added, eaten by the
+    robot and aged out, and the stock's change (added - eaten - aged, 0 at steady state); `flow_balanced` is 1
+    when both kinds' changes stay within `FLOW_TOLERANCE` of their supply."""
+    per_1k = 1000 / len(window)
+    out, balanced = {}, True
+    for kind, eaten in (("targets", "caught"), ("obstacles", "contacts")):
+        added, aged = window[f"{kind}_added"].sum() * per_1k, window[f"{kind}_aged"].sum() * per_1k
+        change = added - window[eaten].sum() * per_1k - aged
+        out |= {f"{kind}_added_per_1k": added, f"{kind}_aged_per_1k": aged, f"{kind}_stock_change_per_1k": change}
+        balanced &= abs(change) <= FLOW_TOLERANCE * added
+    out["flow_balanced"] = float(balanced)
+    return out
 
 
 def goal_figures(episodes: pd.DataFrame) -> dict[str, float]:

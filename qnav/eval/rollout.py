@@ -150,6 +150,8 @@ def record_rollout(
     keys = ["clearance", "caught", "contacts", "reward", "moved", "done", "episode", "counted", "world", "step"]
     keys += ["reached"] if goal_task else []
     keys += ["geodesic"] if goal_task and geodesic is not None else []
+    flow = not episodic and hasattr(world, "obj_alive")  # a continuing world's item accounting (metrics.md)
+    keys += list(ITEM_FLOW) if flow else []
     columns: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     worlds = torch.arange(num_envs, device=world.device)
 
@@ -176,6 +178,7 @@ def record_rollout(
     t = 0
     while t < steps or (episodic and bool(counted.any())):
         before = world.robot_pos.clone()
+        items = (world.obj_alive.clone(), world.obj_target.clone(), world.obj_age.clone()) if flow else None
         out = world.step(policy(world.obs))
         done = out.terminated | out.truncated
         values = {
@@ -193,6 +196,8 @@ def record_rollout(
         if goal_task:
             values["reached"] = out.reached
             values |= {"geodesic": shortest} if geodesic is not None else {}
+        if flow:
+            values |= item_flow(world, *items, out)
         tick(t >= steps)
         keep = None if t < steps else counted  # past the window: the counted episodes' rows only
         for key, value in values.items():
@@ -229,6 +234,22 @@ def record_rollout(
     frame["in_window"] = frame["step"] <= steps
     frame["episode"] = frame["world"] * 1_000_000 + frame["episode"]  # unique per world and episode
     return frame, recording
+
+
+ITEM_FLOW = ("targets_added", "obstacles_added", "targets_aged", "obstacles_aged")
+
+
+def item_flow(world, alive, target, age, out) -> dict[str, torch.Tensor]:
+    """Per world, the items this tick added and aged out (removed other than by the robot), by kind; a slot
+    removed and refilled in the same tick shows as an age reset."""
+    renewed = world.obj_alive & alive & (world.obj_age < age)
+    removed, added = alive & (~world.obj_alive | renewed), world.obj_alive & (~alive | renewed)
+    return {
+        "targets_added": (added & world.obj_target).sum(-1),
+        "obstacles_added": (added & ~world.obj_target).sum(-1),
+        "targets_aged": (removed & target).sum(-1) - out.caught,
+        "obstacles_aged": (removed & ~target).sum(-1) - out.contacts,
+    }
 
 
 def evaluate(
