@@ -1,12 +1,13 @@
-"""n-step returns: `NStepReturns` against a brute-force pass, and on the collector's batches of the real env."""
+"""n-step returns: `n_step_transitions` against a brute-force pass and TorchRL's `MultiStep`, and on the
+collector's batches of the real env."""
 
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.data.postprocs import MultiStep
 
 from qnav.agents.config import CollectorConfig, DQNConfig, EpsilonConfig, NetworkConfig
 from qnav.agents.dqn import (
-    NStepReturns,
     make_actor,
     make_collector,
     make_env,
@@ -14,6 +15,7 @@ from qnav.agents.dqn import (
     make_loss,
     make_replay,
     make_transitions,
+    n_step_transitions,
 )
 from qnav.sim import make_scenario
 
@@ -46,6 +48,7 @@ def test_n_step_returns_match_a_brute_force_pass(n):
     batch = TensorDict(
         {
             "observation": obs[:, :-1],
+            "action": torch.randint(0, 4, (worlds, ticks), generator=g),
             "next": {
                 "observation": obs[:, 1:],
                 "reward": reward[..., None],
@@ -56,21 +59,24 @@ def test_n_step_returns_match_a_brute_force_pass(n):
         },
         [worlds, ticks],
     )
-    out = NStepReturns(gamma, n)(batch.clone())
+    out = n_step_transitions(batch.clone(), gamma, n)
+    assert out.shape == (worlds * ticks,)
     expected = iter(brute_force(reward, terminated, truncated, gamma, n))
     for b in range(worlds):
         for t in range(ticks):
             total, k, last, term, trunc = next(expected)
-            assert out["next", "reward"][b, t].item() == pytest.approx(total, abs=1e-5)
-            assert out["steps_to_next_obs"][b, t].item() == k
-            assert torch.equal(out["next", "observation"][b, t], obs[b, last + 1])
-            assert out["next", "terminated"][b, t].item() == term  # a window ending in a termination bootstraps 0
-            assert out["next", "truncated"][b, t].item() == trunc
-            assert out["next", "done"][b, t].item() == (term or trunc)
+            i = b * ticks + t
+            assert out["next", "reward"][i].item() == pytest.approx(total, abs=1e-5)
+            assert out["steps_to_next_obs"][i].item() == k
+            assert torch.equal(out["next", "observation"][i], obs[b, last + 1])
+            assert out["next", "terminated"][i].item() == term  # a window ending in a termination bootstraps 0
+            assert out["next", "done"][i].item() == (term or trunc)
+            assert torch.equal(out["observation"][i], obs[b, t]) and out["action"][i] == batch["action"][b, t]
 
 
 def test_collector_batches_get_n_step_returns_and_train():
-    """The collector's batches are (worlds, time), time last, as `NStepReturns` assumes; the loss takes them."""
+    """The collector's batches are (worlds, time), time last, as `n_step_transitions` assumes; TorchRL's
+    `MultiStep` gives them the same rewards, next observations and lengths; the loss takes them."""
     scenario = make_scenario("dynamic", max_steps=6)  # several truncations inside a 16-tick batch
     env = make_env(scenario, 4, seed=0)
     actor = make_actor(env, NetworkConfig(hidden=[16]))
@@ -88,6 +94,10 @@ def test_collector_batches_get_n_step_returns_and_train():
     steps = stored["steps_to_next_obs"]
     assert stored.shape == (64,) and steps.min() >= 1 and steps.max() == 3 and (steps < 3).any()  # cut by ends
     assert (raw == before).all() and set(raw.keys(True)) == set(before.keys(True))  # logged per tick as collected
+    torchrl = MultiStep(algo.gamma, algo.n_step)(raw.clone()).reshape(-1)  # which keeps the first step's flags
+    assert torch.equal(stored["steps_to_next_obs"], torchrl["steps_to_next_obs"])
+    assert torch.equal(stored["next", "observation"], torchrl["next", "observation"])
+    assert torch.allclose(stored["next", "reward"], torchrl["next", "reward"], rtol=1e-6, atol=1e-7)
     collector = make_collector(env, policy, in_turn, 128)
     for batch in collector:
         replay.extend(transitions(batch))

@@ -159,7 +159,7 @@ def test_the_brain_is_a_moving_average_of_the_online_weights_when_asked():
 
 def learning_setup(algo: DQNConfig, n: int = 2048):
     """A network, DQNLoss, optimizer, target updater, lr schedule, average and a replay memory of random n-step
-    transitions, all from seed 0 (so two calls build the same)."""
+    transitions shaped as `make_transitions` stores them, all from seed 0 (so two calls build the same)."""
     torch.manual_seed(0)
     actor = make_actor(make_env(make_scenario("dynamic"), 1, seed=0), NetworkConfig(hidden=[32, 32], head="dueling"))
     network = actor.module[0].module
@@ -169,7 +169,7 @@ def learning_setup(algo: DQNConfig, n: int = 2048):
     terminated = torch.rand(n, 1) < 0.1
     nxt = {"observation": torch.randn(n, network.obs_dim), "reward": torch.randn(n, 1), "done": terminated}
     data = {"observation": torch.randn(n, network.obs_dim), "action": torch.randint(0, 4, (n,))}
-    data |= {"next": nxt | {"terminated": terminated}, "steps_to_next_obs": torch.randint(1, 4, (n, 1))}
+    data |= {"next": nxt | {"terminated": terminated}, "steps_to_next_obs": torch.randint(1, 4, (n,))}
     replay.extend(TensorDict(data, [n]))
     lr_schedule, average = make_lr_schedule(optimizer, algo, 40), make_weight_average(network, algo)
     return network, loss, optimizer, updater, lr_schedule, average, replay

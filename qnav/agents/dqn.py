@@ -17,7 +17,6 @@ from torch.optim.lr_scheduler import LambdaLR
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.data.postprocs import MultiStep
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
@@ -51,31 +50,39 @@ STORED_KEYS = (  # what a transition keeps in the replay memory
 )
 
 
-class NStepReturns(MultiStep):
-    """TorchRL's `MultiStep` over a collected [worlds, time] batch: each transition's reward becomes the
-    discounted sum of up to `n_steps` rewards, its next observation the one they lead to (a window stops at
-    the first done), and `steps_to_next_obs` their number. `MultiStep` keeps the first step's done flags, so a
-    window that ends in a termination would bootstrap from the terminal state: here each transition takes the
-    flags of its window's last step."""
-
-    def forward(self, batch):
-        flags = {key: batch["next", key] for key in ("done", "terminated", "truncated")}
-        out = super().forward(batch)
-        steps = out["steps_to_next_obs"].reshape(out.shape)
-        last = torch.arange(out.shape[-1], device=steps.device) + steps - 1
-        for key, flag in flags.items():
-            out["next", key] = flag.gather(1, last.unsqueeze(-1))  # flags are (worlds, time, 1)
-        return out
+def n_step_transitions(batch: TensorDictBase, gamma: float, n_steps: int) -> TensorDict:
+    """A collected [worlds, time] batch -> its flat n-step transitions: each one's reward is the discounted sum
+    of up to `n_steps` rewards (a window stops at the batch's end and after the first done), its next
+    observation the one they lead to, its done flags those of the window's last step (so a window that ends in a
+    termination bootstraps nothing), and `steps_to_next_obs` their number. TorchRL's `MultiStep` computes the
+    same rewards and observations over a tensordict per call (and keeps the first step's flags); here they are
+    a few tensor operations on the batch's own tensors."""
+    nxt = batch["next"]
+    reward, done = nxt["reward"], nxt["done"].squeeze(-1)  # (worlds, time, 1), (worlds, time)
+    ticks = done.shape[-1]
+    total, steps, open_ = reward.clone(), torch.ones_like(done, dtype=torch.long), ~done
+    for k in range(1, n_steps):  # step t + k counts where no done came in t .. t + k - 1
+        discount = torch.tensor(gamma**k, dtype=reward.dtype)
+        total[:, : ticks - k] += discount * reward[:, k:] * open_[:, : ticks - k, None]
+        steps[:, : ticks - k] += open_[:, : ticks - k]
+        open_ = open_[:, : ticks - k] & ~done[:, k:]
+    # the window's last step, as a row of the flattened batch: world * ticks + tick + steps - 1
+    last = (torch.arange(done.numel(), device=steps.device) + steps.reshape(-1) - 1).contiguous()
+    rows = lambda x: x.reshape(done.numel(), *x.shape[2:])
+    flat = {key: rows(batch[key]) for key in ("observation", "action")}
+    flat["steps_to_next_obs"] = rows(steps)
+    flat["next"] = {key: rows(nxt[key]).index_select(0, last) for key in ("observation", "done", "terminated")}
+    flat["next"]["reward"] = rows(total)
+    return TensorDict(flat, [done.numel()])
 
 
 def make_transitions(algo: DQNConfig) -> Callable[[TensorDictBase], TensorDictBase]:
     """Collected batch (worlds, time) -> the flat transitions the replay memory stores: one-step, or with
-    `algo.n_step > 1` n-step returns (`NStepReturns`) and the steps each spans (DQNLoss discounts by gamma^k).
-    Applied in the loop rather than as the collector's postproc, so the logged rewards stay per tick."""
+    `algo.n_step > 1` n-step returns (`n_step_transitions`) and the steps each spans (the update discounts by
+    gamma^k). Applied in the loop rather than as the collector's postproc, so the logged rewards stay per tick."""
     if algo.n_step == 1:
         return lambda batch: batch.reshape(-1).select(*STORED_KEYS)
-    n_step = NStepReturns(algo.gamma, algo.n_step)
-    return lambda batch: n_step(batch).reshape(-1).select(*STORED_KEYS, "steps_to_next_obs")
+    return functools.partial(n_step_transitions, gamma=algo.gamma, n_steps=algo.n_step)
 
 
 # ====================================================================
@@ -271,7 +278,7 @@ class Minibatch(NamedTuple):
     next_observation: torch.Tensor
     reward: torch.Tensor  # (batch, 1)
     terminated: torch.Tensor  # (batch, 1)
-    steps: torch.Tensor | None  # (batch, 1) transitions' lengths; None: one-step
+    steps: torch.Tensor | None  # (batch,) transitions' lengths; None: one-step
     weight: torch.Tensor | None  # prioritised replay's importance weights; None: uniform
     index: torch.Tensor  # the transitions' slots in the replay memory
 
@@ -296,10 +303,10 @@ def minibatches(replay: TensorDictReplayBuffer, algo: DQNConfig) -> Iterator[Min
             yield _minibatch(replay.storage[index], index, info["priority_weight"])
         return
     index = torch.randint(0, len(replay), (count * size,), device=replay.storage.device)
-    read = replay.storage[index]
+    read = _minibatch(replay.storage[index], index, None)
     for k in range(count):
         part = slice(k * size, (k + 1) * size)
-        yield _minibatch(read[part], index[part], None)
+        yield Minibatch(*(None if tensor is None else tensor[part] for tensor in read))
 
 
 class Learner:
@@ -362,7 +369,7 @@ class Learner:
         else:
             next_value = next_target.max(-1, keepdim=True).values
         gamma = torch.tensor(algo.gamma)
-        discount = gamma if batch.steps is None else gamma**batch.steps
+        discount = gamma if batch.steps is None else gamma ** batch.steps.view_as(batch.reward)
         target_value = (batch.reward + discount * (~batch.terminated).int() * next_value).squeeze(-1).detach()
         td_error = (q_taken - target_value).pow(2).detach().unsqueeze(-1)
         if algo.loss is Loss.l2:
@@ -398,6 +405,19 @@ class Learner:
             param.sub_(step_size * (exp_avg / (exp_avg_sq.sqrt() / correction2_sqrt + group["eps"])))
         return loss_value, td_error
 
+    def _update_target(self) -> None:
+        """`updater.step()`; a hard one as `HardUpdate` counts and copies, without its per-parameter lookups."""
+        updater = self.updater
+        if not isinstance(updater, HardUpdate):
+            updater.step()
+        elif updater.counter == updater.value_network_update_interval:
+            with torch.no_grad():
+                for target, param in zip(self.target, self.params, strict=True):
+                    target.copy_(param)
+            updater.counter = 0
+        else:
+            updater.counter += 1
+
     def step(self, batch: Minibatch) -> torch.Tensor:
         """One update on `batch`; returns its loss (detached)."""
         lr = torch.tensor(self.optimizer.param_groups[0]["lr"], dtype=torch.float64)
@@ -405,7 +425,7 @@ class Learner:
         if self.lr_schedule is not None:
             self.optimizer._opt_called = True  # the flag `optimizer.step()` sets, which the schedule checks for
             self.lr_schedule.step()
-        self.updater.step()
+        self._update_target()
         if self.replay is not None and isinstance(self.replay.sampler, PrioritySampler):
             self.replay.update_priority(batch.index, td_error.sqrt())
         if self.average is not None:
