@@ -8,6 +8,7 @@ import sys
 import pytest
 import torch
 
+from qnav.planning import DistanceFields, occupancy_grid
 from qnav.sim import ConfigError, World, make_scenario
 from qnav.sim.layouts import grid_of, wall_segments
 from qnav.sim.maps import SHIPPED, grid_segments, load, write_ros_map, write_shipped
@@ -150,3 +151,17 @@ def test_evaluate_on_a_loaded_map_end_to_end(tmp_path):
     result = subprocess.run(args, capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "| reward_per_step |" in result.stdout and (tmp_path / "run" / "trajectory.png").exists()
+
+
+def test_the_path_search_sees_only_the_reachable_space_of_a_map():
+    config = make_scenario("office_goal_static", layout="map", map="apartment")
+    grid = occupancy_grid(config, resolution=5.0)
+    centres = grid.centres()[grid.free]
+    assert len(centres) > 1000
+    assert not ((centres[:, 0] > 600) & (centres[:, 1] > 420)).any()  # not in the closed store room
+    assert ((centres > 20) & (centres < torch.tensor([780.0, 580.0]))).all()  # nor inside the outer walls
+    world = World(config, 8, seed=0)
+    start, goal = grid.nearest_free(grid.cell(world.robot_pos)), grid.nearest_free(grid.cell(world.goal))
+    distance = DistanceFields(grid)(goal)  # (8, cells)
+    reachable = distance[torch.arange(8), start[:, 0] * grid.shape[1] + start[:, 1]]
+    assert torch.isfinite(reachable).all() and (reachable >= 250).all()  # every goal reachable, and far

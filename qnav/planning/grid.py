@@ -1,6 +1,8 @@
 """The map the path search sees: an occupancy grid of the walls, inflated by the robot's radius.
 
-A cell is free when the robot, centred there, clears every wall by `clearance` (>= 0). Cell (i, j) is the
+A cell is free when the robot, centred there, clears every wall by `clearance` (>= 0) and, in a layout with a
+reachable grid (`qnav.sim.layouts.grid_of`: the presets beyond the office, procedural plans, maps), lies in the
+space the robot can reach, not inside furniture, a map's solid parts or a closed room. Cell (i, j) is the
 square of side `resolution` whose centre is ((j + 0.5) r, (i + 0.5) r): rows are y, columns x, as an image.
 """
 
@@ -14,7 +16,7 @@ from torch import Tensor
 
 from qnav.sim.config import ScenarioConfig
 from qnav.sim.geometry import segment_distance
-from qnav.sim.layouts import wall_segments
+from qnav.sim.layouts import grid_of, wall_segments
 
 
 @dataclass(frozen=True)
@@ -66,4 +68,10 @@ def occupancy_grid(
     centres = empty.centres()
     far = segment_distance(centres, segments[:, :2], segments[:, 2:] - segments[:, :2]) > inflation
     inside = (centres[..., 0] < scenario.width) & (centres[..., 1] < scenario.height)
+    reachable = grid_of(scenario)
+    if reachable is not None:
+        blocked = reachable.blocked.to(device)
+        row = (centres[..., 1] / reachable.cell).long().clamp(0, blocked.shape[0] - 1)
+        col = (centres[..., 0] / reachable.cell).long().clamp(0, blocked.shape[1] - 1)
+        inside &= ~blocked[row, col]
     return Grid(far & inside, resolution, inflation)
