@@ -36,7 +36,7 @@ def test_torchrl_env_overrides_reach_the_world():
 
 @pytest.mark.parametrize("name", ["stationary", "dynamic", "waterworld"])
 def test_gymnasium_env_passes_check_env(name):
-    env = gym.make(qnav.GYM_ID, scenario=name)
+    env = gym.make(qnav.GYM_ID, scenario=name, compile_sim=False)
     check_env(env.unwrapped, skip_render_check=False)
     obs, _ = env.reset(seed=5)
     again, _ = env.reset(seed=5)
@@ -44,7 +44,7 @@ def test_gymnasium_env_passes_check_env(name):
 
 
 def test_gym_and_torchrl_step_the_same_world():
-    gym_env = gym.make(qnav.GYM_ID, scenario="dynamic").unwrapped
+    gym_env = gym.make(qnav.GYM_ID, scenario="dynamic", compile_sim=False).unwrapped
     gym_env.reset(seed=1)
     env = qnav.make_env("dynamic", num_envs=1)
     td = env.reset()
@@ -114,7 +114,8 @@ def test_unknown_keywords_are_type_errors_so_torchrl_gym_env_works():
 
     with pytest.raises(TypeError, match="frameskip"):
         gym.make(qnav.GYM_ID, frameskip=4)
-    env = GymEnv(qnav.GYM_ID, scenario="stationary", max_steps=20)  # passes frameskip, retries without it
+    # TorchRL passes frameskip, and retries without it
+    env = GymEnv(qnav.GYM_ID, scenario="stationary", max_steps=20, compile_sim=False)
     check_env_specs(env)
     env.set_seed(0)
     assert env.rollout(30)["next", "done"].any()  # episodes of 20 ticks end (a contact, or truncated) inside 30
@@ -159,10 +160,11 @@ def test_sb3_ppo_trains_on_the_batched_world():
 
 def test_make_vec_follows_the_vector_api_seed_lists_reset_mask_final_info_time_limit():
     envs = gym.make_vec(qnav.GYM_ID, num_envs=4, scenario="stationary", max_episode_steps=5)
-    assert envs.spec.max_episode_steps == 5 and gym.make(qnav.GYM_ID).spec.max_episode_steps == 1000
-    assert gym.make(qnav.GYM_ID, scenario="waterworld").spec.max_episode_steps is None  # a continuing task
+    eager = {"compile_sim": False}
+    assert envs.spec.max_episode_steps == 5 and gym.make(qnav.GYM_ID, **eager).spec.max_episode_steps == 1000
+    assert gym.make(qnav.GYM_ID, scenario="waterworld", **eager).spec.max_episode_steps is None  # continuing
     obs, _ = envs.reset(seed=[5, 6, 7, 8])
-    single, _ = gym.make(qnav.GYM_ID, scenario="stationary").reset(seed=7)
+    single, _ = gym.make(qnav.GYM_ID, scenario="stationary", compile_sim=False).reset(seed=7)
     assert np.array_equal(obs[2], single)  # world i starts as a single env seeded with seeds[i]
     assert np.array_equal(envs.reset(seed=[5, 6, 7, 8])[0], obs)
     with pytest.raises(ValueError, match="a list of 4 seeds"):
@@ -190,3 +192,21 @@ def test_sb3_make_vec_env_from_the_id_is_one_batch_with_episode_records():
     assert done.all() and all(info["episode"]["l"] == 5 for info in infos)
     with pytest.raises(ValueError, match="env_id"):
         make_vec_env("CartPole-v1", n_envs=2)
+
+
+def test_the_default_single_env_compiles_where_the_package_is_built_and_says_so(monkeypatch, tmp_path, capsys):
+    from qnav.envs import gym_env
+
+    made = []
+    monkeypatch.setattr(gym_env, "World", lambda scenario, b, device, seed, compile: made.append(compile))
+    package = tmp_path / "tick.pt2"
+    monkeypatch.setattr(gym_env.aot, "cache_path", lambda key: package)
+    scenario = gym_env.make_scenario("dynamic")
+    with pytest.warns(UserWarning, match="steps its world eagerly"):
+        gym_env.single_world(scenario, "cpu", None)  # no package: eager, and a warning names compile_sim=True
+    gym_env.single_world(scenario, "cpu", True)  # builds it: the build says so, and how long it usually takes
+    assert "building the compiled tick of scenario 'dynamic'" in capsys.readouterr().err
+    package.write_bytes(b"")
+    gym_env.single_world(scenario, "cpu", None)  # built: the default compiles
+    gym_env.single_world(scenario, "cpu", False)
+    assert made == [False, True, True, False]

@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parents[1]
 PLATFORM = ("torchrl", "tensordict", "mlflow", "hydra", "omegaconf", "pandas", "optuna", "scipy", "safetensors")
 LIGHT_USE = """
 import sys, gymnasium as gym, qnav
-env = gym.make("qnav/Navigation-v0")
+env = gym.make("qnav/Navigation-v0", compile_sim=False)  # the default compiles where a package is built: slower
 env.reset(seed=0)
 env.step(0)
 envs = gym.make_vec("qnav/Navigation-v0", num_envs=8)

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
+import time
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -15,7 +18,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from qnav.envs.render import render_world
-from qnav.sim import ScenarioConfig, StepOutput, World, make_scenario
+from qnav.sim import ScenarioConfig, StepOutput, World, aot, make_scenario
 from qnav.sim.config import CircleRange
 
 
@@ -86,6 +89,35 @@ def _reset_mask(mask: Any, num_envs: int) -> np.ndarray | None:
 
 def _info(out: StepOutput, i: int | slice) -> dict[str, Any]:
     return {key: getattr(out, key)[i].cpu().numpy() for key in INFO}
+
+
+EAGER = (
+    "qnav: gym.make('qnav/Navigation-v0') steps its world eagerly, about 200 steps/s; compile_sim=True steps about "
+    "7,600/s after a one-time build of 1-1.5 minutes (then cached, and used by default); compile_sim=False: no warning"
+)
+
+
+def single_world(scenario: ScenarioConfig, device: str, compile_sim: bool | None) -> World:
+    """The single-robot env's world; `compile_sim=None` compiles where the scenario's package is already built.
+
+    A build says what it does and how long it usually takes, since it is silent for a minute or more."""
+    package = aot.cache_path(repr(scenario)) if torch.device(device).type == "cpu" else None  # the key World uses
+    if compile_sim is None:
+        compile_sim = package is not None and package.exists()
+        if not compile_sim:
+            warnings.warn(EAGER, UserWarning, stacklevel=4)
+    if not compile_sim or package is None or package.exists():
+        return World(scenario, 1, device=device, seed=0, compile=compile_sim)
+    print(
+        f"qnav: building the compiled tick of scenario {scenario.name!r} for this CPU and torch (once per scenario "
+        f"and simulator version; 1-1.5 minutes on an idle core), cached as {package}",
+        file=sys.stderr,
+        flush=True,
+    )
+    start = time.perf_counter()
+    world = World(scenario, 1, device=device, seed=0, compile=True)
+    print(f"qnav: built in {time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
+    return world
 
 
 class NavigationGymEnv(gym.Env):
@@ -175,7 +207,7 @@ class NavigationGymEnv(gym.Env):
     ## Arguments
 
     ```python
-    gym.make("qnav/Navigation-v0", scenario="dynamic", render_mode=None, device="cpu", compile_sim=False, **overrides)
+    gym.make("qnav/Navigation-v0", scenario="dynamic", render_mode=None, device="cpu", compile_sim=None, **overrides)
     ```
 
     - `scenario`: a preset (`stationary`, `dynamic`, `waterworld`, `office_goal_static`, `office_goal_dynamic`)
@@ -183,8 +215,19 @@ class NavigationGymEnv(gym.Env):
     - `render_mode`: `"rgb_array"`: `render()` returns a top-down RGB picture of the world.
     - `device`: the torch device the world's tensors live on.
     - `compile_sim`: run the simulator's tick compiled, on the CPU as an AOTInductor package (built once per
-      scenario, about a minute, then cached: later starts take seconds) and its resets as `torch.compile`d
-      graphs; several times faster steps.
+      scenario, CPU, torch and simulator version: one to one and a half minutes on an idle core, then cached under
+      inductor's cache directory, `/tmp/torchinductor_<user>`) and its resets as `torch.compile`d graphs.
+      `None` (the default): compiled where this scenario's package is already built, else eager (and a warning
+      says so once).
+
+    Which call gives which speed (one robot, `dynamic`, one CPU thread; `qnav bench`, BENCHMARKS.md):
+
+    | call | first start | later starts | steps/s |
+    |---|---|---|---|
+    | `gym.make(id)`, no package built yet | instant | instant | about 200 (eager) |
+    | `gym.make(id, compile_sim=True)` | builds the package: 1-1.5 min | about 6 s | about 7,600 |
+    | `gym.make(id)`, the package built | about 6 s | about 6 s | about 7,600 |
+    | `gym.make(id, compile_sim=False)` | instant | instant | about 200 |
     - `**overrides`: scenario fields, e.g. `n_obstacles=40`, nested ones as dicts (`sensor={"n_rays": 16}`);
       a keyword that is no field raises `TypeError`.
 
@@ -199,14 +242,14 @@ class NavigationGymEnv(gym.Env):
         scenario: str | ScenarioConfig = "dynamic",
         render_mode: str | None = None,
         device: str = "cpu",
-        compile_sim: bool = False,
+        compile_sim: bool | None = None,
         **overrides: Any,
     ) -> None:
         self.scenario = scenario_of(scenario, overrides)
         self.render_mode = render_mode
         self.observation_space = observation_space(self.scenario)
         self.action_space = spaces.Discrete(4)
-        self.world = World(self.scenario, 1, device=device, seed=0, compile=compile_sim)
+        self.world = single_world(self.scenario, device, compile_sim)
         self._action = torch.zeros(1, dtype=torch.long)  # refilled each step: a step's Python costs count at B = 1
 
     spec = property(lambda self: self._spec, lambda self, spec: setattr(self, "_spec", with_time_limit(spec, self)))
