@@ -1,16 +1,20 @@
 """`qnav bench`: env-steps per second of the raw simulator, the TorchRL env and (one robot) the Gymnasium env,
-medians of repeats."""
+and of each client library's batched path against the raw simulator at the same B; medians of repeats."""
 
 from __future__ import annotations
 
+import contextlib
 import platform
 import statistics
 import time
+from collections.abc import Callable
 from datetime import date
 
 import gymnasium as gym
+import numpy as np
 import torch
 
+from qnav import GYM_ID
 from qnav.cli.app import hydra_app, run_dir
 from qnav.cli.schema import BenchConfig
 from qnav.envs.torchrl_env import NavigationEnv
@@ -79,6 +83,79 @@ def measure(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, float]:
     return row
 
 
+# ---- the clients' batched paths: what a Gymnasium, SB3 or TorchRL user constructs, at the simulator's B
+
+CLIENTS = ("gymnasium", "sb3", "torchrl_gym")
+
+
+def _time_numpy(env, actions: np.ndarray) -> float:
+    """Seconds for len(actions) steps of a Gymnasium vector env or an SB3 VecEnv (finished worlds reset inside)."""
+    start = time.perf_counter()
+    for action in actions:
+        env.step(action)
+    return time.perf_counter() - start
+
+
+def _time_tensordict(env, actions: torch.Tensor) -> float:
+    """Seconds for len(actions) steps of a TorchRL env over a Gymnasium vector env, reset as a collector does."""
+    td = env.reset()
+    start = time.perf_counter()
+    for action in actions:
+        td["action"] = action
+        _, td = env.step_and_maybe_reset(td)
+    return time.perf_counter() - start
+
+
+def client_paths(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, tuple[object, Callable]]:
+    """Each client's batched constructor of `batch` worlds, started, with its timer; those installed."""
+    made = dict(scenario=scenario, compile_sim=cfg.compile, device=cfg.device)
+    envs = gym.make_vec(GYM_ID, num_envs=batch, **made)
+    envs.reset(seed=0)
+    paths = {"gymnasium": (envs, _time_numpy)}
+    with contextlib.suppress(ImportError):  # qnav[sb3]
+        from qnav.envs.sb3_env import make_vec_env
+
+        vec_env = make_vec_env(GYM_ID, n_envs=batch, seed=0, env_kwargs=made)
+        vec_env.reset()
+        paths["sb3"] = (vec_env, _time_numpy)
+    with contextlib.suppress(ImportError):  # qnav[torchrl]
+        from torchrl.envs import GymWrapper
+
+        paths["torchrl_gym"] = (
+            GymWrapper(gym.make_vec(GYM_ID, num_envs=batch, **made), categorical_action_encoding=True),
+            _time_tensordict,
+        )
+    return paths
+
+
+def measure_clients(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, float]:
+    """env-steps/s of each client's batched path (`client_paths`), on the same actions as the simulator's rows."""
+    steps = max(cfg.min_steps, min(cfg.max_steps, cfg.env_steps // batch))
+    actions = torch.randint(0, 4, (steps, batch), generator=torch.Generator().manual_seed(0))
+    row = {}
+    for name, (env, timer) in client_paths(cfg, scenario, batch).items():
+        given = actions if timer is _time_tensordict else actions.numpy()
+        timer(env, given[:5])  # warm-up (and compilation)
+        row[name] = batch * steps / statistics.median(timer(env, given) for _ in range(cfg.repeats))
+    return row
+
+
+def client_line(scenario: str, batch: int, sim: float, row: dict[str, float]) -> str:
+    """A row of the clients' table: each path's env-steps/s and its ratio to the raw simulator's `sim`."""
+    cells = [f"{row[n]:,.0f} ({row[n] / sim:.2f})" if n in row else "" for n in CLIENTS]
+    return f"| {scenario} | {batch} | {sim:,.0f} | " + " | ".join(cells) + " |"
+
+
+CLIENTS_TABLE = [
+    "",
+    "The clients' batched paths, env-steps/s (their ratio to the raw simulator at the same B):",
+    "",
+    "| preset | B | sim | Gymnasium `gym.make_vec(id, num_envs=B)` "
+    "| SB3 `qnav.envs.sb3_env.make_vec_env(id, n_envs=B)` | TorchRL `GymWrapper(gym.make_vec(id, num_envs=B))` |",
+    "|---|---:|---:|---:|---:|---:|",
+]
+
+
 @hydra_app("bench")
 def main(cfg: BenchConfig) -> None:
     torch.set_num_threads(cfg.threads)
@@ -93,6 +170,7 @@ def main(cfg: BenchConfig) -> None:
         header,
     ]
     print("\n".join(lines), flush=True)
+    clients = []
     for scenario in cfg.scenarios:
         for batch in cfg.batch_sizes:
             row = measure(cfg, scenario, batch)
@@ -101,4 +179,9 @@ def main(cfg: BenchConfig) -> None:
             line += f" {row['gym']:,.0f} ({row['gym_start']:.0f} s) |" if "gym" in row else " |"
             lines.append(line)
             print(line, flush=True)
+            if cfg.clients and batch > 1:
+                clients.append(client_line(scenario, batch, row["sim"], measure_clients(cfg, scenario, batch)))
+    if clients:
+        print("\n".join([*CLIENTS_TABLE, *clients]), flush=True)
+        lines += [*CLIENTS_TABLE, *clients]
     (run_dir() / cfg.output).write_text("\n".join(lines) + "\n")

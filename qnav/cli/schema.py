@@ -92,6 +92,7 @@ class BenchConfig:
     device: str = "cpu"
     torchrl: bool = True  # also measure the TorchRL env
     gym: bool = True  # also the single-robot Gymnasium env (rows with B = 1), and what it costs to start
+    clients: bool = True  # also each client's batched path at B > 1: Gymnasium make_vec, SB3, TorchRL GymWrapper
     output: str = "BENCHMARKS.sim.md"  # the table, written into the run dir
 
     def __post_init__(self) -> None:
