@@ -16,6 +16,7 @@ COMMANDS = {
     "ui": ("qnav.cli.ui", "the MLflow UI on 127.0.0.1 over the project's store; prints the runs table's URL"),
     "bench-train": ("qnav.cli.bench_train", "training frames/s: the TorchRL pipeline vs a pure torch loop"),
     "bench": ("qnav.cli.bench", "env-steps per second of the simulator and the TorchRL env"),
+    "export": ("qnav.cli.export", "a brain as an ONNX or TorchScript file for a robot, its observation layout inside"),
 }
 
 # the commands' imports that the light core (`pip install qnav`) lacks, and the extra that brings each
@@ -44,6 +45,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"qnav: unknown command {command!r}\n\n" + USAGE + "\n".join(f"  {n}" for n in COMMANDS), file=sys.stderr)
         raise SystemExit(2)
     if any(a in ("--help", "-h") for a in args[1:]):  # ours: with each field's comment (Hydra's: --hydra-help)
+        _load(COMMANDS[command][0], command)  # a command may register its own schema
         show = _load("qnav.cli.help", command).show
         print(show(command, COMMANDS[command][1], [a for a in args[1:] if a not in ("--help", "-h")]))
         raise SystemExit(0)
