@@ -68,7 +68,7 @@ def test_unknown_command_and_help():
     assert result.returncode == 0 and "demo" in result.stdout
 
 
-@pytest.mark.parametrize("command", ["train", "evaluate", "compare", "tune", "demo", "report", "bench", "ui"])
+@pytest.mark.parametrize("command", ["train", "evaluate", "compare", "tune", "demo", "report", "bench", "ui", "export"])
 def test_command_help_says_what_it_does_with_examples_and_each_fields_comment(command, capsys):
     with pytest.raises(SystemExit) as end:
         main([command, "--help"])

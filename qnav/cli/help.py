@@ -31,6 +31,10 @@ EXAMPLES = {
     "bench": ["qnav bench scenarios=[dynamic] batch_sizes=[1,1024]"],
     "bench-train": ["qnav bench-train collector.workers=1"],
     "ui": ["qnav ui experiment=qnav-dynamic"],
+    "export": [
+        "qnav export brain=pretrained:dynamic output=robot/brain.onnx   # onnxruntime, TensorRT, ...",
+        "qnav export brain=models:/qnav-dynamic@champion format=torchscript output=brain.pt   # libtorch",
+    ],
 }
 CONFIG_NAMES = {"bench-train": "train"}
 
