@@ -210,3 +210,19 @@ def test_the_default_single_env_compiles_where_the_package_is_built_and_says_so(
     gym_env.single_world(scenario, "cpu", None)  # built: the default compiles
     gym_env.single_world(scenario, "cpu", False)
     assert made == [False, True, True, False]
+
+
+@pytest.mark.slow  # 16,000 env-steps of DQN: about a minute
+def test_a_cleanrl_style_dqn_trains_on_make_vec_unchanged():
+    import ast
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "cleanrl_dqn.py"
+    flags = "--num-envs 16 --total-timesteps 16000 --learning-starts 2000 --max-episode-steps 100 --scenario stationary"
+    ran = subprocess.run([sys.executable, str(script), *flags.split()], capture_output=True, text=True, timeout=600)
+    assert ran.returncode == 0, ran.stderr[-2000:]
+    summary = ast.literal_eval(ran.stdout.strip().splitlines()[-1])
+    assert summary["episodes"] >= 16 * 9  # every world's 100-step episodes end, and RecordEpisodeStatistics saw them
+    assert np.isfinite(summary["loss"]) and summary["loss"] > 0
