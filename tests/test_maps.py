@@ -52,7 +52,7 @@ def test_an_occupancy_grid_becomes_its_cells_edges_merged():
     blocked = torch.zeros(6, 8, dtype=torch.bool)
     blocked[2:4, 1:5] = True  # a 4 x 2 cell block
     blocked[2:5, 6] = True  # a 1 x 3 column
-    segments = sorted(grid_segments(blocked, 2.0))
+    segments = sorted(grid_segments(blocked, 2.0))  # tolerance 0: the edges themselves
     block = [(2, 4, 10, 4), (2, 8, 10, 8), (2, 4, 2, 8), (10, 4, 10, 8)]
     column = [(12, 4, 14, 4), (12, 10, 14, 10), (12, 4, 12, 10), (14, 4, 14, 10)]
     assert segments == sorted(tuple(float(v) for v in seg) for seg in block + column)
@@ -70,7 +70,7 @@ def test_thresholds_negate_and_a_plain_pgm(tmp_path):
         "image: grid.pgm\nresolution: 0.05\norigin: [-1.0, -1.0, 0.0]\nnegate: 1\n"
         "occupied_thresh: 0.65\nfree_thresh: 0.25\n"
     )
-    loaded = load(str(tmp_path / "map.yaml"), scale=40.0)
+    loaded = load(str(tmp_path / "map.yaml"), scale=40.0, tolerance=0.0)
     assert (loaded.width, loaded.height, loaded.cell) == (80.0, 60.0, 2.0)
     assert loaded.blocked[15, 10:20].all() and loaded.blocked[5, 5] and int(loaded.blocked.sum()) == 11
     assert sorted(loaded.segments)[:2] == [(10.0, 10.0, 10.0, 12.0), (10.0, 10.0, 12.0, 10.0)]
@@ -165,3 +165,20 @@ def test_the_path_search_sees_only_the_reachable_space_of_a_map():
     distance = DistanceFields(grid)(goal)  # (8, cells)
     reachable = distance[torch.arange(8), start[:, 0] * grid.shape[1] + start[:, 1]]
     assert torch.isfinite(reachable).all() and (reachable >= 250).all()  # every goal reachable, and far
+
+
+def test_a_diagonal_wall_is_a_few_segments_within_a_cell_of_its_staircase():
+    rows, cols = torch.meshgrid(torch.arange(60), torch.arange(80), indexing="ij")
+    blocked = ((rows - 0.6 * cols).abs() < 4) | (rows < 2)  # a band at about 31 degrees, and a straight wall
+    exact = grid_segments(blocked, 1.0)
+    simple = grid_segments(blocked, 1.0, tolerance=1.0)
+    assert len(exact) > 100 and len(simple) < 8
+    corners = torch.tensor([p for s in exact for p in (s[:2], s[2:])], dtype=torch.float64)
+    a = torch.tensor([s[:2] for s in simple], dtype=torch.float64)
+    e = torch.tensor([s[2:] for s in simple], dtype=torch.float64) - a
+    rel = corners[:, None] - a
+    t = ((rel * e).sum(-1) / (e * e).sum(-1)).clamp(0, 1)
+    gap = torch.linalg.vector_norm(rel - t[..., None] * e, dim=-1).amin(-1)
+    assert gap.max() <= 1.0 + 1e-9  # every corner of the staircase lies within a cell of a wall
+    ends = {p for s in simple for p in (s[:2], s[2:])}
+    assert ends <= {p for s in exact for p in (s[:2], s[2:])}  # the walls join corners of the cells

@@ -177,6 +177,7 @@ class ScenarioConfig:
     floorplan: FloorPlanConfig = field(default_factory=FloorPlanConfig)  # procedural layout: the generator
     map: str | None = None  # map layout: a ROS map's YAML, a segment file (.json/.yaml) or a shipped map's name
     map_scale: float = 40.0  # map layout: world units per map metre (a robot of radius 10 is 0.25 m)
+    map_tolerance: float = 1.0  # map layout: walls stay this many cells from the cells' edges at most; 0: exact
     object_counts: ObjectCounts = ObjectCounts.fixed  # free_area: the counts scale with the layout's free area
     boundary: Boundary = Boundary.walls
     # objects
@@ -237,9 +238,10 @@ class ScenarioConfig:
         if self.robot_start is not None:
             self.robot_start = _coordinates("robot_start", self.robot_start)
         _check(self.map_scale > 0, "map_scale", f"must be > 0, got {self.map_scale}")
+        _check(0 <= self.map_tolerance <= 2, "map_tolerance", f"must be in [0, 2] cells, got {self.map_tolerance}")
         if self.layout is Layout.map:  # the map sets the world's size
             _check(self.map is not None, "map", "the map layout needs a map file: scenario.map=<file.yaml or .json>")
-            loaded = maps.load(self.map, self.map_scale)
+            loaded = maps.load(self.map, self.map_scale, self.map_tolerance)
             self.width, self.height = loaded.width, loaded.height
         for name in ("width", "height", "object_radius", "robot_radius", "accel"):
             _check(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")

@@ -117,7 +117,7 @@ def inner_walls(config: ScenarioConfig) -> list[list[float]]:
                 c.width, c.height, c.layout_seed, f.room_min, f.corridor_width, f.door_width, f.clutter, f.clutter_size
             )
         ]
-    return [list(seg) for seg in maps.load(c.map, c.map_scale).segments]
+    return [list(seg) for seg in maps.load(c.map, c.map_scale, c.map_tolerance).segments]
 
 
 def wall_segments(config: ScenarioConfig) -> list[list[float]]:
@@ -223,7 +223,7 @@ def _grid(key: tuple, config: ScenarioConfig) -> Grid:
     if key in _grids:
         return _grids[key]
     c = config
-    loaded = maps.load(c.map, c.map_scale) if c.layout is Layout.map else None
+    loaded = maps.load(c.map, c.map_scale, c.map_tolerance) if c.layout is Layout.map else None
     if loaded is not None and loaded.blocked is not None:
         walls, cell = loaded.blocked, loaded.cell
     else:

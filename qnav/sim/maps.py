@@ -1,9 +1,9 @@
 """Map files as layouts (docs/world.md, layout `map`): a ROS map_server map (a YAML file naming a PGM occupancy
 grid) or a plain segment file (JSON or YAML), read into the world's walls; and the small maps qnav ships.
 
-An occupancy grid becomes the boundary between its blocked cells (occupied or unknown) and its free cells, as
-axis-aligned segments merged along each grid line, so the walls are the cells' edges exactly and a straight wall
-is one segment. The world's frame is the image's: x along the columns, y down the rows, one cell
+An occupancy grid becomes the boundary between its blocked cells (occupied or unknown) and its free cells: chains
+of the cells' edges, simplified to within a cell of them (`map_tolerance`), so a straight wall is one segment and a
+diagonal one a few, not a staircase. The world's frame is the image's: x along the columns, y down the rows, one cell
 `resolution * map_scale` world units wide; the map's origin places nothing. `python -m qnav.sim.make_maps`
 writes the shipped maps (qnav/maps).
 """
@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections import defaultdict
 from dataclasses import dataclass
 from functools import lru_cache
+from itertools import pairwise
 from pathlib import Path
 
 import torch
@@ -48,19 +50,19 @@ def resolve(name: str) -> Path:
     return path
 
 
-def load(name: str, scale: float) -> MapData:
-    """The map file `name` in world units (`scale` world units per map metre); a ConfigError names the file and
-    what is wrong with it."""
+def load(name: str, scale: float, tolerance: float = 1.0) -> MapData:
+    """The map file `name` in world units (`scale` world units per map metre, a grid's walls within `tolerance`
+    cells of its cells' edges: see `grid_segments`); a ConfigError names the file and what is wrong with it."""
     path = resolve(name)
     try:
         stamp = path.stat().st_mtime_ns
     except OSError:
         raise ConfigError(f"map: {name}: no such file") from None
-    return _load(str(path), stamp, scale)
+    return _load(str(path), stamp, scale, tolerance)
 
 
 @lru_cache(maxsize=16)
-def _load(path: str, stamp: int, scale: float) -> MapData:
+def _load(path: str, stamp: int, scale: float, tolerance: float) -> MapData:
     """`load` of one version of a file (`stamp`: its modification time), read once."""
     source = Path(path)
     if not source.is_file():
@@ -73,7 +75,7 @@ def _load(path: str, stamp: int, scale: float) -> MapData:
     if not isinstance(document, dict):
         raise ConfigError(f"map: {path}: must be a mapping (ROS map keys, or width, height and walls)")
     if "image" in document:
-        return _grid_map(source, document, scale)
+        return _grid_map(source, document, scale, tolerance)
     if "walls" in document:
         return _segment_map(source, document)
     raise ConfigError(f"map: {path}: names neither an image (a ROS map) nor walls (a segment file)")
@@ -108,7 +110,7 @@ def _number(source: Path, document: dict, key: str, default: float | None = None
     return float(value)
 
 
-def _grid_map(source: Path, document: dict, scale: float) -> MapData:
+def _grid_map(source: Path, document: dict, scale: float, tolerance: float) -> MapData:
     """A ROS map_server map: thresholds on the PGM's occupancy, as map_server's trinary mode reads them."""
     resolution = _number(source, document, "resolution")
     if resolution <= 0:
@@ -134,7 +136,7 @@ def _grid_map(source: Path, document: dict, scale: float) -> MapData:
         raise ConfigError(f"map: {source}: the map has no free cell (free_thresh {free})")
     cell = resolution * scale
     rows, cols = is_free.shape
-    return MapData(cols * cell, rows * cell, grid_segments(~is_free, cell), ~is_free, cell)
+    return MapData(cols * cell, rows * cell, grid_segments(~is_free, cell, tolerance), ~is_free, cell)
 
 
 def read_pgm(path: Path, source: Path) -> tuple[Tensor, int]:
@@ -180,9 +182,17 @@ def read_pgm(path: Path, source: Path) -> tuple[Tensor, int]:
     return values.reshape(rows, cols).clamp(0, max_value), max_value
 
 
-def grid_segments(blocked: Tensor, cell: float) -> list[Segment]:
-    """The edges between blocked and free cells, merged into the longest runs along each grid line (the world's
-    edge is left to the border box)."""
+def grid_segments(blocked: Tensor, cell: float, tolerance: float = 0.0) -> list[Segment]:
+    """The edges between blocked and free cells (the world's edge is left to the border box): with `tolerance`
+    0, merged into the longest runs along each grid line, exactly the cells' edges; else traced into chains and
+    simplified (Douglas-Peucker) so that no wall leaves the cells' edges by more than `tolerance` cells, which
+    turns a diagonal wall's staircase into a few segments."""
+    if tolerance > 0:
+        walls = {}  # a thin wall's two sides may simplify to the same segment: kept once
+        for chain in boundary_chains(blocked):
+            for a, b in pairwise(simplified(chain, tolerance)):
+                walls.setdefault(tuple(sorted((a, b))), (a[0] * cell, a[1] * cell, b[0] * cell, b[1] * cell))
+        return list(walls.values())
     segments: list[Segment] = []
     # horizontal edges: between row r - 1 and row r, for r from 1 up
     horizontal = (blocked[1:] != blocked[:-1]).tolist()
@@ -192,6 +202,72 @@ def grid_segments(blocked: Tensor, cell: float) -> list[Segment]:
     for c, line in enumerate(vertical, start=1):
         segments += [(c * cell, a * cell, c * cell, b * cell) for a, b in runs(line)]
     return segments
+
+
+Point = tuple[int, int]  # a grid corner (column, row)
+
+
+def boundary_chains(blocked: Tensor) -> list[list[Point]]:
+    """The cells' boundary edges as chains of grid corners: each chain ends where other than two edges meet (a
+    corner shared by two diagonal cells, or the grid's edge), or closes on itself."""
+    neighbours: dict[Point, list[Point]] = defaultdict(list)
+    for r, line in enumerate((blocked[1:] != blocked[:-1]).tolist(), start=1):
+        for c, edge in enumerate(line):
+            if edge:
+                neighbours[(c, r)].append((c + 1, r))
+                neighbours[(c + 1, r)].append((c, r))
+    for c, line in enumerate((blocked[:, 1:] != blocked[:, :-1]).T.tolist(), start=1):
+        for r, edge in enumerate(line):
+            if edge:
+                neighbours[(c, r)].append((c, r + 1))
+                neighbours[(c, r + 1)].append((c, r))
+    ends = [p for p, around in neighbours.items() if len(around) != 2]
+    used: set[tuple[Point, Point]] = set()
+    chains = []
+    for start in [*ends, *neighbours]:  # chains from their ends first; what is left are closed loops
+        for step in neighbours[start]:
+            if (start, step) in used:
+                continue
+            chain = [start, step]
+            used.update({(start, step), (step, start)})
+            while len(neighbours[chain[-1]]) == 2 and chain[-1] != start:
+                here, before = chain[-1], chain[-2]
+                after = next(p for p in neighbours[here] if p != before)
+                used.update({(here, after), (after, here)})
+                chain.append(after)
+            chains.append(chain)
+    return chains
+
+
+def simplified(chain: list[Point], tolerance: float) -> list[Point]:
+    """The chain's corners that Douglas-Peucker keeps with `tolerance`; a closed chain is first cut at the corner
+    farthest from its start."""
+    if chain[0] == chain[-1] and len(chain) > 3:
+        x0, y0 = chain[0]
+        far = max(range(len(chain)), key=lambda i: (chain[i][0] - x0) ** 2 + (chain[i][1] - y0) ** 2)
+        return simplified(chain[: far + 1], tolerance)[:-1] + simplified(chain[far:], tolerance)
+    keep = [False] * len(chain)
+    keep[0] = keep[-1] = True
+    stack = [(0, len(chain) - 1)]
+    while stack:
+        first, last = stack.pop()
+        worst, at = -1.0, None
+        for i in range(first + 1, last):
+            distance = point_segment_distance(chain[i], chain[first], chain[last])
+            if distance > worst:
+                worst, at = distance, i
+        if at is not None and worst > tolerance:
+            keep[at] = True
+            stack += [(first, at), (at, last)]
+    return [p for p, kept in zip(chain, keep, strict=True) if kept]
+
+
+def point_segment_distance(p: Point, a: Point, b: Point) -> float:
+    ex, ey = b[0] - a[0], b[1] - a[1]
+    rx, ry = p[0] - a[0], p[1] - a[1]
+    length2 = ex * ex + ey * ey
+    t = 0.0 if length2 == 0 else min(1.0, max(0.0, (rx * ex + ry * ey) / length2))
+    return math.hypot(rx - t * ex, ry - t * ey)
 
 
 def runs(line: list[bool]) -> list[tuple[int, int]]:
