@@ -17,11 +17,12 @@ from hydra import compose, initialize_config_dir
 from test_train import TINY
 
 from qnav.cli import schema
-from qnav.cli.sweep import check_jobs
+from qnav.cli.sweep import SweepCallback, check_jobs
 
 SWEEPS = sorted(p.stem for p in schema.SWEEPS_DIR.glob("*.yaml"))
 EVAL_TINY = ["policy=random", "steps=40", "num_envs=4", "seeds=[0,1]", "record_steps=20", "gif_every=10"]
 EVAL_TINY.append("scenario.max_steps=100")  # whole episodes: the run-on past the window is short
+COLLECTOR_STARTED = "collecting in 1 process(es) beside the learner"  # the default collector.workers=1, logged
 
 
 def qnav(tmp_path, *args, env=None, timeout=600):
@@ -77,7 +78,44 @@ def test_a_bad_job_stops_the_sweep_before_anything_runs(tmp_path):
     assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "outputs" / "multirun").exists()
 
 
+@pytest.mark.parametrize(
+    "setting", ["backend=threading", "backend=multiprocessing", "prefer=threads", "require=sharedmem"]
+)
+def test_a_joblib_setting_hydra_would_not_honour_is_refused_before_the_sweep_starts(setting, tmp_path, capsys):
+    """Hydra's joblib launcher runs every job in a loky process whatever `backend` or `prefer` say (and fails on
+    `require=sharedmem`): each is one line naming the setting, exit code 2, before any store or run exists."""
+    schema.register("train")
+    overrides = ["hydra/launcher=joblib", f"hydra.launcher.{setting}", f"tracking.tracking_uri={store(tmp_path)}"]
+    with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
+        cfg = compose("train", overrides=overrides, return_hydra_config=True)
+    with pytest.raises(SystemExit) as end:
+        SweepCallback("train").on_multirun_start(cfg, "train")
+    err = capsys.readouterr().err
+    assert end.value.code == 2
+    assert err.startswith(f"qnav: hydra.launcher.{setting}: ") and err.count("\n") == 1, err
+    assert f"drop hydra.launcher.{setting.partition('=')[0]}" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_basic_multirun_trains_every_job_with_the_default_collector_process(tmp_path):
+    assert not any(o.startswith("collector.workers") for o in TINY)  # the default process layout
+    result = qnav(
+        tmp_path,
+        "train",
+        "-m",
+        *TINY,
+        "seed=0,1",
+        f"tracking.tracking_uri={store(tmp_path)}",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (result.stdout + result.stderr).count(COLLECTOR_STARTED) == 2
+    parent, children = split(all_runs(store(tmp_path)))
+    assert parent.info.status == "FINISHED" and [c.info.status for c in children] == ["FINISHED"] * 2
+
+
 def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path):
+    """The README's sweep path: loky processes, each job's collector process beside it (default settings)."""
     result = qnav(
         tmp_path,
         "train",
@@ -91,6 +129,7 @@ def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path):
         f"hydra.sweep.dir={tmp_path / 'sweep'}",
     )
     assert result.returncode == 0, result.stderr[-3000:]
+    assert (result.stdout + result.stderr).count(COLLECTOR_STARTED) == 4
     runs = all_runs(store(tmp_path))
     parent, children = split(runs)
     sweep_id = parent.data.tags["qnav.sweep_id"]
@@ -163,6 +202,25 @@ def test_submitit_local_sweep_with_a_sweep_file(tmp_path):
     best = min(children, key=lambda c: c.data.metrics["contacts_per_1k"])
     assert parent.data.metrics["best.contacts_per_1k"] == best.data.metrics["contacts_per_1k"]
     assert list((tmp_path / "sweep" / ".submitit").iterdir()), "jobs ran through submitit"
+
+
+@pytest.mark.slow  # submitit subprocesses, each starting its collector process
+def test_submitit_local_training_sweep_with_the_default_collector(tmp_path):
+    result = qnav(
+        tmp_path,
+        "train",
+        "-m",
+        *TINY,
+        "seed=0,1",
+        "hydra/launcher=submitit_local",
+        f"tracking.tracking_uri={store(tmp_path)}",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    parent, children = split(all_runs(store(tmp_path)))
+    assert parent.info.status == "FINISHED" and [c.info.status for c in children] == ["FINISHED"] * 2
+    logs = "".join(p.read_text() for p in (tmp_path / "sweep" / ".submitit").rglob("*_log.*"))
+    assert logs.count(COLLECTOR_STARTED) == 2  # each job's own log: it trained with a collector process
 
 
 @pytest.mark.slow  # three trials and a resume: over two minutes (make test-cluster runs `qnav tune` by default)

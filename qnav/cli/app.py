@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import functools
 import logging
 import math
@@ -164,7 +165,13 @@ def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[],
                 typed = to_object(cfg)
             except ConfigError as error:
                 fail(f"invalid config: {error}")
-            return fn(typed)
+            try:
+                return fn(typed)
+            except OSError as error:  # a full disk: one line (the run has ended FAILED, its checkpoints kept)
+                if error.errno != errno.ENOSPC or multirun_job() is not None:
+                    raise
+                print(f"qnav: {error.strerror or error}", file=sys.stderr)
+                raise SystemExit(1) from None
 
         def main() -> Any:
             schema.register(config_name)
@@ -183,6 +190,26 @@ def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[],
         return main
 
     return decorate
+
+
+JOBLIB_LAUNCHER = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
+JOBLIB_FIXED = {"backend": (None, "loky"), "prefer": ("processes",), "require": (None,)}  # what Hydra's runs
+
+
+def check_launcher(launcher: DictConfig) -> None:
+    """Refuse, before a sweep starts anything, a joblib setting that Hydra's joblib launcher would ignore or fail
+    on: it runs every job in a loky process of its own (no threads, no shared memory), one line, exit code 2."""
+    if launcher.get("_target_") != JOBLIB_LAUNCHER:
+        return
+    for key, allowed in JOBLIB_FIXED.items():
+        value = launcher.get(key)
+        if value not in allowed:
+            print(
+                f"qnav: hydra.launcher.{key}={value}: Hydra's joblib launcher runs every job in a loky process of "
+                f"its own whatever this says: drop hydra.launcher.{key}",
+                file=sys.stderr,
+            )
+            raise SystemExit(2)
 
 
 def sweep_overrides(config: DictConfig) -> list[str]:

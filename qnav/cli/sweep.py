@@ -22,7 +22,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from qnav import tracking
-from qnav.cli.app import job_configs, mark_started, sweep_overrides
+from qnav.cli.app import check_launcher, job_configs, mark_started, sweep_overrides
 from qnav.tracking import experiment_name
 from qnav.tracking.sweeps import ENV, STUDY_PARENT_ENV, Sweep, finish_parent, start_parent
 
@@ -52,6 +52,7 @@ class SweepCallback(Callback):
 
     def on_multirun_start(self, config: DictConfig, config_name: str | None = None, **kwargs: Any) -> None:
         mark_started()
+        check_launcher(config.hydra.launcher)
         try:
             jobs = check_jobs(config, config_name or self.command)
             self._start(config, jobs)
