@@ -15,6 +15,7 @@ from qnav.eval.compare import bar_chart, pool_seeds, recipe_label, search, table
 @hydra_app("compare")
 def main(cfg: CompareConfig) -> None:
     mlflow.set_tracking_uri(cfg.tracking.tracking_uri or tracking.default_tracking_uri())
+    tracking.mark_stale_runs()  # a run whose process died shows as KILLED, not as RUNNING
     runs = search(cfg.experiments, cfg.filter, dict(cfg.tags), cfg.sweep, list(cfg.run_ids))
     if runs.empty:
         print("qnav compare: no runs match")

@@ -5,6 +5,9 @@ from __future__ import annotations
 import contextlib
 import os
 import subprocess
+import sys
+import threading
+import time
 import traceback
 import warnings
 from collections.abc import Iterator, Mapping
@@ -14,6 +17,9 @@ from unittest import mock
 
 OUTPUTS = Path("outputs")
 EXPERIMENT_KIND = ("mlflow.experimentKind", "custom_model_development")
+HEARTBEAT = "qnav.heartbeat"  # tag: the unix time a live run's process last said it is alive
+BEAT_EVERY_S = 60.0
+STALE_AFTER_S = 180.0  # three missed beats: the run's process is gone (Optuna's heartbeat judges trials so)
 
 
 def default_tracking_uri() -> str:
@@ -46,6 +52,7 @@ def setup_experiment(tracking_uri: str | None, experiment: str) -> str:
 
     uri = tracking_uri or default_tracking_uri()
     mlflow.set_tracking_uri(uri)
+    mark_stale_runs()
     found = mlflow.get_experiment_by_name(experiment)
     if found is not None:
         return found.experiment_id
@@ -59,14 +66,63 @@ def setup_experiment(tracking_uri: str | None, experiment: str) -> str:
     return experiment_id
 
 
+class Heartbeat:
+    """A thread that tags run `run_id` with the time every `BEAT_EVERY_S` until stopped, so that a run whose
+    process died (SIGKILL, a lost node) can be told from a live one; a store that is away just misses beats."""
+
+    def __init__(self, run_id: str) -> None:
+        from mlflow import MlflowClient
+
+        self.run_id, self.client, self.stopped = run_id, MlflowClient(), threading.Event()
+        self.beat()
+        self.thread = threading.Thread(target=self._run, name=f"heartbeat-{run_id[:8]}", daemon=True)
+        self.thread.start()
+
+    def beat(self) -> None:
+        with contextlib.suppress(Exception):
+            self.client.set_tag(self.run_id, HEARTBEAT, str(int(time.time())))
+
+    def _run(self) -> None:
+        while not self.stopped.wait(BEAT_EVERY_S):
+            self.beat()
+
+    def stop(self) -> None:
+        self.stopped.set()
+        self.thread.join(timeout=10)
+
+
+def mark_stale_runs() -> list[str]:
+    """End KILLED every RUNNING run of the current store whose heartbeat is older than `STALE_AFTER_S` (its process
+    died without ending it), saying so in tag `qnav.error` and on stderr; runs that never beat are left alone.
+    Returns their ids."""
+    import mlflow
+    from mlflow import MlflowClient
+
+    now, client, ended = time.time(), MlflowClient(), []
+    running = mlflow.search_runs(
+        search_all_experiments=True, filter_string="attributes.status = 'RUNNING'", output_format="list"
+    )
+    for run in running:
+        beat = run.data.tags.get(HEARTBEAT)
+        if beat is None or not beat.isdigit() or now - int(beat) < STALE_AFTER_S:
+            continue
+        since = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(int(beat)))
+        client.set_tag(run.info.run_id, "qnav.error", f"no heartbeat since {since}: its process died")
+        client.set_terminated(run.info.run_id, "KILLED")
+        print(f"qnav: run {run.info.run_id} last beat at {since}: its process died, now KILLED", file=sys.stderr)
+        ended.append(run.info.run_id)
+    return ended
+
+
 @contextlib.contextmanager
 def tracked_run(**start_run: Any) -> Iterator[Any]:
     """`mlflow.start_run(**start_run)` that never stays RUNNING: a run that raises ends FAILED with the error
     kept (tag `qnav.error`, artifact `error.txt` with the traceback), one stopped by Ctrl-C or SIGTERM (`kill`,
-    SLURM's `scancel`) ends KILLED."""
+    SLURM's `scancel`) ends KILLED; while it runs, its `Heartbeat` beats."""
     import mlflow
 
     with mlflow.start_run(**start_run) as run:
+        heartbeat = Heartbeat(run.info.run_id)
         try:
             yield run
         except BaseException as error:
@@ -80,6 +136,8 @@ def tracked_run(**start_run: Any) -> Iterator[Any]:
                     mlflow.log_text(traceback.format_exc(), "error.txt")
             mlflow.end_run("KILLED" if interrupted else "FAILED")
             raise
+        finally:
+            heartbeat.stop()
 
 
 def last_step(run_id: str, metric: str) -> int:

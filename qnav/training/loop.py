@@ -8,7 +8,6 @@ then save the brain. Metrics go to the active MLflow run; `qnav.training.run` op
 from __future__ import annotations
 
 import logging
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -42,9 +41,16 @@ from qnav.agents.dqn import (
 from qnav.agents.networks import QNetwork
 from qnav.eval import evaluate
 from qnav.planning import Mode, with_navigator
+from qnav.training.checkpoint import (
+    CHECKPOINT,
+    CheckpointError,
+    first_line,
+    latest_checkpoint,
+    network_record,
+    save_checkpoint,
+)
 from qnav.training.config import TrainConfig
 
-CHECKPOINT = "checkpoint.pt"
 EvalHook = Callable[[int, dict], None]  # (frames so far, interim evaluation figures)
 log = logging.getLogger("qnav")
 
@@ -61,13 +67,6 @@ class TrainingResult:
     frames_per_s: float
     updates: int = 0
     network: QNetwork | None = None
-
-
-def save_checkpoint(path: Path, state: dict) -> None:
-    """Write then rename: a checkpoint is never left half-written, whatever kills the process."""
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
 
 
 def interim_figures(cfg: TrainConfig, network: QNetwork) -> dict[str, float]:
@@ -123,11 +122,15 @@ def train(
 
     frames, updates, batches, history, logged_until = 0, 0, 0, [], -1
     warmup_until = algo.warmup_frames
-    checkpoint_path = out_dir / CHECKPOINT
-    state = torch.load(checkpoint_path, weights_only=True) if checkpoint_path.exists() else None
+    found = latest_checkpoint(out_dir)
+    state, checkpoint_path = found if found is not None else (None, out_dir / CHECKPOINT)
     if state is not None:  # resume: networks, optimizer (and lr), exploration, counters, replay (worlds: below)
-        loss.load_state_dict(state["loss"])
-        optimizer.load_state_dict(state["optimizer"])
+        try:
+            loss.load_state_dict(state["loss"])
+            optimizer.load_state_dict(state["optimizer"])
+        except (RuntimeError, KeyError, ValueError) as error:  # tensors of other shapes, or other parameter groups
+            mismatch = first_line(error)
+            raise CheckpointError(f"{checkpoint_path}: does not fit this run's networks ({mismatch})") from None
         if lr_schedule is not None and "lr_schedule" in state:
             lr_schedule.load_state_dict(state["lr_schedule"])
         egreedy.load_state_dict(state["egreedy"])
@@ -142,8 +145,8 @@ def train(
         else:
             warmup_until = frames + algo.warmup_frames
             log.info("the checkpoint holds no replay memory: it refills, and the run differs from an uninterrupted one")
-        if run_id is not None:  # the steps logged after that checkpoint stand: none is logged twice
-            logged_until = tracking.last_step(run_id, "train.frames_per_s")
+    if run_id is not None:  # the steps logged after the checkpoint (or before a kill ahead of it) stand: none twice
+        logged_until = tracking.last_step(run_id, "train.frames_per_s")
 
     fpb = cfg.collector.frames_per_batch
     remaining = -(-(algo.total_frames - frames) // fpb) * fpb  # whole collector batches
@@ -188,7 +191,7 @@ def train(
             saved["collector"] = collector.state_dict()
         else:
             saved |= {"world": env.world.snapshot(), "carrier": collector._carrier.to_dict()}
-        save_checkpoint(checkpoint_path, saved)
+        save_checkpoint(out_dir, saved, network_record(cfg.network))
 
     bar = tqdm(
         total=frames + max(remaining, 0),
