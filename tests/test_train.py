@@ -301,7 +301,7 @@ def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when, work
     assert 2048 <= saved < 8192, saved  # killed while training, not after
     assert ("lr_schedule" in state and "sampler" in state["replay"] and "weight_average" in state) == bool(levers)
     if when == "while writing one":  # what a kill inside torch.save leaves: a partial file beside the last one
-        checkpoint.with_suffix(".tmp").write_bytes(checkpoint.read_bytes()[:1000])
+        checkpoint.with_name(f"{checkpoint.name}.tmp").write_bytes(checkpoint.read_bytes()[:1000])
 
     result = train_cli(tmp_path, f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}")
     assert result.returncode == 0, result.stderr[-3000:]
