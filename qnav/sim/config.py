@@ -170,9 +170,9 @@ class ScenarioConfig:
     name: str = "custom"
     width: float = 700.0
     height: float = 500.0
-    layout: Layout = Layout.office
-    # custom layout: [x1, y1, x2, y2] per segment (Any: OmegaConf refuses ints in a list of lists of floats)
-    walls: list[Any] = field(default_factory=list)
+    layout: Layout = Layout.office  # open, office, custom, corridor, open_plan, warehouse, procedural, map
+    # list[Any], not list[list[float]]: OmegaConf refuses ints in a list of lists of floats; checked below
+    walls: list[Any] = field(default_factory=list)  # custom layout: [x1, y1, x2, y2] per segment
     layout_seed: int = 0  # procedural layout: the plan's seed
     floorplan: FloorPlanConfig = field(default_factory=FloorPlanConfig)  # procedural layout: the generator
     map: str | None = None  # map layout: a ROS map's YAML, a segment file (.json/.yaml) or a shipped map's name
