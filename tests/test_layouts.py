@@ -105,6 +105,8 @@ def test_bad_layout_values_are_refused_naming_the_field():
         make_scenario("dynamic", layout="custom", walls=[[0, True, 20, 20]])
     with pytest.raises(ConfigError, match="map: the map layout needs a map file"):
         make_scenario("dynamic", layout="map")
+    with pytest.raises(ConfigError, match="map: is read only by layout map"):
+        make_scenario("dynamic", map="apartment")
 
 
 def compose_demo(*overrides):

@@ -239,6 +239,11 @@ class ScenarioConfig:
             self.robot_start = _coordinates("robot_start", self.robot_start)
         _check(self.map_scale > 0, "map_scale", f"must be > 0, got {self.map_scale}")
         _check(0 <= self.map_tolerance <= 2, "map_tolerance", f"must be in [0, 2] cells, got {self.map_tolerance}")
+        _check(
+            self.map is None or self.layout is Layout.map,
+            "map",
+            f"is read only by layout map (scenario.layout=map); the layout is {self.layout}",
+        )
         if self.layout is Layout.map:  # the map sets the world's size
             _check(self.map is not None, "map", "the map layout needs a map file: scenario.map=<file.yaml or .json>")
             loaded = maps.load(self.map, self.map_scale, self.map_tolerance)
