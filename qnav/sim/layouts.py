@@ -220,6 +220,7 @@ _grids: dict[tuple, Grid] = {}
 
 
 def _grid(key: tuple, config: ScenarioConfig) -> Grid:
+    """`grid_of` for the layout `key` names: the reachable cells, grown back to the walls."""
     if key in _grids:
         return _grids[key]
     c = config
@@ -237,7 +238,7 @@ def _grid(key: tuple, config: ScenarioConfig) -> Grid:
     cross = torch.tensor([[0.0, 1.0, 0.0], [1.0, 1.0, 1.0], [0.0, 1.0, 0.0]])[None, None]
     for _ in range(grow):
         reachable = (F.conv2d(reachable.float()[None, None], cross, padding=1)[0, 0] > 0) & ~walls
-    if len(_grids) > 32:
+    if len(_grids) > 32:  # bounded: a process that builds many plans (a sweep over seeds) keeps the latest
         _grids.clear()
     _grids[key] = grid = Grid(blocked=~reachable, cell=cell, walls=walls)
     return grid
