@@ -1,9 +1,12 @@
 # One command each: `make train` (the main job) and `make test`. Both build the environment first.
-# A plain `torch` requirement would pull a multi-GB CUDA build: torch 2.13.0 (CPU) is installed first.
+# A plain `torch` requirement would pull a multi-GB CUDA build: torch (TORCH below: CPU or CUDA) is installed first.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# torch: where nvidia-smi lists a GPU, PyPI's torch 2.14.1 (a CUDA build on Linux), the version torchrl 0.14.1's C++
+# extension is built against; elsewhere the CPU build of 2.13.0. `make setup TORCH=...` picks another.
+TORCH ?= $(shell nvidia-smi -L 2>/dev/null | grep -q '^GPU' && echo torch==2.14.1 || echo torch==2.13.0)
 
 SMOKE := algo.total_frames=40000 collector.compile_sim=false scenario.max_steps=100 eval.num_envs=16 eval.steps=100 \
 	"eval.seeds=[0,1]" \
@@ -14,7 +17,7 @@ SMOKE := algo.total_frames=40000 collector.compile_sim=false scenario.max_steps=
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q torch==2.13.0  # the CPU build; a plain `torch` requirement would pull CUDA
+	$(BIN)/pip install -q $(TORCH)
 	$(BIN)/pip install -q -e ".[platform,sb3,export,dev]"  # every extra: the light core alone is `pip install qnav`
 	touch $(STAMP)
 
