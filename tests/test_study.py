@@ -100,6 +100,7 @@ def run_study(tmp_path, *overrides, check=True):
         "study.train=[" + ",".join(f"'{o}'" for o in TINY) + "]",
         "~study.arms.b",  # one learned arm, a: the defaults
         "study.baselines=[random]",
+        "study.ceiling=false",  # the privileged planner's eager ticks would cost a minute: test_chase_oracle.py
         "study.train_seeds=[0,1]",
         "seeds=[1000,1001]",
         "num_envs=4",
@@ -119,9 +120,8 @@ def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):
     markdown = (report / "report.md").read_text()
     assert "## dynamic" in markdown and "a vs random" in markdown and "report seeds [1000, 1001]" in markdown
     scores = pd.read_csv(report / "scores.csv")
-    assert sorted(scores.groupby("method")["seed"].apply(sorted).map(tuple)) == [(1000, 1000, 1001, 1001)] + [
-        (1000, 1001)
-    ]
+    seeds = scores.groupby("method")["seed"].apply(sorted).map(tuple).to_dict()
+    assert seeds == {"a": (1000, 1000, 1001, 1001), "random": (1000, 1001)}  # 2 brains x 2 seeds; 1 policy
     compared = pd.read_csv(report / "comparisons.csv")
     assert set(compared["verdict"]) <= {"a beats random", "random beats a", "no difference shown"}
     assert (report / "reward_vs_contacts.png").exists() and (report / "learning_curves.png").exists()

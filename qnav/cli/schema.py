@@ -330,6 +330,7 @@ class StudySpec:
     train: list[str] = field(default_factory=list)  # `qnav train` overrides every arm shares (before the arm's own)
     scenarios: list[str] = field(default_factory=list)  # presets judged on; empty: the reference arm's own scenario
     reference: str | None = None  # the arm the others are compared with first; null: the first arm
+    ceiling: bool = True  # chase scenarios: also the privileged planner (`oracle`, qnav/planning/chase_oracle.py)
     metrics: list[str] = field(
         default_factory=lambda: ["reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate"]
     )  # the figures tabulated and compared (the first one is the headline)

@@ -33,8 +33,10 @@ from omegaconf import OmegaConf
 from qnav.cli.app import fail, hydra_app, log
 from qnav.cli.schema import StudyConfig, TrainConfig
 from qnav.sim import ConfigError, ScenarioConfig, make_scenario
+from qnav.sim.config import Task
 from qnav.tracking.sweeps import STUDY_PARENT_ENV
 
+CEILING = "oracle"  # the chase ceiling's row: a privileged planner (it reads the simulator's state)
 JOB_FILE = "study_job.json"  # a finished training job: its overrides, the commit that trained it, its run
 
 
@@ -190,8 +192,11 @@ def evaluation_key(cfg: StudyConfig, scenario: ScenarioConfig, source: str) -> d
     }
 
 
-def evaluate_one(cfg, scenario, name, policy_factory, source, out_dir, tags, experiment_id) -> pd.DataFrame:
-    """One method on one scenario over the report seeds, as a child run; reused when its key matches."""
+def evaluate_one(
+    cfg, scenario, name, policy_factory, source, out_dir, tags, experiment_id, planner=None
+) -> pd.DataFrame:
+    """One method on one scenario over the report seeds, as a child run; reused when its key matches.
+    `planner(world)`: a privileged policy built on the evaluation's own worlds instead (the ceiling)."""
     import mlflow
 
     from qnav import tracking
@@ -205,7 +210,7 @@ def evaluate_one(cfg, scenario, name, policy_factory, source, out_dir, tags, exp
     out_dir.mkdir(parents=True, exist_ok=True)
     result = evaluate(
         scenario,
-        policy_factory(),
+        None if planner else policy_factory(),
         cfg.num_envs,
         cfg.steps,
         tuple(cfg.seeds),
@@ -214,6 +219,7 @@ def evaluate_one(cfg, scenario, name, policy_factory, source, out_dir, tags, exp
         compile=cfg.compile_sim,
         min_ticks=cfg.min_ticks,
         progress=f"{name} on {scenario.name}" if cfg.progress else None,
+        planner=planner,
     )
     label = f"eval-{name}-{scenario.name}"
     with tracking.tracked_run(run_name=label, tags=tags, experiment_id=experiment_id):
@@ -227,6 +233,7 @@ def evaluate_all(cfg, scenarios, finished, study_dir, experiment_id, parent) -> 
     """Every brain and baseline on every judged scenario: the study's `Scenario` books."""
     from qnav.baselines import make_baseline
     from qnav.eval.study import Method, Scenario
+    from qnav.planning.chase_oracle import ChaseOracle
 
     books = []
     base = {"qnav.command": "evaluate", "qnav.study": cfg.study.name, "mlflow.parentRunId": parent}
@@ -251,6 +258,11 @@ def evaluate_all(cfg, scenarios, finished, study_dir, experiment_id, parent) -> 
             factory = lambda b=baseline, scenario=scenario: make_baseline(b, scenario)
             table = evaluate_one(cfg, scenario, str(baseline), factory, str(baseline), out, tags, experiment_id)
             book.methods[str(baseline)] = Method(str(baseline), learned=False, runs={0: table})
+        if cfg.study.ceiling and scenario.task is Task.chase:  # an upper reference: it reads the true state
+            tags = base | {"qnav.arm": CEILING, "qnav.policy": CEILING, "qnav.scenario": scenario_name}
+            out = study_dir / "eval" / scenario_name / CEILING
+            table = evaluate_one(cfg, scenario, CEILING, None, CEILING, out, tags, experiment_id, ChaseOracle)
+            book.methods[CEILING] = Method(CEILING, learned=False, runs={0: table}, privileged=True)
         books.append(book)
     return books
 
@@ -285,6 +297,8 @@ def write_report(cfg, books, finished, study_dir: Path, command: str) -> tuple[P
         f"{time.strftime('%Y-%m-%d')}.",
         "",
         f"- Learned arms: {arms}; fixed policies: {', '.join(map(str, cfg.study.baselines)) or 'none'}.",
+        f"- `{CEILING}` (chase scenarios) is privileged: it plans on the simulator's true state (every object's "
+        "position and velocity), so it is an upper reference, not a robot method.",
         f"- Judged on {cfg.seed_set} seeds {seeds}, {cfg.num_envs} worlds x {cfg.steps} ticks each "
         "(continuing scenarios: metrics.md's steady state).",
         "- ± is a 95% Student's t interval: over training seeds (each brain's mean over the evaluation seeds) for "

@@ -82,18 +82,22 @@ def rollout(
     compile: bool = False,
     guide: GuideFactory | None = None,
     on_tick: Callable[[bool], object] | None = None,
+    planner: Callable[[World], Policy] | None = None,
 ) -> tuple[pd.DataFrame, Recording | None]:
     """`steps` recorded ticks (after `burn_in` unrecorded ones) in `num_envs` worlds seeded `EVAL_SEED_OFFSET + seed`.
 
     A continuing scenario starts with random item ages, so that worlds reset together do not age in step
     (metrics.md). `guide(world)` builds a guide the world runs before each reading (`World.attach`: the goal
-    task's waypoints). See `record_rollout` for what is recorded.
+    task's waypoints). `planner(world)`, when given, is the policy instead: a privileged one that reads the world
+    it is built on (`qnav.planning.chase_oracle`). See `record_rollout` for what is recorded.
     """
     if scenario.max_steps is None:
         scenario = replace(scenario, random_initial_age=True)
     world = World(scenario, num_envs, device=device, seed=EVAL_SEED_OFFSET + seed, compile=compile)
     if guide is not None:
         world.attach(guide(world))
+    if planner is not None:
+        policy = planner(world)
     goal_task, episodic = scenario.task is Task.goal, scenario.max_steps is not None
     geodesic = GeodesicLength(wall_segments(scenario), scenario.robot_radius) if goal_task else None
     frame, recording = record_rollout(
@@ -267,6 +271,7 @@ def evaluate(
     min_ticks: int = STEADY_STATE_TICKS,
     steady_state: bool = True,
     progress: str | None = None,
+    planner: Callable[[World], Policy] | None = None,
 ) -> Evaluation:
     """Figures of metrics.md over `seeds` (each an independent batch of worlds) with 95% t intervals.
 
@@ -302,6 +307,7 @@ def evaluate(
             compile,
             guide,
             tick,
+            planner,
         )
         recording = recording or rec
         per_seed.append(step_figures(frame, scenario.safety_distance))

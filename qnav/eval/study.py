@@ -20,6 +20,11 @@ class Method:
     name: str
     learned: bool
     runs: dict[int, pd.DataFrame] = field(default_factory=dict)  # training seed (0 for a fixed policy) -> seeds.csv
+    privileged: bool = False  # reads the simulator's state (a ceiling), not the laser
+
+    @property
+    def kind(self) -> str:
+        return "learned" if self.learned else "privileged" if self.privileged else "fixed"
 
     def matrix(self, metric: str, eval_seeds: list[int]) -> np.ndarray:
         """Scores as runs (training seeds, in order) x the evaluation seeds."""
@@ -45,7 +50,7 @@ def summary(scenario: Scenario, metrics: list[str], eval_seeds: list[int]) -> pd
     """One row per method: each metric's mean, interval half-width and n (the table of the report)."""
     rows = []
     for method in scenario.methods.values():
-        row = {"method": method.name, "kind": "learned" if method.learned else "fixed", "runs": len(method.runs)}
+        row = {"method": method.name, "kind": method.kind, "runs": len(method.runs)}
         for metric in metrics:
             mean, half, n = method.interval(metric, eval_seeds)
             row |= {metric: mean, f"{metric}_ci95": half, f"{metric}_n": n}
