@@ -18,7 +18,6 @@ from qnav.agents.dqn import (
     make_optimizer,
     make_replay,
     make_weight_average,
-    minibatches,
     planned_updates,
     replay_state,
     update,
@@ -184,9 +183,9 @@ RECIPES = {
 
 @pytest.mark.parametrize("recipe", RECIPES)
 def test_the_learner_makes_the_updates_of_dqnloss_and_the_optimizer(recipe):
-    """`minibatches` + `Learner` (what the loop runs) against `replay.sample()` + `update` (DQNLoss, backward,
-    clipping, torch.optim's step): the same transitions drawn, the same losses, weights and optimizer state to
-    float32 rounding."""
+    """`Learner.minibatches` + `Learner.step` (what the loop runs) against `replay.sample()` + `update` (DQNLoss,
+    backward, clipping, torch.optim's step): the same transitions drawn, the same losses, weights and optimizer
+    state to float32 rounding."""
     algo = DQNConfig(batch_size=64, updates_per_batch=4, hard_every=3, **RECIPES[recipe])
     network, loss, optimizer, updater, lr_schedule, average, replay = learning_setup(algo)
     torch.manual_seed(1)
@@ -201,11 +200,11 @@ def test_the_learner_makes_the_updates_of_dqnloss_and_the_optimizer(recipe):
     expected = (network.state_dict(), optimizer.state_dict()["state"], replay.sampler)
 
     network, loss, optimizer, updater, lr_schedule, average, replay = learning_setup(algo)
-    learner = Learner(network, loss, optimizer, updater, algo, lr_schedule, average, replay, compile=False)
+    learner = Learner(network, loss, optimizer, updater, replay, algo, lr_schedule, average, compile=False)
     torch.manual_seed(1)
     losses, indices = [], []
     for _ in range(3):
-        for minibatch in minibatches(replay, algo):
+        for minibatch in learner.minibatches():
             indices.append(minibatch.index)
             losses.append(learner.step(minibatch))
     assert all(torch.equal(a, b) for a, b in zip(indices, drawn, strict=True))
@@ -238,8 +237,8 @@ def test_the_compiled_learner_matches_the_eager_one_and_resumes_bit_for_bit():
             torch.set_rng_state(state["rng"])
         else:
             torch.manual_seed(1)
-        learner = Learner(network, loss, optimizer, updater, algo, lr_schedule, average, replay, compile=compile)
-        losses = [learner.step(minibatch) for _ in range(batches) for minibatch in minibatches(replay, algo)]
+        learner = Learner(network, loss, optimizer, updater, replay, algo, lr_schedule, average, compile=compile)
+        losses = [learner.step(minibatch) for _ in range(batches) for minibatch in learner.minibatches()]
         saved = {"loss": loss.state_dict(), "optimizer": optimizer.state_dict(), "counter": updater.counter}
         return torch.stack(losses), network.state_dict(), saved | {"rng": torch.get_rng_state()}
 

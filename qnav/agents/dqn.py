@@ -283,32 +283,6 @@ class Minibatch(NamedTuple):
     index: torch.Tensor  # the transitions' slots in the replay memory
 
 
-def _minibatch(transitions: TensorDictBase, index: torch.Tensor, weight: torch.Tensor | None) -> Minibatch:
-    steps = transitions.get("steps_to_next_obs", None)
-    nxt = transitions["next"]
-    obs, action = transitions["observation"], transitions["action"]
-    return Minibatch(obs, action, nxt["observation"], nxt["reward"], nxt["terminated"], steps, weight, index)
-
-
-def minibatches(replay: TensorDictReplayBuffer, algo: DQNConfig) -> Iterator[Minibatch]:
-    """The `algo.updates_per_batch` minibatches of one collected batch, as `replay.sample()` would draw them.
-
-    Uniform: all their indices in one draw and the memory read once (the same numbers from the same
-    generator as one `sample()` per update, without its per-call tensordict work). Prioritised: each drawn
-    after the previous update has written its priorities, so it is read after the consumer's update."""
-    count, size = algo.updates_per_batch, algo.batch_size
-    if isinstance(replay.sampler, PrioritySampler):
-        for _ in range(count):
-            index, info = replay.sampler.sample(replay.storage, size)
-            yield _minibatch(replay.storage[index], index, info["priority_weight"])
-        return
-    index = torch.randint(0, len(replay), (count * size,), device=replay.storage.device)
-    read = _minibatch(replay.storage[index], index, None)
-    for k in range(count):
-        part = slice(k * size, (k + 1) * size)
-        yield Minibatch(*(None if tensor is None else tensor[part] for tensor in read))
-
-
 class Learner:
     """One gradient step per minibatch: the update of `update` (DQNLoss's double-DQN targets and loss, backward,
     clipping, the optimizer's step) written as one function of plain tensors, compiled with `compile` into one
@@ -323,10 +297,10 @@ class Learner:
         loss: DQNLoss,
         optimizer: torch.optim.Optimizer,
         updater,
+        replay: TensorDictReplayBuffer,
         algo: DQNConfig,
         lr_schedule: LambdaLR | None = None,
         average: AveragedModel | None = None,
-        replay: TensorDictReplayBuffer | None = None,
         compile: bool = True,
     ) -> None:
         self.network, self.optimizer, self.updater, self.algo = network, optimizer, updater, algo
@@ -339,6 +313,42 @@ class Learner:
         self.target = [target[slot[id(param)]] for param in self.params]  # updated in place by `updater`
         self.adam = algo.optimizer is Optimizer.adam
         self.step_fn = torch.compile(self._step, dynamic=False) if compile else self._step
+        self.buffers: dict[str, torch.Tensor] = {}  # minibatch tensors, read into again for each batch
+
+    def minibatches(self) -> Iterator[Minibatch]:
+        """The `algo.updates_per_batch` minibatches of one collected batch, as `replay.sample()` would draw them.
+
+        Uniform: all their indices in one draw (the same numbers from the same generator as one `sample()` per
+        update), the memory's rows read once with `index_select` into buffers kept across batches (no per-call
+        tensordict work, no fresh pages). Prioritised: each drawn after the previous update wrote its priorities."""
+        replay, count, size = self.replay, self.algo.updates_per_batch, self.algo.batch_size
+        memory = replay.storage[: len(replay)]  # views of the memory's tensors
+        if isinstance(replay.sampler, PrioritySampler):
+            for _ in range(count):
+                index, info = replay.sampler.sample(replay.storage, size)
+                yield self._read(memory, index, info["priority_weight"])
+            return
+        index = torch.randint(0, len(replay), (count * size,), device=replay.storage.device)
+        read = self._read(memory, index, None)
+        for k in range(count):
+            part = slice(k * size, (k + 1) * size)
+            yield Minibatch(*(None if tensor is None else tensor[part] for tensor in read))
+
+    def _read(self, memory: TensorDictBase, index: torch.Tensor, weight: torch.Tensor | None) -> Minibatch:
+        """The rows `index` of the memory's tensors that an update reads."""
+        rows = {}
+        for key in ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "terminated")):
+            rows[key] = self._rows(memory[key], index, str(key))
+        steps = memory.get("steps_to_next_obs", None)
+        steps = None if steps is None else self._rows(steps, index, "steps_to_next_obs")
+        obs, action, nxt = rows["observation"], rows["action"], rows["next", "observation"]
+        return Minibatch(obs, action, nxt, rows["next", "reward"], rows["next", "terminated"], steps, weight, index)
+
+    def _rows(self, tensor: torch.Tensor, index: torch.Tensor, name: str) -> torch.Tensor:
+        buffer = self.buffers.get(name)
+        if buffer is None or buffer.shape[0] != index.numel():
+            buffer = self.buffers[name] = tensor.new_empty((index.numel(), *tensor.shape[1:]))
+        return torch.index_select(tensor, 0, index, out=buffer)
 
     def _moments(self) -> tuple[list[torch.Tensor], list[torch.Tensor], list[torch.Tensor]]:
         """Adam's `exp_avg`, `exp_avg_sq` and `step` per parameter, created as `torch.optim.Adam` creates them (its
@@ -426,7 +436,7 @@ class Learner:
             self.optimizer._opt_called = True  # the flag `optimizer.step()` sets, which the schedule checks for
             self.lr_schedule.step()
         self._update_target()
-        if self.replay is not None and isinstance(self.replay.sampler, PrioritySampler):
+        if isinstance(self.replay.sampler, PrioritySampler):
             self.replay.update_priority(batch.index, td_error.sqrt())
         if self.average is not None:
             self.average.update_parameters(self.network)

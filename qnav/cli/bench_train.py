@@ -1,17 +1,24 @@
-"""`qnav bench-train`: end-to-end training throughput (frames/s, updates included) of the TorchRL pipeline
-against a minimal pure-torch DQN loop on the same simulator, network and settings, in the same process."""
+"""`qnav bench-train`: the learner against its bound, in one run. The bound is the bare update in plain torch (no
+replay, no TorchRL: online forward on s and s', target forward on s', smooth L1, backward, clipping, Adam; eager
+and compiled); beside it the real pipeline of `qnav train` with its config (collector process, n-step
+transitions, replay, the update, target updates, the weights sent back), with where its time goes. The
+pipeline runs its update two ways: `Learner` (what `qnav train` runs) and TorchRL's `DQNLoss` with
+`replay.sample()` per update (what it ran before), so the breakdown shows what each part costs."""
 
 from __future__ import annotations
 
 import copy
 import statistics
 import time
-from datetime import date
+from collections import defaultdict
+from collections.abc import Callable
+from datetime import datetime
 
 import torch
 import torch.nn.functional as F
 
 from qnav.agents.dqn import (
+    Learner,
     make_actor,
     make_collector,
     make_env,
@@ -20,118 +27,240 @@ from qnav.agents.dqn import (
     make_optimizer,
     make_replay,
     make_transitions,
-    update,
     write_priorities,
 )
 from qnav.agents.networks import QNetwork
 from qnav.cli.app import hydra_app, run_dir
 from qnav.cli.schema import TrainConfig
-from qnav.sim import World
+
+BATCHES, REPEATS, WARMUP = 20, 5, 3  # collector batches per measured stretch, stretches per path, batches before
+BARE_UPDATES = 60  # bare updates per repeat
 
 
-def torchrl_pipeline(cfg: TrainConfig, batches: int) -> tuple[float, float]:
-    """(frames/s, updates/s) of the training loop of `qnav train` (collector, replay, DQNLoss, updater) after
-    warm-up, with `collector.workers` collector processes (0: collection and updates take turns)."""
-    algo, workers = cfg.algo, cfg.collector.workers
-    compile_sim = cfg.collector.compile_sim and not workers  # with collector processes this env gives the specs
-    env = make_env(cfg.scenario, cfg.collector.num_envs, seed=cfg.seed, compile_sim=compile_sim)  # on the CPU
-    actor = make_actor(env, cfg.network)
-    policy, egreedy = make_exploration(actor, env, cfg.epsilon)
-    loss, updater = make_loss(actor, algo)
-    optimizer = make_optimizer(loss, algo)
-    replay = make_replay(algo)
-    fpb = cfg.collector.frames_per_batch
-    collector = make_collector(env, policy, cfg.collector, fpb * (batches + 3), cfg.seed)
-    transitions = make_transitions(algo)
-    start, updates = None, 0
-    for i, batch in enumerate(collector):
-        if i == 3:  # after compilation and the first replay fill
-            start, updates = time.perf_counter(), 0
-        egreedy.step(batch.numel())
-        replay.extend(transitions(batch))
-        for _ in range(algo.updates_per_batch):
-            sample = replay.sample()
-            update(loss, optimizer, updater, sample, algo.grad_clip)
-            write_priorities(replay, sample)
-            updates += 1
-        if workers:
-            collector.update_policy_weights_()
-    elapsed = time.perf_counter() - start
-    collector.shutdown()
-    return fpb * batches / elapsed, updates / elapsed
+class Stopwatch:
+    """Seconds per named section, summed over a stretch."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = defaultdict(float)
+
+    def time(self, section: str, fn: Callable, *args):
+        start = time.perf_counter()
+        out = fn(*args)
+        self.seconds[section] += time.perf_counter() - start
+        return out
 
 
-def pure_loop(cfg: TrainConfig, batches: int) -> float:
-    """The same algorithm written as plain tensors: no TensorDict, no collector, no loss module."""
-    algo, B = cfg.algo, cfg.collector.num_envs
-    world = World(cfg.scenario, B, seed=cfg.seed, compile=cfg.collector.compile_sim)
-    net = QNetwork(cfg.network, world.obs_dim)
+def bare_update(cfg: TrainConfig, compiled: bool) -> Callable[[], int]:
+    """The recipe's update in plain torch on fixed random minibatches; each call makes `BARE_UPDATES` updates and
+    returns the samples they used. Compiled: the loss (with its backward) and the clipped Adam step as
+    `torch.compile` graphs, what `torch.compile` makes of a plain training step."""
+    algo, obs_dim = cfg.algo, 152
+    net = QNetwork(cfg.network, obs_dim)
     target = copy.deepcopy(net).requires_grad_(False)
     optimizer = torch.optim.Adam(net.parameters(), lr=algo.lr)
-    cap, D = algo.replay_capacity, world.obs_dim
-    buf_obs, buf_next = torch.zeros(cap, D), torch.zeros(cap, D)
-    buf_act, buf_rew, buf_term = (
-        torch.zeros(cap, dtype=torch.long),
-        torch.zeros(cap),
-        torch.zeros(cap, dtype=torch.bool),
-    )
-    size = pointer = updates = 0
-    steps_per_batch = cfg.collector.frames_per_batch // B
-    obs, start = world.obs, None
-    for i in range(batches + 3):
-        if i == 3:
-            start = time.perf_counter()
-        for _ in range(steps_per_batch):
-            with torch.no_grad():
-                action = net(obs).argmax(-1)
-            explore = torch.rand(B) < cfg.epsilon.value(0)
-            action = torch.where(explore, torch.randint(0, 4, (B,)), action)
-            out = world.step(action)
-            idx = (pointer + torch.arange(B)) % cap
-            buf_obs[idx], buf_next[idx], buf_act[idx] = obs, out.obs, action
-            buf_rew[idx], buf_term[idx] = out.reward, out.terminated
-            pointer, size = (pointer + B) % cap, min(size + B, cap)
-            done = out.terminated | out.truncated
-            obs = world.reset(done) if bool(done.any()) else out.obs
-        for _ in range(algo.updates_per_batch):
-            j = torch.randint(0, size, (algo.batch_size,))
-            q = net(buf_obs[j]).gather(-1, buf_act[j, None]).squeeze(-1)
-            with torch.no_grad():
-                next_q = target(buf_next[j]).gather(-1, net(buf_next[j]).argmax(-1, keepdim=True)).squeeze(-1)
-                y = buf_rew[j] + algo.gamma * (~buf_term[j]) * next_q
-            loss = F.smooth_l1_loss(q, y)
+    params, size, gamma = list(net.parameters()), algo.batch_size, torch.tensor(algo.gamma)
+    data = [
+        (
+            torch.randn(size, obs_dim),
+            torch.randint(0, 4, (size,)),
+            torch.randn(size, obs_dim),
+            torch.randn(size, 1),
+            torch.rand(size, 1) < 0.05,
+            torch.randint(1, algo.n_step + 1, (size, 1)),
+        )
+        for _ in range(8)
+    ]
+
+    def loss_of(obs, action, next_obs, reward, terminated, steps):
+        q = net(obs).gather(-1, action.unsqueeze(-1)).squeeze(-1)
+        with torch.no_grad():
+            picked = net(next_obs).argmax(-1, keepdim=True)
+            y = (reward + gamma**steps * (~terminated).int() * target(next_obs).gather(-1, picked)).squeeze(-1)
+        return F.smooth_l1_loss(q, y)
+
+    def step():
+        torch.nn.utils.clip_grad_norm_(params, algo.grad_clip or float("inf"))
+        optimizer.step()
+
+    loss_fn, step_fn = (torch.compile(loss_of), torch.compile(step)) if compiled else (loss_of, step)
+
+    def run() -> int:
+        for i in range(BARE_UPDATES):
+            loss = loss_fn(*data[i % len(data)])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), algo.grad_clip or float("inf"))
-            optimizer.step()
-            updates += 1
-            if updates % algo.hard_every == 0:
-                target.load_state_dict(net.state_dict())
-    return cfg.collector.frames_per_batch * batches / (time.perf_counter() - start)
+            step_fn()
+        return BARE_UPDATES * size
+
+    run()  # compiles
+    return run
+
+
+class Pipeline:
+    """The training pipeline of `qnav train` (same builders, same config), measured in stretches of `BATCHES`
+    collector batches, its update either `Learner` or the TorchRL path it replaced."""
+
+    def __init__(self, cfg: TrainConfig, stretches: int) -> None:
+        algo, workers = cfg.algo, cfg.collector.workers
+        self.cfg = cfg
+        compile_sim = cfg.collector.compile_sim and not workers  # with collector processes this env gives the specs
+        env = make_env(cfg.shaping.apply(cfg.scenario), cfg.collector.num_envs, seed=cfg.seed, compile_sim=compile_sim)
+        actor = make_actor(env, cfg.network)
+        self.policy, self.egreedy = make_exploration(actor, env, cfg.epsilon)
+        self.loss, self.updater = make_loss(actor, algo)
+        self.optimizer = make_optimizer(self.loss, algo)
+        self.replay = make_replay(algo)
+        self.network = actor.module[0].module
+        compiled = algo.compile_update is not False  # measured as `qnav train` runs its default, compiled
+        self.learner = Learner(
+            self.network, self.loss, self.optimizer, self.updater, algo, replay=self.replay, compile=compiled
+        )
+        frames = cfg.collector.frames_per_batch * (WARMUP + 1 + stretches * BATCHES)
+        self.collector = make_collector(env, self.policy, cfg.collector, frames, cfg.seed)
+        self.batches = iter(self.collector)
+        self.transitions = make_transitions(algo)
+        self.stretch(WARMUP, "learner")  # the worlds' and the update's graphs compile, the memory fills
+        self.stretch(1, "torchrl")
+
+    def _torchrl_update(self, watch: Stopwatch) -> None:
+        """`qnav.agents.dqn.update` cut into its parts: sample, DQNLoss, backward, clipping and Adam, target."""
+        algo = self.cfg.algo
+        sample = watch.time("replay.sample()", self.replay.sample)
+        loss = watch.time("DQNLoss forward", lambda: self.loss(sample)["loss"])
+
+        def backward():
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+
+        watch.time("backward", backward)
+
+        def clip_and_step():
+            if algo.grad_clip is not None:
+                torch.nn.utils.clip_grad_norm_(self.optimizer.param_groups[0]["params"], algo.grad_clip)
+            self.optimizer.step()
+
+        watch.time("clipping + Adam", clip_and_step)
+        watch.time("target update", self.updater.step)
+        watch.time("priorities", write_priorities, self.replay, sample)
+
+    def _learner_update(self, watch: Stopwatch) -> None:
+        draws = self.learner.minibatches()
+        while (minibatch := watch.time("minibatches (one draw, one read)", next, draws, None)) is not None:
+            watch.time("Learner.step", self.learner.step, minibatch)
+
+    def stretch(self, batches: int, path: str) -> tuple[float, dict[str, float]]:
+        """(frames/s, seconds per section) over `batches` collector batches with the `path` update."""
+        watch, frames = Stopwatch(), 0
+        update = self._learner_update if path == "learner" else self._torchrl_update
+        start = time.perf_counter()
+        for _ in range(batches):
+            batch = watch.time("waiting for the collector", next, self.batches)
+            frames += batch.numel()
+            watch.time("epsilon", self.egreedy.step, batch.numel())
+            stored = watch.time("n-step transitions", self.transitions, batch)
+            watch.time("replay.extend", self.replay.extend, stored)
+            if path == "learner":
+                update(watch)
+            else:
+                for _ in range(self.cfg.algo.updates_per_batch):
+                    update(watch)
+            if self.cfg.collector.workers:
+                watch.time("weights to the collector", self.collector.update_policy_weights_)
+            watch.time("batch statistics (the loop's log row)", batch_statistics, batch)
+        elapsed = time.perf_counter() - start
+        watch.seconds["other"] = elapsed - sum(watch.seconds.values())
+        return frames / elapsed, dict(watch.seconds)
+
+    def shutdown(self) -> None:
+        self.collector.shutdown()
+
+
+def batch_statistics(batch) -> list[float]:
+    """What the training loop logs of each batch (its `.item()` calls)."""
+    n = batch.numel()
+    return [
+        batch["next", "reward"].mean().item(),
+        batch["next", "caught"].sum().item() / n,
+        batch["next", "contacts"].sum().item() / n,
+        batch["chosen_action_value"].mean().item(),
+    ]
+
+
+def learner_alone(pipeline: Pipeline) -> Callable[[], int]:
+    """`Learner.step` on minibatches already read from the pipeline's memory: the update without its inputs."""
+    batches = list(pipeline.learner.minibatches())
+
+    def run() -> int:
+        for i in range(BARE_UPDATES):
+            pipeline.learner.step(batches[i % len(batches)])
+        return BARE_UPDATES * pipeline.cfg.algo.batch_size
+
+    return run
+
+
+def rate(run: Callable[[], int]) -> float:
+    start = time.perf_counter()
+    samples = run()
+    return samples / (time.perf_counter() - start)
 
 
 @hydra_app("train")
 def main(cfg: TrainConfig) -> None:
     torch.set_num_threads(cfg.threads)
-    batches, repeats = 30, 3
-    torchrl_runs = [torchrl_pipeline(cfg, batches) for _ in range(repeats)]
-    pure_rates = [pure_loop(cfg, batches) for _ in range(repeats)]
-    rl = statistics.median(rate for rate, _ in torchrl_runs)
-    rl_updates = statistics.median(u for _, u in torchrl_runs)
-    pure = statistics.median(pure_rates)
-    workers, per_frame = cfg.collector.workers, cfg.algo.updates_per_batch / cfg.collector.frames_per_batch
+    torch.manual_seed(cfg.seed)
+    algo, fpb = cfg.algo, cfg.collector.frames_per_batch
+    samples_per_frame = algo.updates_per_batch * algo.batch_size / fpb
+    started = datetime.now()
+    pipeline = Pipeline(cfg, 2 * REPEATS)
+    bare = {"eager": bare_update(cfg, compiled=False), "compiled": bare_update(cfg, compiled=True)}
+    alone = learner_alone(pipeline)
+    rates: dict[str, list[float]] = defaultdict(list)
+    sections: dict[str, list[dict[str, float]]] = defaultdict(list)
+    for _ in range(REPEATS):  # interleaved, so that a change in the host's speed reaches every figure alike
+        for path in ("learner", "torchrl"):
+            fps, seconds = pipeline.stretch(BATCHES, path)
+            rates[path].append(fps)
+            sections[path].append(seconds)
+        for name, run in bare.items():
+            rates[f"bare {name}"].append(rate(run) / samples_per_frame)
+        rates["learner alone"].append(rate(alone) / samples_per_frame)
+    pipeline.shutdown()
+    median = {name: statistics.median(values) for name, values in rates.items()}
+    bound = median["bare compiled"]
+
+    workers = cfg.collector.workers
     where = f"{workers} collector process(es) beside the learner" if workers else "collection and updates in turn"
     lines = [
-        f"Measured {date.today()}, {cfg.threads} thread(s) per process, scenario {cfg.scenario.name}, "
-        f"{cfg.collector.num_envs} envs, "
-        f"{cfg.collector.frames_per_batch} frames and {cfg.algo.updates_per_batch} updates of {cfg.algo.batch_size} "
-        f"per batch, network {cfg.network.name}; medians of {repeats} x {batches} batches.",
+        f"Measured {started:%Y-%m-%d %H:%M}, {cfg.threads} torch thread(s) per process, scenario {cfg.scenario.name}, "
+        f"{cfg.collector.num_envs} envs, {fpb} frames and {algo.updates_per_batch} updates of {algo.batch_size} per "
+        f"batch ({samples_per_frame:g} samples a frame), network {cfg.network.name}, n_step {algo.n_step}, "
+        f"double_dqn {algo.double_dqn}, {where}. Medians of {REPEATS}, interleaved: pipelines over {BATCHES} "
+        f"batches, bare updates over {BARE_UPDATES} updates. Frames/s of an update alone: its samples/s / "
+        f"{samples_per_frame:g}.",
         "",
-        "| pipeline | frames/s (updates included) | updates/s |",
-        "|---|---:|---:|",
-        f"| TorchRL (Collector, replay, DQNLoss, HardUpdate; {where}) | {rl:,.0f} | {rl_updates:,.0f} |",
-        f"| pure torch loop (one process) | {pure:,.0f} | {pure * per_frame:,.0f} |",
-        f"| TorchRL / pure | {rl / pure:.2f} | |",
+        "| what | frames/s | samples/s | / compiled bare bound |",
+        "|---|---:|---:|---:|",
     ]
+    names = {
+        "bare eager": "bare update, plain torch, eager (Adam, clipping; no replay, no TorchRL)",
+        "bare compiled": "bare update, plain torch, compiled: **the bound**",
+        "learner alone": f"`Learner.step` alone (compiled: {algo.compile_update is not False}), minibatches ready",
+        "learner": "**pipeline, `Learner`** (what `qnav train` runs)",
+        "torchrl": "pipeline, TorchRL `DQNLoss` + `replay.sample()` per update (before)",
+    }
+    for key, label in names.items():
+        fps = median[key]
+        lines.append(f"| {label} | {fps:,.0f} | {fps * samples_per_frame:,.0f} | {fps / bound:.2f} |")
+    lines += ["", "Where each pipeline's time goes (ms per collector batch, medians):", ""]
+    lines += ["| section | `Learner` | TorchRL |", "|---|---:|---:|"]
+    keys = list(dict.fromkeys(k for path in ("learner", "torchrl") for s in sections[path] for k in s))
+    for key in keys:
+        cells = []
+        for path in ("learner", "torchrl"):
+            values = [s.get(key, 0.0) for s in sections[path]]
+            cells.append(f"{1000 * statistics.median(values) / BATCHES:.2f}" if any(values) else "")
+        lines.append(f"| {key} | {cells[0]} | {cells[1]} |")
+    totals = [1000 * fpb / median[path] for path in ("learner", "torchrl")]
+    lines.append(f"| **per batch, all** | **{totals[0]:.1f}** | **{totals[1]:.1f}** |")
     print("\n".join(lines))
     (run_dir() / "BENCHMARKS.train.md").write_text("\n".join(lines) + "\n")
