@@ -35,6 +35,9 @@ def main(argv: list[str] | None = None) -> None:
     if not args or args[0] in ("-h", "--help", "help"):
         print(USAGE + "\n".join(f"  {name:<10} {doc}" for name, (_, doc) in COMMANDS.items()))
         raise SystemExit(0 if args else 2)
+    if args[0] in ("-sc", "--shell-completion") and len(args) == 2:  # Hydra's completion, through the command
+        _load("qnav.cli.completion", args[0]).complete(args[1], COMMANDS)
+        raise SystemExit(0)
     if args[0] in ("-V", "--version"):
         from qnav import __version__
 
