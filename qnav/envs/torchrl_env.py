@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import torch
@@ -10,6 +11,8 @@ from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from qnav.sim import ScenarioConfig, World, make_scenario
+
+log = logging.getLogger("qnav")
 
 
 class NavigationEnv(EnvBase):
@@ -32,6 +35,13 @@ class NavigationEnv(EnvBase):
         compile_sim: bool = False,
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        if compile_sim:  # silent otherwise for a minute or more
+            log.info(
+                "the first steps of %d %s worlds compile the simulator's tick (torch.compile: about a minute with a "
+                "cold inductor cache, seconds with a warm one)",
+                num_envs,
+                scenario.name,
+            )
         self.world = World(scenario, num_envs, device=self.device, seed=seed, compile=compile_sim)
         self.scenario = scenario
         B, D = num_envs, self.world.obs_dim
