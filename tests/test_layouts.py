@@ -170,3 +170,15 @@ def test_train_on_a_procedural_layout_end_to_end(tmp_path):
     result = subprocess.run(args, capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     assert (tmp_path / "run" / "brain" / "brain.safetensors").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("where", [{"layout": "procedural", "layout_seed": 3}, {"layout": "map", "map": "apartment"}])
+def test_astar_and_the_dynamic_window_reach_goals_on_a_plan_and_a_map(where):
+    from qnav.eval import evaluate
+    from qnav.planning import Navigator
+
+    config = make_scenario("office_goal_static", n_obstacles=0, **where)
+    navigator = Navigator("dwa")
+    figures = evaluate(config, navigator.act, 8, 500, (0,), guide=navigator).figures
+    assert figures["success_rate"] >= 0.75 and figures["collision_rate"] == 0
