@@ -19,6 +19,7 @@ from functools import partial
 import torch
 from torch import Tensor
 
+from qnav.planning.oracle import propose
 from qnav.sim import ConfigError
 from qnav.sim.physics import move_objects, move_robot
 
@@ -56,16 +57,7 @@ class ChaseOracle:
             self.score = torch.compile(self.score, dynamic=False, options=options)
 
     def propose(self) -> Tensor:
-        """(B, S + 5, H) sequences: the previous plan shifted, each action held, then the random ones."""
-        cfg, device = self.cfg, self.plan.device
-        b, h = self.plan.shape
-        shifted = torch.cat([self.plan[:, 1:], self.plan[:, -1:]], 1)
-        held = torch.arange(4, device=device)[None, :, None].expand(b, 4, h)
-        draws = torch.randint(0, 4, (b, cfg.samples, -(-h // cfg.repeat)), generator=self.generator, device=device)
-        cut = torch.randint(0, h, (b, cfg.samples, 1), generator=self.generator, device=device)
-        fresh = draws.repeat_interleave(cfg.repeat, -1)[..., :h]
-        mutated = torch.where(torch.arange(h, device=device) < cut, shifted[:, None], fresh)
-        return torch.cat([shifted[:, None], held, mutated], 1)
+        return propose(self.plan, self.cfg.samples, self.cfg.repeat, self.generator)
 
     def objects_ahead(self, h: int) -> Tensor:
         """(B, H, N, 2): where the objects stand when each of the next `h` ticks checks its events."""

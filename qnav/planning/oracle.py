@@ -60,6 +60,20 @@ def imagined_tick(p: Physics, robot_pos, robot_vel, action, obstacles, present, 
     return robot_pos, robot_vel, gap, at_goal
 
 
+def propose(plan: Tensor, samples: int, repeat: int, generator: torch.Generator) -> Tensor:
+    """(B, samples + 5, H) sequences from the previous plan (B, H): it shifted by a tick, each action held, then
+    `samples` random cuts of it followed by random actions held `repeat` ticks each."""
+    device = plan.device
+    b, h = plan.shape
+    shifted = torch.cat([plan[:, 1:], plan[:, -1:]], 1)
+    held = torch.arange(4, device=device)[None, :, None].expand(b, 4, h)
+    draws = torch.randint(0, 4, (b, samples, -(-h // repeat)), generator=generator, device=device)
+    cut = torch.randint(0, h, (b, samples, 1), generator=generator, device=device)
+    fresh = draws.repeat_interleave(repeat, -1)[..., :h]
+    mutated = torch.where(torch.arange(h, device=device) < cut, shifted[:, None], fresh)
+    return torch.cat([shifted[:, None], held, mutated], 1)
+
+
 class Oracle:
     """The planner for the B worlds of `world` (it reads their state each call; `guide` gives the path)."""
 
@@ -77,16 +91,7 @@ class Oracle:
             self.move_objects = torch.compile(self.move_objects, dynamic=False, options=strided)
 
     def propose(self) -> Tensor:
-        """(B, S + 5, H) sequences: the previous plan shifted, each action held, then the random ones."""
-        cfg, device = self.cfg, self.plan.device
-        b, h = self.plan.shape
-        shifted = torch.cat([self.plan[:, 1:], self.plan[:, -1:]], 1)
-        held = torch.arange(4, device=device)[None, :, None].expand(b, 4, h)
-        draws = torch.randint(0, 4, (b, cfg.samples, -(-h // cfg.repeat)), generator=self.generator, device=device)
-        cut = torch.randint(0, h, (b, cfg.samples, 1), generator=self.generator, device=device)
-        fresh = draws.repeat_interleave(cfg.repeat, -1)[..., :h]
-        mutated = torch.where(torch.arange(h, device=device) < cut, shifted[:, None], fresh)
-        return torch.cat([shifted[:, None], held, mutated], 1)
+        return propose(self.plan, self.cfg.samples, self.cfg.repeat, self.generator)
 
     def simulate(self, plans: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """(positions (B, S, H, 2), obstacle gap (B, S, H), at goal (B, S, H)) of the sequences `plans`
