@@ -107,7 +107,7 @@ PGM_FREE = b"P5\n4 3\n255\n" + bytes([254] * 12)
         ("map.yaml", "size: 3\n", None, "names neither an image"),
         ("map.yaml", ROS.format("fine"), PGM_FREE, "resolution must be a number, got 'fine'"),
         ("map.yaml", ROS.format(0), PGM_FREE, "resolution must be > 0, got 0"),
-        ("map.yaml", ROS.format(0.05), b"P6\n4 3\n255\n" + bytes(36), "is not a PGM (P5 or P2) image"),
+        ("map.yaml", ROS.format(0.05), b"P6\n4 3\n255\n" + bytes(36), "is neither a PGM (P5 or P2) nor a PNG image"),
         ("map.yaml", ROS.format(0.05), b"P5\n4 3\n255\n" + bytes([0] * 12), "the map has no free cell"),
         ("map.yaml", ROS.format(0.05), b"P5\n4 3\n255\n" + bytes(5), "holds fewer pixels than 4 x 3"),
         ("map.yaml", ROS.format(0.05), PGM_FREE, "leaves no free space that the robot fits in"),
@@ -182,3 +182,16 @@ def test_a_diagonal_wall_is_a_few_segments_within_a_cell_of_its_staircase():
     assert gap.max() <= 1.0 + 1e-9  # every corner of the staircase lies within a cell of a wall
     ends = {p for s in simple for p in (s[:2], s[2:])}
     assert ends <= {p for s in exact for p in (s[:2], s[2:])}  # the walls join corners of the cells
+
+
+def test_a_png_map_reads_as_its_grey_levels(tmp_path):
+    from PIL import Image
+
+    pixels = torch.full((30, 40, 3), 254, dtype=torch.uint8)
+    pixels[10:20, 5:15] = torch.tensor([0, 0, 0], dtype=torch.uint8)  # occupied
+    pixels[0, 0] = torch.tensor([205, 205, 205], dtype=torch.uint8)  # unknown, as map_saver writes it
+    Image.fromarray(pixels.numpy()).save(tmp_path / "grid.png")
+    (tmp_path / "map.yaml").write_text(ROS.format(0.05).replace("grid.pgm", "grid.png"))
+    loaded = load(str(tmp_path / "map.yaml"), scale=40.0)
+    assert loaded.blocked.shape == (30, 40) and int(loaded.blocked.sum()) == 101
+    assert loaded.blocked[10:20, 5:15].all() and loaded.blocked[0, 0]

@@ -128,7 +128,7 @@ def _grid_map(source: Path, document: dict, scale: float, tolerance: float) -> M
     image = document["image"]
     if not isinstance(image, str):
         raise ConfigError(f"map: {source}: image must be a file name, got {image!r}")
-    pixels, max_value = read_pgm(source.parent / image, source)
+    pixels, max_value = read_image(source.parent / image, source)
     shade = pixels.float() / max_value
     occupancy = shade if negate else 1.0 - shade
     is_free = occupancy < free
@@ -139,15 +139,41 @@ def _grid_map(source: Path, document: dict, scale: float, tolerance: float) -> M
     return MapData(cols * cell, rows * cell, grid_segments(~is_free, cell, tolerance), ~is_free, cell)
 
 
-def read_pgm(path: Path, source: Path) -> tuple[Tensor, int]:
-    """The grey levels (rows, cols) of a binary (P5) or plain (P2) PGM image, as int32, and its maximum value."""
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def read_image(path: Path, source: Path) -> tuple[Tensor, int]:
+    """The grey levels (rows, cols) of a map's image, as int32, and its maximum value: a binary (P5) or plain
+    (P2) PGM, or a PNG (map_server reads those too), whose colours are averaged to grey as map_server does."""
     try:
         data = path.read_bytes()
     except OSError:
         raise ConfigError(f"map: {source}: its image {path} does not exist") from None
+    if data.startswith(PNG_SIGNATURE):
+        return read_png(path, source)
+    return read_pgm(data, path, source)
+
+
+def read_png(path: Path, source: Path) -> tuple[Tensor, int]:
+    """A PNG's grey levels by Pillow (the platform's dependency, through matplotlib), colours averaged."""
+    try:
+        from PIL import Image, UnidentifiedImageError
+    except ImportError:
+        raise ConfigError(f"map: {source}: reading a PNG image needs Pillow (pip install pillow)") from None
+    try:
+        with Image.open(path) as image:
+            rgb = torch.tensor(list(image.convert("RGB").getdata()), dtype=torch.int32)
+            cols, rows = image.size
+    except (OSError, UnidentifiedImageError):
+        raise ConfigError(f"map: {source}: its image {path.name} is not a readable PNG") from None
+    return (rgb.sum(-1) // 3).reshape(rows, cols), 255
+
+
+def read_pgm(data: bytes, path: Path, source: Path) -> tuple[Tensor, int]:
+    """The grey levels (rows, cols) of a binary (P5) or plain (P2) PGM image's bytes, and its maximum value."""
     magic = data[:2]
     if magic not in (b"P5", b"P2"):
-        raise ConfigError(f"map: {source}: its image {path.name} is not a PGM (P5 or P2) image")
+        raise ConfigError(f"map: {source}: its image {path.name} is neither a PGM (P5 or P2) nor a PNG image")
     fields, at = [], 2
     while len(fields) < 3:  # width, height, maxval, with comments between them
         while at < len(data) and data[at : at + 1].isspace():
