@@ -64,5 +64,7 @@ def _load(module: str, command: str):
         extra = EXTRA_OF.get((error.name or "").split(".")[0])
         if extra is None:
             raise
+        if command == "export":  # a command (platform) that writes ONNX (export)
+            extra = "platform,export"
         print(f"qnav {command} needs {error.name}: pip install 'qnav[{extra}]'", file=sys.stderr)
         raise SystemExit(2) from None

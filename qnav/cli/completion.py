@@ -7,14 +7,14 @@ import importlib
 import os
 import sys
 
+from hydra._internal.core_plugins.bash_completion import BashCompletion
+from hydra._internal.core_plugins.zsh_completion import ZshCompletion
+
 SHELLS = ("bash", "zsh")  # Hydra's completion plugins that read the line from $COMP_LINE
 
 
 def plugin(shell: str):
     """Hydra's completion plugin for `shell`."""
-    from hydra._internal.core_plugins.bash_completion import BashCompletion
-    from hydra._internal.core_plugins.zsh_completion import ZshCompletion
-
     return {"bash": BashCompletion, "zsh": ZshCompletion}[shell](config_loader=None)
 
 
