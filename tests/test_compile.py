@@ -1,9 +1,12 @@
 """The compiled tick (fused ray casting) gives the eager tick's results."""
 
+from functools import partial
+
 import pytest
 import torch
 
-from qnav.sim import World, aot, make_scenario
+from qnav.sim import World, aot, make_scenario, native, sensing
+from qnav.sim.world import STATE_FIELDS
 
 
 @pytest.mark.slow
@@ -52,37 +55,40 @@ def test_the_ahead_of_time_ticks_results_are_nested_as_the_ticks():
 
 @pytest.mark.slow
 def test_compiled_reading_of_crowded_worlds_matches_eager():
-    """More objects in the laser's reach than the compiled loop's slots: those worlds are read again eagerly."""
+    """More objects in the laser's reach than the compiled torch loop's slots: that graph (the few worlds' tick,
+    and the reading off the CPU) flags those worlds, which are read again eagerly; the C kernel that many worlds
+    read with on the CPU has no slots and reads them right at once."""
     world = World(make_scenario("dynamic"), 8, seed=0, compile=True)
     world.step(torch.zeros(8, dtype=torch.long))
     gen = torch.Generator().manual_seed(1)
     crowd = world.robot_pos[:3, None] + (torch.rand(3, world.num_objects, 2, generator=gen) - 0.5) * 200
     world.obj_pos[:3] = crowd.clamp(15, 485)  # worlds 0-2: about 40 objects in reach, more than the slots
     world.obj_alive[:] = True
-    robot_pos, robot_vel, pos, vel, target, alive = world._sensed_objects()
-    overflow = world.graphs.sense(robot_pos, robot_vel, pos, vel, target, alive)[0]
+    state = world._sensed_objects()
+    graph = torch.compile(partial(sensing.sense, world.laser, unroll=True), dynamic=False)
+    overflow, reading = graph(*state)
     assert overflow[:3].all() and not overflow[3:].any()
-    assert torch.allclose(world._sense_fused(robot_pos, robot_vel, pos, vel, target, alive), world.sense(), atol=1e-5)
+    assert torch.allclose(world._read_again_if_crowded(overflow, reading, lambda: state), world.sense(), atol=1e-5)
+    if native.available(world.device, 30):
+        assert world.graphs.sense(*state)[0] is None
+    assert torch.allclose(world._sense_fused(*state), world.sense(), atol=1e-5)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["dynamic", "stationary"])
 def test_compiled_world_matches_eager_at_the_training_batch(name):
-    """Training's default path: 128 worlds (separate graphs, the slotted casting loop), a few hundred ticks,
-    with some worlds crowded past the slots every 50 ticks (read again eagerly)."""
+    """Training's default path: 128 worlds (separate graphs, the reading by the C kernel on the CPU), a few
+    hundred ticks, with some worlds crowded every 50 ticks (past the compiled torch loop's slots)."""
     batch = 128
     eager = World(make_scenario(name), batch, seed=3)
     fused = World(make_scenario(name), batch, seed=3, compile=True)
     gen = torch.Generator().manual_seed(0)
-    crowded = 0
     for t in range(300):
         if t % 50 == 25:  # crowd four worlds: about 40 objects within reach of the robot
             rows = torch.arange(4) + (t // 50) * 8
             crowd = eager.robot_pos[rows, None] + (torch.rand(4, eager.num_objects, 2, generator=gen) - 0.5) * 200
             for world in (eager, fused):
                 world.obj_pos[rows] = crowd.clamp(15, 485)
-            overflow = fused.graphs.sense(*fused._sensed_objects())[0]
-            crowded += int(overflow[rows].sum())  # more in reach than the slots: these are read again eagerly
         action = torch.randint(0, 4, (batch,), generator=gen)
         a, b = eager.step(action), fused.step(action)
         assert torch.allclose(a.obs, b.obs, atol=1e-4), t
@@ -93,7 +99,6 @@ def test_compiled_world_matches_eager_at_the_training_batch(name):
         done = a.terminated | a.truncated
         eager.reset(done)
         fused.reset(done)
-    assert crowded >= 12  # most crowded worlds overflowed the slots (objects that died or left can spare one)
 
 
 @pytest.mark.slow
@@ -118,3 +123,27 @@ def test_compiled_goal_inputs_match_eager(batch, guided):
         eager.reset(done)
         fused.reset(done)
         assert torch.allclose(eager.obs, fused.obs, atol=1e-4)
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
+@pytest.mark.parametrize("compile", [False, True])
+def test_cuda_world_matches_the_cpu_world(compile):
+    """The worlds on a GPU (eager, or the compiled graphs: one `sensing.sense` graph there) tick as on the CPU
+    from the same state: the same events and, within float32 rounding, the same readings. Respawns draw from
+    each device's own generator, so each tick starts from the CPU's state and worlds that respawned are left out."""
+    cpu = World(make_scenario("dynamic"), 256, seed=0)
+    gpu = World(make_scenario("dynamic"), 256, device="cuda", seed=0, compile=compile)
+    gen = torch.Generator().manual_seed(0)
+    compared = 0
+    for t in range(40):
+        for name in STATE_FIELDS:
+            setattr(gpu, name, getattr(cpu, name).cuda())
+        action = torch.randint(0, 4, (256,), generator=gen)
+        a, b = cpu.step(action), gpu.step(action.cuda())
+        assert torch.equal(a.caught, b.caught.cpu()) and torch.equal(a.contacts, b.contacts.cpu()), t
+        calm = (a.caught == 0) & (a.contacts == 0)
+        assert torch.allclose(a.obs[calm], b.obs.cpu()[calm], atol=1e-4), t
+        compared += int(calm.sum())
+        cpu.reset(a.terminated | a.truncated)
+    assert compared > 5000

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from qnav.sim import World, geometry, make_scenario
+from qnav.sim import World, geometry, make_scenario, native, sensing
 from qnav.sim.layouts import wall_segments
 
 EPS = 1e-3
@@ -162,16 +162,20 @@ def test_the_beacon_shows_as_a_target_and_hides_nothing_behind_it(compile):
 @pytest.mark.parametrize("slots", [None, 6])
 def test_unrolled_cast_matches_the_batched_cast(slots):
     """The compiled tick's loop over circles (here run eagerly), with or without its slots, finds what the
-    batched min does; worlds with more circles in reach than slots are flagged, not silently wrong."""
+    batched min does and carries the payload of the circle it hits; worlds with more circles in reach than
+    slots are flagged, not silently wrong."""
     gen = torch.Generator().manual_seed(4)
     B, N, max_range, radius = 64, 30, 120.0, 10.0
     origin = torch.rand(B, 2, generator=gen) * 400
     centres = origin[:, None] + (torch.rand(B, N, 2, generator=gen) - 0.5) * torch.linspace(60, 900, B)[:, None, None]
     alive = torch.rand(B, N, generator=gen) < 0.8
     dirs = World.ray_directions(make_scenario("dynamic"))
-    key, distance, index, none = geometry.cast_circles(origin, dirs, max_range, centres, radius, alive, False)
-    got, got_distance, got_index, overflow = geometry.cast_circles(
-        origin, dirs, max_range, centres, radius, alive, False, unroll=True, slots=slots
+    payload = (torch.arange(N, dtype=torch.float32).expand(B, N), torch.rand(B, N, generator=gen))
+    key, distance, index, value, none = geometry.cast_circles(
+        origin, dirs, max_range, centres, radius, alive, False, payload
+    )
+    got, got_distance, got_index, got_value, overflow = geometry.cast_circles(
+        origin, dirs, max_range, centres, radius, alive, False, payload, unroll=True, slots=slots
     )
     assert none is None and (overflow is None) == (slots is None)
     in_reach = (alive & (torch.linalg.vector_norm(centres - origin[:, None], dim=-1) <= max_range + radius + 1)).sum(-1)
@@ -181,4 +185,47 @@ def test_unrolled_cast_matches_the_batched_cast(slots):
     hit = torch.isfinite(key) & ok[:, None]
     assert hit.sum() > 100
     assert torch.equal(got[ok], key[ok])
-    assert torch.equal(got_distance[hit], distance[hit]) and torch.equal(got_index[hit], index[hit])
+    assert torch.equal(got_distance[hit], distance[hit])
+    assert torch.equal(got_index[hit], index[hit]) and torch.equal(got_value[hit], value[hit])
+
+
+@pytest.mark.parametrize("strict", [False, True])
+def test_unrolled_wall_cast_matches_the_batched_cast(strict):
+    """The compiled loop over the walls (here run eagerly) finds the batched cast's nearest wall, within float32
+    rounding (a product by 1 / denominator for its division), on random slanted walls."""
+    gen = torch.Generator().manual_seed(5)
+    walls = torch.tensor(random_walls(gen, 12, 300, 300), dtype=torch.float32)
+    seg_a, seg_e = walls[:, :2], walls[:, 2:] - walls[:, :2]
+    origin = torch.rand(256, 2, generator=gen) * 300
+    dirs = World.ray_directions(make_scenario("dynamic"))
+    inv_denom = (1.0 / (dirs[:, 0, None] * seg_e[:, 1] - dirs[:, 1, None] * seg_e[:, 0])).T
+    want = geometry.cast_segments(origin, dirs, 150.0, seg_a, seg_e, strict)
+    got = geometry.cast_segments_unrolled(
+        origin[:, :1], origin[:, 1:], dirs[:, 0], dirs[:, 1], 150.0, torch.cat((seg_a, seg_e), -1), inv_denom, strict
+    )
+    assert torch.isfinite(want).sum() > 2000
+    same = torch.isfinite(want) == torch.isfinite(got)
+    assert same.float().mean() > 0.999  # a ray through a wall's very end may fall either way
+    assert torch.allclose(got[same & torch.isfinite(want)], want[same & torch.isfinite(want)], rtol=1e-5, atol=1e-4)
+
+
+@pytest.mark.parametrize("name", ["dynamic", "waterworld", "office_goal_dynamic"])
+def test_native_reading_matches_the_eager_reading(name):
+    """The C kernel that many worlds read with on the CPU (`qnav.sim.native`) gives the eager torch reading
+    within float32 rounding: random states, crowded worlds (more objects in reach than the compiled loop's
+    slots), dead objects and, in the goal task, the beacon."""
+    if not native.available(torch.device("cpu"), 30):
+        pytest.skip("no C compiler")
+    world = World(make_scenario(name), 64, seed=3)
+    gen = torch.Generator().manual_seed(3)
+    for _ in range(20):
+        world.step(torch.randint(0, 4, (64,), generator=gen))
+    crowd = world.robot_pos[:4, None] + (torch.rand(4, world.num_objects, 2, generator=gen) - 0.5) * 200
+    world.obj_pos[:4] = crowd.clamp(15, 485)
+    world.obj_alive[4:8] = torch.rand(4, world.num_objects, generator=gen) < 0.5
+    state = world._sensed_objects()
+    want = sensing.sense(world.laser, *state)[1]
+    overflow, got = native.sense(world.laser, *state)
+    assert overflow is None and got.shape == want.shape
+    assert (want[:, :150] < 1).sum() > 1000  # plenty of hits
+    assert torch.allclose(got, want, rtol=0, atol=2.5e-7)

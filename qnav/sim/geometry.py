@@ -24,10 +24,11 @@ def cast_segments(origin: Tensor, dirs: Tensor, max_range: float, seg_a: Tensor,
     ux, uy = dirs[:, 0, None], dirs[:, 1, None]  # (K, 1)
     ex, ey = seg_e[:, 0], seg_e[:, 1]  # (S,)
     denom = ux * ey - uy * ex  # (K, S)
+    inv = 1.0 / denom  # products by it: the same float ops as the compiled loops and `qnav.sim.native`
     rx = (seg_a[:, 0] - origin[:, 0, None])[:, None, :]  # (B, 1, S)
     ry = (seg_a[:, 1] - origin[:, 1, None])[:, None, :]
-    t = (rx * ey - ry * ex) / denom  # (B, K, S)
-    s = (rx * uy - ry * ux) / denom
+    t = (rx * ey - ry * ex) * inv  # (B, K, S)
+    s = (rx * uy - ry * ux) * inv
     if strict:
         ok = (t > 0) & (t < max_range) & (s > 0) & (s < 1)
     else:
@@ -35,10 +36,40 @@ def cast_segments(origin: Tensor, dirs: Tensor, max_range: float, seg_a: Tensor,
     return torch.where(ok & (denom != 0), t, INF).amin(dim=-1)
 
 
+def cast_segments_unrolled(
+    ox: Tensor, oy: Tensor, ux: Tensor, uy: Tensor, max_range: float, seg: Tensor, inv_denom: Tensor, strict: bool
+) -> Tensor:
+    """`cast_segments` as a loop over the segments with a running minimum: (B, K), for `torch.compile`.
+
+    ox, oy (B, 1) the origins, ux, uy (K,) the rays, seg (S, 4) rows of start x, y and end - start x, y (a
+    tensor, so any layout plugs in), inv_denom (S, K) 1 / (u x e) per segment and ray (inf where parallel: such
+    a pair compares false). The same float ops as `cast_segments`; the range test is applied once, to the
+    minimum, since the nearest hit is within range exactly when any is. One pointwise loop, no (B, K, S)
+    tensor nor reduction.
+    """
+    best = None
+    for s in range(seg.shape[0]):
+        ax, ay, ex, ey, inv = seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3], inv_denom[s]
+        rx, ry = ax - ox, ay - oy  # (B, 1)
+        t = (rx * ey - ry * ex) * inv
+        along = (rx * uy - ry * ux) * inv  # where the hit lies along the segment, 0 to 1
+        if strict:
+            ok = (t > 0) & (along > 0) & (along < 1)
+        else:
+            ok = (t > 0) & (along >= 0) & (along <= 1)
+        hit = torch.where(ok, t, INF)
+        best = hit if best is None else torch.minimum(best, hit)
+    if best is None:
+        return ox.new_full((ox.shape[0], ux.shape[0]), INF)
+    return torch.where(best < max_range if strict else best <= max_range, best, INF)
+
+
 def _ray_circle(qx: Tensor, qy: Tensor, ux: Tensor, uy: Tensor, max_range: float, radius: float, waterworld: bool):
     """Ray-circle test for robot-relative centres (qx, qy) and ray directions (ux, uy), broadcast together.
 
-    Returns (key, range): `key` orders hits (inf: no hit); `range` is what the sensor reports.
+    Returns (key, range): `key` orders hits (inf: no hit); `range` is what the sensor reports. Surface mode takes
+    the half chord from the centre's distance to the ray's line (r^2 - perp^2), which keeps float32's precision
+    on grazing rays (r^2 - |q|^2 + along^2 cancels two large terms).
     """
     if waterworld:  # the demo's line_point_intersect, quirk included (docs/world.md)
         perp = (ux * qy - uy * qx).abs()  # distance of the centre to the ray line
@@ -47,10 +78,10 @@ def _ray_circle(qx: Tensor, qy: Tensor, ux: Tensor, uy: Tensor, max_range: float
         key = torch.where((perp <= radius) & (ua > 0) & (ua < max_range), ua, INF)
         return key, torch.sqrt(up_x * up_x + up_y * up_y)
     along = qx * ux + qy * uy  # projection of the centre on the ray
-    half2 = radius * radius - (qx * qx + qy * qy - along * along)
-    half = half2.clamp_min(0).sqrt()
+    perp = qx * uy - qy * ux  # signed distance of the centre to the ray's line
+    half = torch.sqrt(radius * radius - perp * perp)  # nan where the line misses: nan compares false
     near = along - half
-    key = torch.where((half2 >= 0) & (along + half > 0) & (near <= max_range), near.clamp_min(0), INF)
+    key = torch.where((along + half > 0) & (near <= max_range), near.clamp_min(0), INF)
     return key, key
 
 
@@ -62,15 +93,19 @@ def cast_circles(
     radius: float,
     alive: Tensor,
     waterworld: bool,
+    payload: Sequence[Tensor] = (),
     unroll: bool = False,
     slots: int | None = None,
-) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
-    """Nearest live circle along each ray: (key, range, index of that circle), each (B, K), and `overflow`.
+) -> tuple[Tensor | None, ...]:
+    """Nearest live circle along each ray: (key, range, then each of `payload` (B, N) at that circle), each
+    (B, K), and `overflow`.
 
     origin (B, 2), dirs (K, 2), centres (B, N, 2), alive (B, N). Surface mode gives the true ray-circle
-    distance, 0 when the ray starts inside a circle. Ties go to the lower index; the index is 0 where no
-    circle is hit (key inf). `unroll` loops over the circles keeping a running minimum: many more ops in
-    eager mode, but one fused, vectorised loop without reductions under `torch.compile`.
+    distance, 0 when the ray starts inside a circle. Ties go to the lower index; a ray that hits nothing has key
+    inf, its payload the first circle's (or 0 from the unrolled loop). `unroll` loops over the circles keeping a
+    running minimum and the payload of its circle: many more ops in eager mode, but one fused, vectorised loop
+    under `torch.compile`, without the gathers (indirect loads, which inductor's CPU code leaves scalar) that an
+    index of the nearest circle would need.
 
     `slots` (unrolled surface mode only) makes the loop visit only the first `slots` circles, by index,
     within reach of the rays (centre within max_range + radius + 1; a farther circle cannot be hit), so the
@@ -84,14 +119,12 @@ def cast_circles(
         key, hit_range = _ray_circle(qx[..., None], qy[..., None], ux, uy, max_range, radius, waterworld)  # (B, N, K)
         key = torch.where(alive[..., None], key, INF)
         best, index = key.min(dim=1)
-        return best, torch.gather(hit_range, 1, index[:, None, :]).squeeze(1), index, None
-    # Per circle, (B, 1) values hoisted out of the ray loop; a dead circle gets an infinite squared distance,
-    # so no ray hits it. The loop keeps the running minimum and the index of its circle.
-    dist2 = torch.where(alive, qx * qx + qy * qy, INF)
-    overflow = slot_index = None
+        carried = [torch.gather(values, 1, index) for values in payload]
+        return best, torch.gather(hit_range, 1, index[:, None, :]).squeeze(1), *carried, None
+    overflow = None
     if slots is not None and not waterworld:
         # the circles in reach, in index order, scattered into the slots (the rest into one spare column)
-        reach = dist2 <= (max_range + radius + 1) ** 2
+        reach = alive & (qx * qx + qy * qy <= (max_range + radius + 1) ** 2)
         B, n = reach.shape
         rank = torch.cumsum(reach.to(torch.int32), dim=1) - 1
         dest = torch.where(reach & (rank < slots), rank, slots).long()
@@ -100,30 +133,33 @@ def cast_circles(
         slot_index = slot_index[:, :slots]
         count = rank[:, -1] + 1
         overflow = count > slots
-        used = torch.arange(slots, device=reach.device) < count[:, None]
-        dist2 = torch.where(used, torch.gather(dist2, 1, slot_index), INF)
+        alive = torch.arange(slots, device=reach.device) < count[:, None]
         qx, qy = torch.gather(qx, 1, slot_index), torch.gather(qy, 1, slot_index)
+        payload = [torch.gather(values, 1, slot_index) for values in payload]
+    # Per circle, (B, 1) values hoisted out of the ray loop. A dead circle sits at x = inf, where every ray's
+    # test is nan or inf and so misses (surface mode), or is masked (the demo's test).
+    if not waterworld:
+        qx = torch.where(alive, qx, INF)
     best = origin.new_full((origin.shape[0], dirs.shape[0]), INF)
-    best_range, best_index = best, torch.zeros_like(best)
+    best_range, carried = best, [torch.zeros_like(best) for _ in payload]
     for n in range(qx.shape[1]):
         cx, cy = qx[:, n, None], qy[:, n, None]
         if waterworld:
             key, hit_range = _ray_circle(cx, cy, ux, uy, max_range, radius, waterworld)  # (B, K)
             key = torch.where(alive[:, n, None], key, INF)
-        else:  # `_ray_circle`'s surface mode, the same float ops; sqrt of a miss is nan, and nan compares false
+        else:  # `_ray_circle`'s surface mode, its range test applied once to the minimum below
             along = cx * ux + cy * uy
-            half = torch.sqrt(radius * radius - (dist2[:, n, None] - torch.square(along)))
-            near = along - half
-            key = torch.where((along + half > 0) & (near <= max_range), near.clamp_min(0), INF)
+            perp = cx * uy - cy * ux
+            half = torch.sqrt(radius * radius - perp * perp)
+            key = torch.where(along + half > 0, (along - half).clamp_min(0), INF)
         closer = key < best
         best = torch.where(closer, key, best)
         if waterworld:  # in surface mode the range is the key: `best` itself
             best_range = torch.where(closer, hit_range, best_range)
-        best_index = torch.where(closer, float(n), best_index)
-    index = best_index.long()
-    if slot_index is not None:
-        index = torch.gather(slot_index, 1, index)
-    return best, best_range if waterworld else best, index, overflow
+        carried = [torch.where(closer, values[:, n, None], kept) for values, kept in zip(payload, carried, strict=True)]
+    if not waterworld:
+        best = best_range = torch.where(best <= max_range, best, INF)
+    return best, best_range, *carried, overflow
 
 
 def segment_push(pos: Tensor, prev: Tensor, radius: float, seg_a: Tensor, seg_e: Tensor) -> Tensor:

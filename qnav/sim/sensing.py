@@ -1,8 +1,8 @@
 """The laser: rays cast against the walls and the live objects, and the observation read from the hits.
 
 Pure tensor functions of a frozen record (`Laser`). A reading is `cast` (the nearest wall and object along
-each ray), then `reading` (5 values per ray and the robot's own velocity: docs/world.md's 152); compiled, the
-two are separate graphs for many worlds, as the casting loop vectorises only without the payload's gathers.
+each ray, with what the ray reports of that object), then `reading` (5 values per ray and the robot's own
+velocity: docs/world.md's 152); compiled, the two are one graph.
 `goal_inputs` are the optional extras after the reading (`sensor.goal_inputs`), a few ops on (B, 2).
 """
 
@@ -53,6 +53,8 @@ class Laser:
     max_range: float
     seg_a: Tensor  # (S, 2) wall starts
     seg_e: Tensor  # (S, 2) wall end - start
+    segments: Tensor  # (S, 4) rows of seg_a and seg_e: the compiled casting loop reads one row per wall
+    inv_denom: Tensor  # (S, K) 1 / (ray x wall), inf where parallel: the casting loop's per-ray constants
     object_radius: float
     waterworld: bool  # the demo's item and wall tests (`sensor.circle_range: waterworld`)
     slots: int | None  # see `slot_count`
@@ -62,11 +64,15 @@ class Laser:
     @classmethod
     def of(cls, config: ScenarioConfig, seg_a: Tensor, seg_e: Tensor) -> Laser:
         c, sensor = config, config.sensor
+        dirs = ray_directions(c).to(seg_a.device)
+        denom = dirs[:, 0, None] * seg_e[:, 1] - dirs[:, 1, None] * seg_e[:, 0]  # (K, S), as `cast_segments`
         return cls(
-            ray_dirs=ray_directions(c).T.contiguous().to(seg_a.device).T,
+            ray_dirs=dirs.T.contiguous().T,
             max_range=sensor.max_range,
             seg_a=seg_a,
             seg_e=seg_e,
+            segments=torch.cat((seg_a, seg_e), -1).contiguous(),
+            inv_denom=(1.0 / denom).T.contiguous(),
             object_radius=c.object_radius,
             waterworld=sensor.circle_range is CircleRange.waterworld,
             slots=slot_count(c),
@@ -84,9 +90,12 @@ def sensed_centres(laser: Laser, obstacle_range: Tensor) -> Tensor:
 def sense(
     laser: Laser, robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, beacon=None, unroll: bool = False
 ):
-    """(overflow, reading) of the state: `cast`, then `reading`; `beacon` (B, 2): the goal task's, if shown."""
-    overflow, *hits = cast(laser, robot_pos, obj_pos, obj_alive, unroll)
-    return overflow, reading(laser, robot_vel, obj_vel, obj_target, *hits, robot_pos=robot_pos, beacon=beacon)
+    """(overflow, reading) of the state: `cast`, then `reading`; `beacon` (B, 2): the goal task's, if shown.
+
+    `unroll` is the compiled form, one graph for any number of worlds: loops with running minima that carry
+    each ray's hit along (no gathers by ray), so inductor fuses casting and reading into vectorised loops."""
+    overflow, *hits = cast(laser, robot_pos, obj_pos, obj_vel, obj_target, obj_alive, unroll)
+    return overflow, reading(laser, robot_vel, *hits, robot_pos=robot_pos, beacon=beacon)
 
 
 def beacon_range(laser: Laser, robot_pos: Tensor, beacon: Tensor) -> Tensor:
@@ -96,25 +105,37 @@ def beacon_range(laser: Laser, robot_pos: Tensor, beacon: Tensor) -> Tensor:
     return geometry._ray_circle(q[:, 0, None], q[:, 1, None], ux, uy, laser.max_range, laser.object_radius, False)[0]
 
 
-def cast(laser: Laser, robot_pos, obj_pos, obj_alive, unroll: bool = False) -> tuple[Tensor | None, ...]:
-    """(overflow, the rays' nearest wall (B, K), and their nearest live object's key, range, index (B, K)).
+def cast(
+    laser: Laser, robot_pos, obj_pos, obj_vel, obj_target, obj_alive, unroll: bool = False
+) -> tuple[Tensor | None, ...]:
+    """(overflow, the rays' nearest wall (B, K), and their nearest live object's key, range, target flag (0/1)
+    and sensed velocity x, y (B, K) each; no object: the wall alone).
 
-    `unroll` is the compiled form: an unrolled loop over the objects in reach (`Laser.slots`); `overflow`
-    (B,) flags the worlds with more (see `geometry.cast_circles`), None without slots."""
-    wall_t = geometry.cast_segments(
-        robot_pos, laser.ray_dirs, laser.max_range, laser.seg_a, laser.seg_e, laser.waterworld
-    )
+    `unroll` is the compiled form: unrolled loops over the walls and the objects in reach (`Laser.slots`);
+    `overflow` (B,) flags the worlds with more (see `geometry.cast_circles`), None without slots."""
+    if unroll:
+        ux, uy = laser.ray_dirs[:, 0], laser.ray_dirs[:, 1]
+        ox, oy = robot_pos[:, 0, None], robot_pos[:, 1, None]
+        wall_t = geometry.cast_segments_unrolled(
+            ox, oy, ux, uy, laser.max_range, laser.segments, laser.inv_denom, laser.waterworld
+        )
+    else:
+        wall_t = geometry.cast_segments(
+            robot_pos, laser.ray_dirs, laser.max_range, laser.seg_a, laser.seg_e, laser.waterworld
+        )
     if not obj_pos.shape[1]:
         return None, wall_t
-    alive = as_mask(obj_alive)  # bool or the graphs' uint8
+    scale = laser.obj_vel_scale
+    payload = (as_mask(obj_target).float(), obj_vel[..., 0] * scale, obj_vel[..., 1] * scale)
     *hits, overflow = geometry.cast_circles(
         robot_pos,
         laser.ray_dirs,
         laser.max_range,
         obj_pos,
         laser.object_radius,
-        alive,
+        as_mask(obj_alive),  # bool or the graphs' uint8
         laser.waterworld,
+        payload,
         unroll,
         laser.slots if unroll else None,
     )
@@ -124,12 +145,12 @@ def cast(laser: Laser, robot_pos, obj_pos, obj_alive, unroll: bool = False) -> t
 def reading(
     laser: Laser,
     robot_vel,
-    obj_vel,
-    obj_target,
     wall_t,
     key=None,
     hit_range=None,
-    index=None,
+    is_target=None,
+    sensed_vx=None,
+    sensed_vy=None,
     robot_pos=None,
     beacon=None,
 ) -> Tensor:
@@ -139,23 +160,21 @@ def reading(
     wall is nearer, and hides nothing (it is not an object: the walls and objects behind it read as without it)."""
     max_range = laser.max_range
     B, K = wall_t.shape
+    ones = torch.ones_like(wall_t)
     if key is not None:
         item = key < wall_t  # walls win ties (tested first in the demo)
-        is_target = torch.gather(as_mask(obj_target), 1, index)
-        sensed_vx = torch.gather(obj_vel[..., 0], 1, index) * laser.obj_vel_scale
-        sensed_vy = torch.gather(obj_vel[..., 1], 1, index) * laser.obj_vel_scale
+        target, obstacle = item & (is_target > 0.5), item & (is_target < 0.5)
+        target_val = torch.where(target, hit_range / max_range, ones)
+        obstacle_val = torch.where(obstacle, hit_range / max_range, ones)
+        sensed_vx, sensed_vy = torch.where(item, sensed_vx, 0.0), torch.where(item, sensed_vy, 0.0)
+        wall_val = torch.where(~item & (wall_t <= max_range), wall_t / max_range, ones)
     else:
-        item = torch.zeros_like(wall_t, dtype=torch.bool)
-        is_target, hit_range = item, wall_t
-        sensed_vx, sensed_vy = torch.zeros_like(wall_t), torch.zeros_like(wall_t)
-    ones = torch.ones_like(wall_t)
-    wall_val = torch.where(~item & (wall_t <= max_range), wall_t / max_range, ones)
-    target_val = torch.where(item & is_target, hit_range / max_range, ones)
+        target_val = obstacle_val = ones
+        sensed_vx = sensed_vy = torch.zeros_like(wall_t)
+        wall_val = torch.where(wall_t <= max_range, wall_t / max_range, ones)
     if beacon is not None:  # walls win ties, as for the objects
         beacon_t = beacon_range(laser, robot_pos, beacon)
         target_val = torch.minimum(target_val, torch.where(beacon_t < wall_t, beacon_t / max_range, ones))
-    obstacle_val = torch.where(item & ~is_target, hit_range / max_range, ones)
-    sensed_vx, sensed_vy = torch.where(item, sensed_vx, 0.0), torch.where(item, sensed_vy, 0.0)
     rays = torch.stack((wall_val, target_val, obstacle_val, sensed_vx, sensed_vy), dim=-1)
     return torch.cat((rays.reshape(B, K * 5), robot_vel * laser.own_vel_scale), dim=-1)
 

@@ -15,7 +15,7 @@ from functools import partial
 import torch
 from torch import Tensor
 
-from qnav.sim import aot, geometry, sensing
+from qnav.sim import aot, geometry, native, sensing
 from qnav.sim.config import ConfigError, ScenarioConfig, Task
 from qnav.sim.graphs import dynamic_batch
 from qnav.sim.layouts import wall_segments
@@ -93,13 +93,14 @@ def compile_plan(
     A tick is `physics.advance` (the robot, then events and objects), the respawns (eager: few per tick, placed
     exactly), then `sensing.sense` (casting, then reading). The goal inputs (`sensor.goal_inputs`) join the reading
     eagerly, a few ops on (B, 2), except in a few worlds' tick graph, where an eager op would cost more than the
-    whole of them inside it. Many worlds tick as four graphs (robot, events and objects, casting, reading): fused
-    into one, inductor would recompute the robot's sub-steps per object and the objects' moves per ray, and it
-    leaves the casting loop scalar next to the reading's gathers (indirect loads). A few worlds (up to `FEW_WORLDS`)
+    whole of them inside it. Many worlds tick as two graphs (robot, events and objects: fused into one, inductor
+    would recompute the robot's sub-steps per object) and a reading: on the CPU the C kernel of `qnav.sim.native`
+    (4x the compiled graphs' speed, which test every ray against every object in reach with buffers between their
+    loops), elsewhere one `sensing.sense` graph. A few worlds (up to `FEW_WORLDS`)
     tick as one graph (`tick`), since there each graph's call costs more than its loops; they are read again
-    (`sense`, one graph) only after respawns or with a guide, which moves the beacon between the move and the
-    reading. Resets read with `sense` and spawn rounds run `free_pick`, both with their batch dimension dynamic (one
-    graph for any count; see `graphs.dynamic_batch`). The robot and object graphs read the (B, N, 2) state on x and
+    (`sense`) only after respawns or with a guide, which moves the beacon between the move and the
+    reading. Resets read with `sense` and spawn rounds run `free_pick`, as graphs with their batch dimension dynamic
+    (one graph for any count; see `graphs.dynamic_batch`). The robot and object graphs read the (B, N, 2) state on x and
     y apart (stride 2): inductor's tiling heuristic would leave such loops scalar, without it they vectorise
     (gathered loads). A single world on the CPU (the Gymnasium env) runs its tick as an AOTInductor package
     (`qnav.sim.aot`): the same graph without dynamo's and the Python wrapper's cost per call, which is most of its
@@ -114,6 +115,7 @@ def compile_plan(
         fn = partial(fn, *bound, **keywords)
         return torch.compile(fn, dynamic=False, options=options) if compile else fn
 
+    use_native = compile and native.available(physics.action_deltas.device, laser.ray_dirs.shape[0])
     show_beacon = config.task is Task.goal and config.goal_visible
     diagonal = config.diagonal if config.sensor.goal_inputs else None
     if num_worlds <= FEW_WORLDS:  # the tick is overhead-bound: fewer, larger graphs
@@ -127,22 +129,18 @@ def compile_plan(
             whole_tick = graph(tick, *bound, options=strided)
         return Graphs(
             advance=graph(advance, physics, options=strided),
-            sense=graph(sensing.sense, laser, unroll=compile),
+            sense=partial(native.sense, laser) if use_native else graph(sensing.sense, laser, unroll=compile),
             tick=whole_tick,
             free_pick=graph(free_pick, space) if compile else None,
         )
     # compute-bound: graphs that inductor fuses without recomputing
     move, events = graph(move_robot, physics, options=strided), graph(events_and_objects, physics, options=strided)
-    cast, read = graph(sensing.cast, laser, unroll=compile), graph(sensing.reading, laser)
 
     def advance_apart(robot_pos, robot_vel, action, *state):
         return events(*move(robot_pos, robot_vel, action), *state)
 
-    def sense_apart(robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, beacon=None):
-        overflow, *hits = cast(robot_pos, obj_pos, obj_alive)
-        return overflow, read(robot_vel, obj_vel, obj_target, *hits, robot_pos=robot_pos, beacon=beacon)
-
-    return Graphs(advance_apart, sense_apart, None, graph(free_pick, space) if compile else None)
+    sense = partial(native.sense, laser) if use_native else graph(sensing.sense, laser, unroll=compile)
+    return Graphs(advance_apart, sense, None, graph(free_pick, space) if compile else None)
 
 
 class World:
