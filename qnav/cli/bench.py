@@ -1,5 +1,6 @@
-"""`qnav bench`: env-steps per second of the raw simulator, the TorchRL env and (one robot) the Gymnasium env,
-and of each client library's batched path against the raw simulator at the same B; medians of repeats."""
+"""`qnav bench`: env-steps per second of the raw simulator (with its reading's cost beside the eager torch
+reference's: `qnav.sim.bench`), the TorchRL env and (one robot) the Gymnasium env, and of each client library's
+batched path against the raw simulator at the same B; medians of repeats."""
 
 from __future__ import annotations
 
@@ -19,19 +20,7 @@ from qnav.cli.app import hydra_app, run_dir
 from qnav.cli.schema import BenchConfig
 from qnav.envs.torchrl_env import NavigationEnv
 from qnav.sim import World, make_scenario
-
-
-def _time_world(world: World, actions: torch.Tensor) -> float:
-    """Seconds for len(actions) steps with per-world auto-reset, as a collector would run it."""
-    start = time.perf_counter()
-    for action in actions:
-        out = world.step(action)
-        done = out.terminated | out.truncated
-        if bool(done.any()):
-            world.reset(done)
-    if world.device.type == "cuda":
-        torch.cuda.synchronize()
-    return time.perf_counter() - start
+from qnav.sim import bench as sim_bench
 
 
 def _time_env(env: NavigationEnv, actions: torch.Tensor) -> float:
@@ -74,8 +63,8 @@ def measure(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, float]:
         row["gym"], row["gym_start"] = measure_gym(cfg, scenario, steps)
     actions = torch.randint(0, 4, (steps, batch), device=cfg.device)
     world = World(make_scenario(scenario), batch, device=cfg.device, seed=0, compile=cfg.compile)
-    _time_world(world, actions[:5])  # warm-up (and compilation)
-    row["sim"] = batch * steps / statistics.median(_time_world(world, actions) for _ in range(cfg.repeats))
+    row["sim"] = sim_bench.measure_sim(world, steps, cfg.repeats)
+    row["reading_us"], row["eager_reading_us"] = sim_bench.measure_reading(world, cfg.repeats)
     if cfg.torchrl:
         env = NavigationEnv(make_scenario(scenario), batch, device=cfg.device, seed=0, compile_sim=cfg.compile)
         _time_env(env, actions[:5])
@@ -170,7 +159,7 @@ def main(cfg: BenchConfig) -> None:
         header,
     ]
     print("\n".join(lines), flush=True)
-    clients = []
+    clients, readings = [], []
     for scenario in cfg.scenarios:
         for batch in cfg.batch_sizes:
             row = measure(cfg, scenario, batch)
@@ -179,8 +168,11 @@ def main(cfg: BenchConfig) -> None:
             line += f" {row['gym']:,.0f} ({row['gym_start']:.0f} s) |" if "gym" in row else " |"
             lines.append(line)
             print(line, flush=True)
+            readings.append(sim_bench.reading_line(scenario, batch, row))
             if cfg.clients and batch > 1:
                 clients.append(client_line(scenario, batch, row["sim"], measure_clients(cfg, scenario, batch)))
+    print("\n".join([*sim_bench.READING_TABLE, *readings]), flush=True)
+    lines += [*sim_bench.READING_TABLE, *readings]
     if clients:
         print("\n".join([*CLIENTS_TABLE, *clients]), flush=True)
         lines += [*CLIENTS_TABLE, *clients]
