@@ -7,11 +7,14 @@ checked before any run dir, MLflow store or run exists, so nothing the command w
 import pickle
 
 import pytest
+from hydra import compose, initialize_config_dir
 
 import qnav.cli
 from qnav.agents.brain import save_brain
 from qnav.agents.config import NetworkConfig
 from qnav.agents.networks import QNetwork
+from qnav.cli import schema
+from qnav.cli.app import to_object
 from qnav.sim import make_scenario
 
 NAN_REWARD = "scenario.reward.target=nan"
@@ -99,6 +102,41 @@ CASES = [
     ("tune", ["space=dqn_dynamic", "interim_every=-1"], "interim_every: must be >= 0"),
     ("tune", ["space=dqn_dynamic", "tracking.tracking_uri=bogus:x"], "tracking.tracking_uri"),
     ("tune", ["space=dqn_dynamic", "pruner.kind=mediam"], "pruner.kind: unknown kind 'mediam' (choose from median,"),
+    ("tune", ["space=dqn_dynamic", "n_trials=-1"], "n_trials: must be > 0, got -1"),
+    # counts and sizes a user mistypes, and settings that contradict each other
+    ("train", ["network.hidden=[]"], "network.hidden: needs at least one hidden layer"),
+    ("train", ["eval.num_envs=0"], "eval.num_envs: must be > 0, got 0"),
+    ("train", ["eval.interim_every=-1"], "eval.interim_every: must be >= 0, got -1"),
+    ("train", ["algo.alpha=2"], "algo.alpha: must be in (0, 1], got 2.0"),
+    ("train", ["scenario.max_steps=0"], "max_steps: must be > 0 or null, got 0"),
+    ("train", ["scenario.sensor.n_rays=0"], "sensor.n_rays: must be > 0, got 0"),
+    ("train", ["scenario.width=-5"], "width: must be > 0, got -5.0"),
+    (
+        "train",
+        ["collector.workers=3", "collector.frames_per_batch=1000"],
+        "collector.frames_per_batch: must split evenly over collector.workers=3, got 1000",
+    ),
+    ("evaluate", ["policy=random", "record_steps=-1"], "record_steps: must be > 0, got -1"),
+    ("evaluate", ["policy=random", "gif_every=0"], "gif_every: must be > 0, got 0"),
+    ("evaluate", ["policy=random", "min_ticks=-1"], "min_ticks: must be > 0, got -1"),
+    # resume: what is neither a run dir nor a run id is refused before any store is opened
+    ("train", ["resume=no/such/run"], "resume='no/such/run' is neither a qnav train run dir (with config.yaml) nor"),
+    # damaged brain files: one line naming the file
+    ("evaluate", ["brain=BRAINS/truncated"], "brain.safetensors: not a safetensors file"),
+    ("evaluate", ["brain=BRAINS/binary_json"], "brain.json: not JSON"),
+]
+# Integers where the field is a float: accepted as that float (a user types `algo.lr=1`, not `algo.lr=1.0`).
+INTEGERS_FOR_FLOATS = [
+    ("train", "algo.lr=1"),
+    ("train", "algo.gamma=0"),
+    ("train", "algo.grad_clip=5"),
+    ("train", "epsilon.start=1"),
+    ("train", "epsilon.end=0"),
+    ("train", "shaping.safety_scale=2"),
+    ("train", "scenario.object_speed=3"),
+    ("train", "scenario.reward.target=2"),
+    ("evaluate", "explore=1"),
+    ("evaluate", "scenario.width=800"),
 ]
 
 
@@ -119,6 +157,12 @@ def brains(tmp_path_factory):
         for file, data in content.items():
             path = root / name / file
             path.write_bytes(data) if isinstance(data, bytes) else path.write_text(data)
+    sound = save_brain(root / "truncated", QNetwork(NetworkConfig(hidden=[8]), 152), make_scenario("dynamic"))
+    weights = sound / "brain.safetensors"
+    weights.write_bytes(weights.read_bytes()[:100])  # a copy cut short
+    (root / "binary_json").mkdir()
+    (root / "binary_json" / "brain.json").write_bytes(bytes(range(256)))
+    (root / "binary_json" / "brain.safetensors").write_bytes(b"")
     goal = make_scenario("office_goal_static", sensor={"goal_inputs": True})  # sound brains, of another layout
     save_brain(root / "goal_inputs", QNetwork(NetworkConfig(hidden=[8]), goal.sensor.obs_dim), goal)
     save_brain(root / "laser_only", QNetwork(NetworkConfig(hidden=[8]), 152), make_scenario("office_goal_static"))
@@ -144,3 +188,19 @@ def test_bad_input_ends_in_one_line_and_creates_nothing(
         assert len(err.strip().splitlines()) == 1 and err.startswith("qnav: "), err  # qnav's own checks: one line
     assert "Traceback" not in err
     assert list(tmp_path.iterdir()) == [], "bad input left files behind"
+
+
+@pytest.mark.parametrize(("command", "override"), INTEGERS_FOR_FLOATS, ids=lambda v: v)
+def test_an_integer_where_a_float_is_expected_is_accepted_as_that_float(command, override):
+    schema.register(command)
+    if command == "evaluate":
+        override = [override, "policy=random"]
+    else:
+        override = [override]
+    with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
+        typed = to_object(compose(command, overrides=override))
+    key, _, value = override[0].partition("=")
+    field = typed
+    for part in key.split("."):
+        field = getattr(field, part)
+    assert isinstance(field, float) and field == int(value)

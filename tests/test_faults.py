@@ -53,9 +53,9 @@ TINY = [
 ]
 
 
-def train(tmp_path, *overrides) -> subprocess.Popen:
+def train(tmp_path, *overrides, stdout=subprocess.DEVNULL) -> subprocess.Popen:
     args = [sys.executable, "-m", "qnav.cli", "train", *TINY, f"tracking.tracking_uri=sqlite:///{tmp_path / 'db'}"]
-    return subprocess.Popen([*args, *overrides], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen([*args, *overrides], stdout=stdout, stderr=subprocess.PIPE, text=True)
 
 
 @pytest.mark.slow  # eleven starts of `qnav train` and an uninterrupted one: about two to four minutes
@@ -231,7 +231,7 @@ def test_a_run_killed_before_its_first_checkpoint_trains_again_from_frame_0_in_t
     (killed,) = mlflow.search_runs(experiment_names=["early"], output_format="list")
     assert killed.info.status == "RUNNING"
 
-    resumed = train(tmp_path, f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}")
+    resumed = train(tmp_path, f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}", stdout=subprocess.PIPE)
     out, err = resumed.communicate(timeout=600)
     assert resumed.returncode == 0, err[-3000:]
     runs = mlflow.search_runs(experiment_names=["early"], output_format="list")

@@ -233,6 +233,11 @@ class CollectorConfig:
         check_positive(self, "collector.", "num_envs", "frames_per_batch")
         if self.workers < 0:
             raise ConfigError(f"collector.workers: must be >= 0, got {self.workers}")
+        if self.workers and self.frames_per_batch % self.workers:  # each process collects an equal part
+            raise ConfigError(
+                f"collector.frames_per_batch: must split evenly over collector.workers={self.workers}, "
+                f"got {self.frames_per_batch}"
+            )
         check_device("collector.device", self.device)
 
 

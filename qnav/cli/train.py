@@ -3,6 +3,7 @@ MLflow, ending with the brain and its evaluation; `resume=<run dir | run id>` co
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -13,6 +14,7 @@ from qnav.cli.schema import TrainConfig
 # MLflow and the training stack are imported once the config is composed and checked: a bad override fails in a
 # few seconds (5 s here, against 12 s when they were imported first: BENCHMARKS.md, session 15).
 CONFIG = "config.yaml"  # what run_training saves in a run dir before its MLflow run begins
+RUN_ID = re.compile(r"[0-9a-f]{32}")  # MLflow's run ids
 
 
 def resolve_resume(resume: str) -> Path:
@@ -60,6 +62,8 @@ def main(cfg: TrainConfig) -> None:
     from qnav.training.checkpoint import CheckpointError, check_network, latest_checkpoint, network_record
     from qnav.training.run import run_training
 
+    if cfg.resume and not (Path(cfg.resume) / CONFIG).exists() and not RUN_ID.fullmatch(cfg.resume):
+        fail(f"resume={cfg.resume!r} is neither a qnav train run dir (with {CONFIG}) nor an MLflow run id")
     experiment_id, sweep_tags = open_experiment(cfg.tracking, cfg.scenario.name, multirun_job())
     out_dir, run_id = run_dir(), None
     if cfg.resume:
