@@ -30,9 +30,10 @@ AHEAD = 2  # batches asked for before the first update: the workers run one batc
 SLOTS = AHEAD + 1  # shared batch buffers per worker: the one the learner reads, and those asked for after it
 
 
-# Messages: torch's reduction sends a tensor as a handle to shared memory, so only tensors that no side changes
-# afterwards are sent (weights: copies); batches go through buffers shared once (`SLOTS`). Messages stay small,
-# so neither side blocks on a full pipe while the other does.
+# Messages: torch's reduction sends a tensor as a handle to shared memory, so tensors are shared once and then
+# named by slot: batches go through `SLOTS` buffers per worker, weights through `SLOTS` shared copies (the copy
+# for batch j is written when j is asked for, over that of batch j - SLOTS, which the workers loaded before
+# collecting batch j - SLOTS, already received). Messages stay small, so neither side blocks on a full pipe.
 
 
 def collect_in_worker(connection, make_env: Callable, policy: TensorDictModuleBase, frames: int, seed: int) -> None:
@@ -44,13 +45,14 @@ def collect_in_worker(connection, make_env: Callable, policy: TensorDictModuleBa
         env, policy, frames_per_batch=frames, total_frames=-1, split_trajs=False, trust_policy=True,
         auto_register_policy_transforms=False,
     )  # fmt: skip
-    batches, slots = iter(collector), None
+    batches, slots, weight_slots = iter(collector), None, None
     try:
         while True:
             kind, payload = connection.recv()
             if kind == "collect":  # the weights and epsilon to act with, then one batch into the slot named
-                weights, slot = payload
-                policy.load_state_dict(weights)
+                slot, shared = payload
+                weight_slots = shared if shared is not None else weight_slots  # sent with the first request
+                policy.load_state_dict(weight_slots[slot])
                 batch = next(batches)
                 if slots is None:  # the first batch: the buffers, shared with the learner once
                     slots = [batch.clone().share_memory_() for _ in range(SLOTS)]
@@ -120,6 +122,7 @@ class PipelinedCollector:
         self.pending: deque[TensorDictBase] = deque()  # collected, not yet handed to the learner
         self.in_flight = self.asked = 0  # asked for and not yet received; asked for in all
         self.slots: list[list[TensorDictBase] | None] = [None] * workers
+        self.weight_slots: list[dict[str, torch.Tensor]] | None = None  # shared with the workers on the first ask
         if state is None:
             for _ in range(min(AHEAD, self.batches_left)):
                 self._ask()
@@ -127,9 +130,15 @@ class PipelinedCollector:
             self.load_state_dict(state)
 
     def _ask(self) -> None:
-        weights = {name: value.detach().clone() for name, value in self.policy.state_dict().items()}
+        weights, slot, shared = self.policy.state_dict(), self.asked % SLOTS, None
+        if self.weight_slots is None:
+            copies = [{name: value.detach().clone() for name, value in weights.items()} for _ in range(SLOTS)]
+            self.weight_slots = shared = [{name: v.share_memory_() for name, v in c.items()} for c in copies]
+        with torch.no_grad():
+            for name, value in weights.items():
+                self.weight_slots[slot][name].copy_(value)
         for connection in self.connections:
-            connection.send(("collect", (weights, self.asked % SLOTS)))
+            connection.send(("collect", (slot, shared)))
         self.asked += 1
         self.in_flight += 1
 

@@ -22,6 +22,8 @@ from tqdm import tqdm
 from qnav import tracking
 from qnav.agents.brain import save_brain
 from qnav.agents.dqn import (
+    Learner,
+    compiles_update,
     load_replay_state,
     make_actor,
     make_collector,
@@ -35,8 +37,6 @@ from qnav.agents.dqn import (
     make_weight_average,
     planned_updates,
     replay_state,
-    update,
-    write_priorities,
 )
 from qnav.agents.networks import QNetwork
 from qnav.eval import evaluate
@@ -114,11 +114,14 @@ def train(
     policy, egreedy = make_exploration(actor, env, cfg.epsilon)
     loss, updater = make_loss(actor, algo)
     optimizer = make_optimizer(loss, algo)
-    lr_schedule = make_lr_schedule(optimizer, algo, planned_updates(algo, cfg.collector.frames_per_batch))
+    planned = planned_updates(algo, cfg.collector.frames_per_batch)
+    lr_schedule = make_lr_schedule(optimizer, algo, planned)
     replay = make_replay(algo, device)
     network = actor.module[0].module  # QValueActor = (TensorDictModule(QNetwork), QValueModule)
     average = make_weight_average(network, algo)
     brain = network if average is None else average.module  # what the interim evaluations and the brain use
+    compiled = compiles_update(algo, planned)
+    learner = Learner(network, loss, optimizer, updater, replay, algo, lr_schedule, average, compiled)
 
     frames, updates, batches, history, logged_until = 0, 0, 0, [], -1
     warmup_until = algo.warmup_frames
@@ -217,12 +220,8 @@ def train(
             if frames >= warmup_until:
                 if algo.prioritized:
                     replay.sampler.beta = algo.beta(frames)
-                for _ in range(algo.updates_per_batch):
-                    sample = replay.sample()
-                    losses.append(update(loss, optimizer, updater, sample, algo.grad_clip, lr_schedule))
-                    write_priorities(replay, sample)
-                    if average is not None:
-                        average.update_parameters(network)
+                for minibatch in learner.minibatches():
+                    losses.append(learner.step(minibatch))
                     updates += 1
             if workers:  # the collector processes act with the new weights and epsilon
                 collector.update_policy_weights_()
