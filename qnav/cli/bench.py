@@ -118,26 +118,34 @@ def client_paths(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, tuple
 
 
 def measure_clients(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, float]:
-    """env-steps/s of each client's batched path (`client_paths`), on the same actions as the simulator's rows."""
+    """env-steps/s of the raw simulator and of each client's batched path (`client_paths`) on the same actions,
+    timed in turn within each repeat, so that a change in the machine's load moves all of them alike."""
     steps = max(cfg.min_steps, min(cfg.max_steps, cfg.env_steps // batch))
     actions = torch.randint(0, 4, (steps, batch), generator=torch.Generator().manual_seed(0))
-    row = {}
-    for name, (env, timer) in client_paths(cfg, scenario, batch).items():
-        given = actions if timer is _time_tensordict else actions.numpy()
-        timer(env, given[:5])  # warm-up (and compilation)
-        row[name] = batch * steps / statistics.median(timer(env, given) for _ in range(cfg.repeats))
-    return row
+    world = World(make_scenario(scenario), batch, device=cfg.device, seed=0, compile=cfg.compile)
+    paths = {"sim": (world, sim_bench.time_world), **client_paths(cfg, scenario, batch)}
+    given = {
+        name: actions if timer in (sim_bench.time_world, _time_tensordict) else actions.numpy()
+        for name, (_, timer) in paths.items()
+    }
+    for name, (env, timer) in paths.items():
+        timer(env, given[name][:5])  # warm-up (and compilation)
+    seconds: dict[str, list[float]] = {name: [] for name in paths}
+    for _ in range(cfg.repeats):
+        for name, (env, timer) in paths.items():
+            seconds[name].append(timer(env, given[name]))
+    return {name: batch * steps / statistics.median(times) for name, times in seconds.items()}
 
 
-def client_line(scenario: str, batch: int, sim: float, row: dict[str, float]) -> str:
-    """A row of the clients' table: each path's env-steps/s and its ratio to the raw simulator's `sim`."""
-    cells = [f"{row[n]:,.0f} ({row[n] / sim:.2f})" if n in row else "" for n in CLIENTS]
-    return f"| {scenario} | {batch} | {sim:,.0f} | " + " | ".join(cells) + " |"
+def client_line(scenario: str, batch: int, row: dict[str, float]) -> str:
+    """A row of the clients' table: each path's env-steps/s and its ratio to the raw simulator's, timed beside it."""
+    cells = [f"{row[n]:,.0f} ({row[n] / row['sim']:.2f})" if n in row else "" for n in CLIENTS]
+    return f"| {scenario} | {batch} | {row['sim']:,.0f} | " + " | ".join(cells) + " |"
 
 
 CLIENTS_TABLE = [
     "",
-    "The clients' batched paths, env-steps/s (their ratio to the raw simulator at the same B):",
+    "The clients' batched paths, env-steps/s (their ratio to the raw simulator at the same B, timed in turn with it):",
     "",
     "| preset | B | sim | Gymnasium `gym.make_vec(id, num_envs=B)` "
     "| SB3 `qnav.envs.sb3_env.make_vec_env(id, n_envs=B)` | TorchRL `GymWrapper(gym.make_vec(id, num_envs=B))` |",
@@ -170,7 +178,7 @@ def main(cfg: BenchConfig) -> None:
             print(line, flush=True)
             readings.append(sim_bench.reading_line(scenario, batch, row))
             if cfg.clients and batch > 1:
-                clients.append(client_line(scenario, batch, row["sim"], measure_clients(cfg, scenario, batch)))
+                clients.append(client_line(scenario, batch, measure_clients(cfg, scenario, batch)))
     print("\n".join([*sim_bench.READING_TABLE, *readings]), flush=True)
     lines += [*sim_bench.READING_TABLE, *readings]
     if clients:
