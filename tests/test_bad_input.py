@@ -4,16 +4,29 @@ Each case runs the command in this process (a few tenths of a second each): the 
 checked before any run dir, MLflow store or run exists, so nothing the command would write may appear.
 """
 
+import contextlib
+import dataclasses
+import io
+import os
 import pickle
+import re
+import tempfile
+import types
+import typing
+from collections.abc import Iterator
+from enum import Enum
+from typing import Any
 
 import pytest
 from hydra import compose, initialize_config_dir
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import qnav.cli
 from qnav.agents.brain import save_brain
 from qnav.agents.config import NetworkConfig
 from qnav.agents.networks import QNetwork
-from qnav.cli import schema
+from qnav.cli import app, schema
 from qnav.cli.app import to_object
 from qnav.sim import make_scenario
 
@@ -204,3 +217,103 @@ def test_an_integer_where_a_float_is_expected_is_accepted_as_that_float(command,
     for part in key.split("."):
         field = getattr(field, part)
     assert isinstance(field, float) and field == int(value)
+
+
+# ---- fuzzing: type-valid values for every field of every command's structured config
+
+BASE = {"tune": ["space=dqn_dynamic"], "evaluate": ["policy=random"]}  # what each command needs to compose at all
+FIELD = r"[A-Za-z_][\w.]*(?:\[\d+\])*"
+FIELD_MESSAGE = re.compile(rf"^qnav: (?:invalid config: )?(?P<fields>{FIELD}(?: \+ {FIELD})*): ")  # `a + b: ...` too
+
+
+class Started(BaseException):
+    """Raised where a command would begin its work: its config passed every check."""
+
+
+def leaves(node_type: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    """(dotted key, type) for every plain field under a config dataclass."""
+    for name, hint in typing.get_type_hints(node_type).items():
+        if name.startswith("_"):
+            continue
+        key = f"{prefix}{name}"
+        if dataclasses.is_dataclass(hint):
+            yield from leaves(hint, f"{key}.")
+        else:
+            yield key, hint
+
+
+def values(hint: Any) -> st.SearchStrategy | None:
+    """Type-valid values of a field, as override text: counts, ranges, choices, lists, nulls; None: not fuzzed."""
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    if typing.get_origin(hint) in (types.UnionType, typing.Union):
+        inner = values(args[0]) if len(args) == 1 else None
+        return None if inner is None else st.one_of(st.just("null"), inner)
+    if typing.get_origin(hint) is list:
+        inner = values(args[0])
+        return None if inner is None else st.lists(inner, max_size=3).map(lambda items: f"[{','.join(items)}]")
+    if hint is bool:
+        return st.sampled_from(["true", "false"])
+    if hint is int:
+        return st.one_of(st.integers(-3, 3), st.integers(-(10**9), 10**9)).map(str)
+    if hint is float:
+        return st.one_of(st.sampled_from([0.0, 1.0, -1.0, 0.5]), st.floats(-1e6, 1e6)).map(repr)
+    if isinstance(hint, type) and issubclass(hint, Enum):
+        return st.sampled_from([member.value for member in hint])
+    return None  # strings, paths, dicts: the bad-input corpus above covers them
+
+
+def fuzzed_fields(command: str) -> list[tuple[str, st.SearchStrategy]]:
+    return [(key, strategy) for key, hint in leaves(schema.SCHEMAS[command]) if (strategy := values(hint)) is not None]
+
+
+def field_names(command: str) -> set[str]:
+    return {part for key, _ in leaves(schema.SCHEMAS[command]) for part in key.split(".")}
+
+
+@pytest.mark.parametrize("command", sorted(schema.SCHEMAS))
+def test_every_fuzzed_config_starts_or_ends_in_one_line_naming_a_field(command, monkeypatch):
+    """Up to three fields at a time, each a value of its type: the command either passes its checks (stopped there,
+    as if it began its work) or ends with exit code 2 and one `qnav:` line naming a field; never a traceback, and a
+    command that did not start leaves nothing behind."""
+    fields = fuzzed_fields(command)
+    assert fields, command
+    real_to_object = app.to_object
+
+    def stop_once_checked(cfg):
+        real_to_object(cfg)
+        raise Started
+
+    monkeypatch.setattr(app, "to_object", stop_once_checked)
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    drawn_overrides = st.lists(st.sampled_from(fields), min_size=1, max_size=3, unique_by=lambda f: f[0]).flatmap(
+        lambda chosen: st.tuples(*(s.map(lambda v, k=k: f"{k}={v}") for k, s in chosen))
+    )
+
+    @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None)
+    @given(overrides=drawn_overrides)
+    def check(overrides):
+        with tempfile.TemporaryDirectory() as folder, contextlib.chdir(folder):
+            err = io.StringIO()
+            with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+                try:
+                    qnav.cli.main([command, *BASE.get(command, []), *overrides])
+                    started = False
+                except Started:
+                    started = True
+                except SystemExit as end:
+                    started = False
+                    assert end.code == 2, (overrides, err.getvalue())
+            text = err.getvalue()
+            assert "Traceback" not in text, (overrides, text)
+            if started:
+                return
+            own = [line for line in text.splitlines() if line.startswith("qnav: ")]
+            assert len(own) == 1, (overrides, text)
+            named = FIELD_MESSAGE.match(own[0])
+            assert named, (overrides, own[0])
+            for field in named["fields"].split(" + "):
+                assert re.sub(r"\[\d+\]", "", field).split(".")[-1] in field_names(command), (overrides, own[0])
+            assert os.listdir(folder) == [], (overrides, "left behind", os.listdir(folder))
+
+    check()
