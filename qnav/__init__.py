@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium
+try:
+    import gymnasium
+except ModuleNotFoundError:  # `qnav.sim` alone needs torch only (`python -m qnav.sim.bench` on a bare GPU host)
+    gymnasium = None
 
 __version__ = "0.1.0"
 
 GYM_ID = "qnav/Navigation-v0"
-if GYM_ID not in gymnasium.registry:
+if gymnasium is not None and GYM_ID not in gymnasium.registry:
     gymnasium.register(  # gym.make(GYM_ID, scenario=...), and gym.make_vec(GYM_ID, num_envs=B) for B batched worlds
         GYM_ID,
         entry_point="qnav.envs.gym_env:NavigationGymEnv",

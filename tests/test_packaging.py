@@ -95,3 +95,11 @@ def test_version_and_a_command_whose_extra_is_missing():
     refused = subprocess.run([sys.executable, "-c", without_hydra], capture_output=True, text=True, timeout=120)
     assert refused.returncode == 2, refused.stderr[-2000:]
     assert refused.stderr.strip().splitlines()[-1] == "qnav train needs hydra: pip install 'qnav[platform]'"
+
+
+def test_the_simulator_imports_with_torch_alone():
+    bare = "import sys; sys.modules['gymnasium'] = None; from qnav.sim import World, make_scenario; "
+    bare += "print(World(make_scenario('dynamic'), 2, seed=0).step(__import__('torch').zeros(2, dtype=int)).obs.shape)"
+    stepped = subprocess.run([sys.executable, "-c", bare], capture_output=True, text=True, timeout=120)
+    assert stepped.returncode == 0, stepped.stderr[-2000:]
+    assert stepped.stdout.strip() == "torch.Size([2, 152])"
