@@ -49,6 +49,7 @@ class SweepCallback(Callback):
     def __init__(self, command: str) -> None:
         self.command = command
         self.sweep: Sweep | None = None
+        self.heartbeat: tracking.Heartbeat | None = None  # the parent run's, while this process runs the sweep
 
     def on_multirun_start(self, config: DictConfig, config_name: str | None = None, **kwargs: Any) -> None:
         mark_started()
@@ -71,6 +72,7 @@ class SweepCallback(Callback):
             tags["mlflow.parentRunId"] = os.environ[STUDY_PARENT_ENV]
         params, swept = sweep_definition(config)
         self.sweep = start_parent(uri, experiment_id, sweep_id, sweep_id, params, tags, swept)
+        self.heartbeat = tracking.Heartbeat(self.sweep.parent_run_id)
         self.sweep.export()
         count = f"{jobs} jobs" if jobs >= 0 else "jobs"
         print(f"qnav: sweep {sweep_id}: parent run {self.sweep.parent_run_id}, {count} in {sweep_dir}")
@@ -85,6 +87,8 @@ class SweepCallback(Callback):
             return
         sweep, self.sweep = self.sweep, None
         os.environ.pop(ENV, None)
+        if self.heartbeat is not None:
+            self.heartbeat.stop()
         metric, goal = config.tracking.sweep_metric, str(config.tracking.sweep_goal)
         plotted = list(dict.fromkeys([metric, "targets_per_1k", "contacts_per_1k", "collision_index_mean"]))
         frame, pooled = finish_parent(sweep, Path(str(config.hydra.sweep.dir)), metric, goal, plotted, failed)
