@@ -18,6 +18,7 @@ from test_train import TINY
 
 from qnav.cli import schema
 from qnav.cli.sweep import SweepCallback, check_jobs
+from qnav.tracking import HEARTBEAT
 
 SWEEPS = sorted(p.stem for p in schema.SWEEPS_DIR.glob("*.yaml"))
 EVAL_TINY = ["policy=random", "steps=40", "num_envs=4", "seeds=[0,1]", "record_steps=20", "gif_every=10"]
@@ -97,6 +98,21 @@ def test_a_joblib_setting_hydra_would_not_honour_is_refused_before_the_sweep_sta
     assert list(tmp_path.iterdir()) == []
 
 
+def test_tune_workers_refuse_the_same_joblib_settings(tmp_path, capsys):
+    from qnav.cli.tune import StudyCallback
+
+    schema.register("tune")
+    overrides = ["space=dqn_dynamic", "hydra/launcher=joblib", "hydra.launcher.backend=threading"]
+    with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
+        cfg = compose(
+            "tune", overrides=[*overrides, f"tracking.tracking_uri={store(tmp_path)}"], return_hydra_config=True
+        )
+    with pytest.raises(SystemExit) as end:
+        StudyCallback().on_multirun_start(cfg)
+    assert end.value.code == 2 and capsys.readouterr().err.startswith("qnav: hydra.launcher.backend=threading: ")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_basic_multirun_trains_every_job_with_the_default_collector_process(tmp_path):
     assert not any(o.startswith("collector.workers") for o in TINY)  # the default process layout
     result = qnav(
@@ -112,6 +128,7 @@ def test_a_basic_multirun_trains_every_job_with_the_default_collector_process(tm
     assert (result.stdout + result.stderr).count(COLLECTOR_STARTED) == 2
     parent, children = split(all_runs(store(tmp_path)))
     assert parent.info.status == "FINISHED" and [c.info.status for c in children] == ["FINISHED"] * 2
+    assert all(HEARTBEAT in r.data.tags for r in [parent, *children])  # each beat while its process ran it
 
 
 def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path):

@@ -31,7 +31,7 @@ from mlflow import MlflowClient
 from omegaconf import DictConfig, OmegaConf
 
 from qnav import tracking
-from qnav.cli.app import fail, hydra_app, job_configs, log, mark_started, run_dir
+from qnav.cli.app import check_launcher, fail, hydra_app, job_configs, log, mark_started, run_dir
 from qnav.cli.schema import ParamKind, ParamRange, TrainConfig, TuneConfig
 from qnav.eval.plots import study_history
 from qnav.tracking import experiment_name
@@ -249,6 +249,7 @@ class StudyCallback(Callback):
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         mark_started()
+        check_launcher(config.hydra.launcher)
         jobs = job_configs(config, "tune") or []
         if len({(c.space.study, c.storage) for c in jobs}) > 1:
             print("qnav: tune workers share one study: sweep `worker` only", file=sys.stderr)
