@@ -51,6 +51,10 @@ class SweepCallback(Callback):
         self.sweep: Sweep | None = None
         self.heartbeat: tracking.Heartbeat | None = None  # the parent run's, while this process runs the sweep
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Launchers pickle the callbacks with the jobs (submitit, SLURM): the heartbeat stays in this process."""
+        return {**self.__dict__, "heartbeat": None}
+
     def on_multirun_start(self, config: DictConfig, config_name: str | None = None, **kwargs: Any) -> None:
         mark_started()
         check_launcher(config.hydra.launcher)
