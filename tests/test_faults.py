@@ -309,3 +309,39 @@ def test_a_tracked_run_beats_while_it_runs_and_stops_beating_when_it_ends(tmp_pa
     count = len(beats)
     time.sleep(0.3)
     assert len(beats) == count and not [t for t in threading.enumerate() if t.name.startswith("heartbeat-")]
+
+
+# ---- a SQLite store another process holds locked: waited for, retried a bounded number of times, then one line
+
+HOLD_LOCK = (
+    "import sqlite3, sys, time; store = sqlite3.connect(sys.argv[1], isolation_level=None); "
+    "store.execute('BEGIN EXCLUSIVE'); print('locked', flush=True); time.sleep(float(sys.argv[2]))"
+)
+
+
+def hold_lock(path, seconds) -> subprocess.Popen:
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK, str(path), str(seconds)], stdout=subprocess.PIPE, text=True
+    )
+    assert holder.stdout.readline().strip() == "locked"
+    return holder
+
+
+@pytest.mark.slow  # two waits of SQLite's 20 s busy timeout
+def test_a_locked_store_is_waited_for_then_refused_in_one_line(tmp_path, monkeypatch):
+    uri = f"sqlite:///{tmp_path / 'db'}"
+    tracking.setup_experiment(uri, "first")
+    holder, started = hold_lock(tmp_path / "db", 25), time.monotonic()
+    assert tracking.setup_experiment(uri, "second")  # the first try outwaits 20 s, the second gets in
+    assert time.monotonic() - started >= 20
+    holder.wait(timeout=60)
+
+    monkeypatch.setattr(tracking, "LOCK_TRIES", 1)
+    holder = hold_lock(tmp_path / "db", 120)
+    try:
+        with pytest.raises(tracking.StoreLocked) as locked:
+            tracking.setup_experiment(uri, "third")
+    finally:
+        holder.kill()
+        holder.wait()
+    assert str(locked.value).startswith(f"{uri}: locked by another process") and "\n" not in str(locked.value)

@@ -33,6 +33,7 @@ from omegaconf.errors import OmegaConfBaseException
 from qnav.agents.config import choice_error
 from qnav.cli import schema
 from qnav.sim import ConfigError
+from qnav.tracking import StoreLocked
 
 log = logging.getLogger("qnav")
 _started = False  # whether Hydra composed a config and ran a job (or a multirun's first callback)
@@ -167,10 +168,11 @@ def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[],
                 fail(f"invalid config: {error}")
             try:
                 return fn(typed)
-            except OSError as error:  # a full disk: one line (the run has ended FAILED, its checkpoints kept)
-                if error.errno != errno.ENOSPC or multirun_job() is not None:
+            except (OSError, StoreLocked) as error:  # a full disk (the run ended FAILED, its checkpoints kept), a lock
+                full = isinstance(error, OSError) and error.errno == errno.ENOSPC
+                if not (full or isinstance(error, StoreLocked)) or multirun_job() is not None:
                     raise
-                print(f"qnav: {error.strerror or error}", file=sys.stderr)
+                print(f"qnav: {error.strerror if full else error}", file=sys.stderr)
                 raise SystemExit(1) from None
 
         def main() -> Any:

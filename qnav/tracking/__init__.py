@@ -20,6 +20,28 @@ EXPERIMENT_KIND = ("mlflow.experimentKind", "custom_model_development")
 HEARTBEAT = "qnav.heartbeat"  # tag: the unix time a live run's process last said it is alive
 BEAT_EVERY_S = 60.0
 STALE_AFTER_S = 180.0  # three missed beats: the run's process is gone (Optuna's heartbeat judges trials so)
+LOCK_TRIES = 3  # opening a SQLite store another process holds locked: each try waits MLflow's busy timeout (20 s)
+
+
+class StoreLocked(RuntimeError):
+    """The SQLite store stayed locked by another process through every try; the message is one line."""
+
+
+def retry_while_locked(uri: str, call: Any) -> Any:
+    """`call()`, tried again while the SQLite store is locked by another process, `LOCK_TRIES` times at most."""
+    import mlflow
+
+    for attempt in range(1, LOCK_TRIES + 1):
+        try:
+            return call()
+        except mlflow.exceptions.MlflowException as error:
+            if "database is locked" not in str(error):
+                raise
+            if attempt == LOCK_TRIES:
+                waited = f"{LOCK_TRIES} waits of 20 s"
+                raise StoreLocked(
+                    f"{uri}: locked by another process through {waited}: run this again once it is done"
+                ) from None
 
 
 def default_tracking_uri() -> str:
@@ -52,7 +74,7 @@ def setup_experiment(tracking_uri: str | None, experiment: str) -> str:
 
     uri = tracking_uri or default_tracking_uri()
     mlflow.set_tracking_uri(uri)
-    mark_stale_runs()
+    retry_while_locked(uri, mark_stale_runs)
     found = mlflow.get_experiment_by_name(experiment)
     if found is not None:
         return found.experiment_id
