@@ -113,7 +113,7 @@ class Pipeline:
         self.network = actor.module[0].module
         compiled = algo.compile_update is not False  # measured as `qnav train` runs its default, compiled
         self.learner = Learner(
-            self.network, self.loss, self.optimizer, self.updater, algo, replay=self.replay, compile=compiled
+            self.network, self.loss, self.optimizer, self.updater, self.replay, algo, compile=compiled
         )
         frames = cfg.collector.frames_per_batch * (WARMUP + 1 + stretches * BATCHES)
         self.collector = make_collector(env, self.policy, cfg.collector, frames, cfg.seed)
