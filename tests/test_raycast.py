@@ -229,3 +229,14 @@ def test_native_reading_matches_the_eager_reading(name):
     assert overflow is None and got.shape == want.shape
     assert (want[:, :150] < 1).sum() > 1000  # plenty of hits
     assert torch.allclose(got, want, rtol=0, atol=2.5e-7)
+
+
+def test_without_a_working_c_compiler_the_worlds_read_with_torch(monkeypatch):
+    """A C compiler that fails (or none) leaves the kernel unavailable, and compiled worlds on the torch graphs."""
+    monkeypatch.setenv("CC", "/bin/false")
+    native.load.cache_clear()
+    try:
+        assert native.load() is None and not native.available(torch.device("cpu"), 30)
+    finally:
+        monkeypatch.undo()
+        native.load.cache_clear()

@@ -170,21 +170,25 @@ def library_path(compiler: str) -> Path:
 
 @cache
 def load() -> ctypes.CDLL | None:
-    """The kernel's library, built on first use; None where no C compiler is found or the build fails."""
+    """The kernel's library, built on first use; None where no C compiler is found, the build fails or the
+    library cannot be written or loaded (the worlds then read with the torch graphs)."""
     compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         return None
     path = library_path(compiler)
-    if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=path.parent) as work:
-            source, built = Path(work) / "sense.c", Path(work) / "sense.so"
-            source.write_text(SOURCE)
-            done = subprocess.run([compiler, *_flags(), str(source), "-o", str(built), "-lm"], capture_output=True)
-            if done.returncode != 0:
-                return None
-            os.replace(built, path)  # whole or not at all: another process may be loading it
-    library = ctypes.CDLL(str(path))
+    try:
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=path.parent) as work:
+                source, built = Path(work) / "sense.c", Path(work) / "sense.so"
+                source.write_text(SOURCE)
+                command = [compiler, *_flags(), str(source), "-o", str(built), "-lm"]
+                if subprocess.run(command, capture_output=True).returncode != 0:
+                    return None
+                os.replace(built, path)  # whole or not at all: another process may be loading it
+        library = ctypes.CDLL(str(path))
+    except (OSError, subprocess.SubprocessError):
+        return None
     library.qnav_sense.restype = None
     library.qnav_sense.argtypes = [ctypes.c_int64] * 4 + [ctypes.c_void_p] * 11 + [ctypes.c_float] * 2
     library.qnav_sense.argtypes += [ctypes.c_int64, ctypes.c_float, ctypes.c_float, ctypes.c_void_p]
