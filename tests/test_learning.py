@@ -1,34 +1,31 @@
-"""Learning happens, not only code paths: a short run on an easy scenario clearly beats the random policy."""
+"""Learning happens, not only code paths: a small study (conf/study/learning_check.yaml) in which the DQN, over 3
+training seeds fixed beforehand, beats random and the greedy chaser by the paired test of docs/metrics.md."""
 
-import re
 import subprocess
 import sys
 
-import pytest
-
-EASY = [
-    "scenario.layout=open",
-    "scenario.n_obstacles=4",
-    "scenario.n_targets=16",
-    "algo.total_frames=400000",
-    "collector.workers=1",  # the default path: collection in its own process
-    "eval.seeds=[0,1,2]",
-    "eval.num_envs=32",
-    "eval.steps=500",
-    "progress=false",
-]
+import pandas as pd
 
 
-@pytest.mark.slow  # compilation and 400k frames: three to five minutes
-def test_a_short_run_on_an_easy_scenario_beats_random(tmp_path):
-    command = [sys.executable, "-m", "qnav.cli", "train", *EASY, f"hydra.run.dir={tmp_path / 'run'}"]
-    command.append(f"tracking.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}")
-    result = subprocess.run(command, capture_output=True, text=True, timeout=1200)
+def test_the_dqn_beats_random_and_the_greedy_chaser_by_the_paired_test(tmp_path):
+    command = [
+        sys.executable,
+        "-m",
+        "qnav.cli",
+        "study",
+        "study=learning_check",
+        "num_envs=16",
+        "steps=500",
+        "seeds=[1000,1001,1002]",
+        "compile_sim=false",  # 16 worlds: eager ticks cost less than a build
+        "progress=false",
+        f"tracking.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}",
+        f"hydra.run.dir={tmp_path / 'study'}",
+    ]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=1500)
     assert result.returncode == 0, result.stderr[-3000:]
-    table = {  # the run's closing table: policy -> targets per 1k, contacts per 1k, reward per step
-        policy: [float(cell.split(" ± ")[0]) for cell in cells.split(" | ")]
-        for policy, cells in re.findall(r"^\| (dqn|random) \| (.*) \|$", result.stdout, re.M)
-    }
-    (targets, _, reward), random = table["dqn"], table["random"]
-    assert reward > random[2] + 0.01, table  # measured: 0.0197 against 0.0034 (random meets few of 4 obstacles)
-    assert targets > 2 * random[0], table  # measured: 22.0 against 5.4 per 1k
+    compared = pd.read_csv(tmp_path / "study" / "report" / "comparisons.csv").set_index(["b", "metric"])
+    for baseline in ("random", "greedy"):
+        row = compared.loc[(baseline, "reward_per_step")]
+        assert row["verdict"] == f"dqn beats {baseline}", (row.to_dict(), result.stdout[-3000:])
+        assert row["n"] == 3 and row["paired_over"] == "training seeds"

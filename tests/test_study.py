@@ -111,7 +111,9 @@ def run_study(tmp_path, *overrides, check=True):
         f"hydra.run.dir={tmp_path / 'study'}",
         *overrides,
     ]
-    return subprocess.run(args, capture_output=True, text=True, timeout=600, check=check)
+    result = subprocess.run(args, capture_output=True, text=True, timeout=900)
+    assert not check or result.returncode == 0, result.stderr[-3000:]
+    return result
 
 
 def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):

@@ -8,6 +8,7 @@ train:
   - scenario.n_obstacles=20
   - scenario.reward.obstacle=-3
   - algo.total_frames=300000
+  - collector.compile_sim=false  # 2048-frame batches of eager ticks cost less than a build
   - eval.seeds=[0]
   - eval.num_envs=16
   - eval.steps=200

@@ -75,13 +75,21 @@ def code_state() -> tuple[str, bool]:
     return tracking.git_commit(), tracking.git_dirty()
 
 
+UNTRAINED = ("tracking", "resume")  # where a run logs and whether it resumed: no part of what it learns
+
+
+def recipe(config: dict) -> dict:
+    """A training config less `UNTRAINED`: what decides the brain (the same study may move its store)."""
+    return {k: v for k, v in config.items() if k not in UNTRAINED}
+
+
 def saved_config(job_dir: Path) -> dict | None:
     path = job_dir / "config.yaml"
-    return OmegaConf.to_container(OmegaConf.load(path), resolve=True) if path.exists() else None
+    return recipe(OmegaConf.to_container(OmegaConf.load(path), resolve=True)) if path.exists() else None
 
 
 def as_dict(job: TrainConfig) -> dict:
-    return OmegaConf.to_container(OmegaConf.structured(job), resolve=True)
+    return recipe(OmegaConf.to_container(OmegaConf.structured(job), resolve=True))
 
 
 def job_state(job_dir: Path, job: TrainConfig, commit: str, retrain: bool) -> str:
