@@ -1,6 +1,8 @@
 """DQN from TorchRL parts: the env, QValueActor, scheduled epsilon-greedy, DQNLoss, target updater, optimizer,
 replay memory and collector, each built by one function under its section (as TorchRL's sota-implementations'
-utils modules do), shared by `qnav train`'s loop (`qnav.training.loop`) and `qnav bench-train`."""
+utils modules do), shared by `qnav train`'s loop (`qnav.training.loop`) and `qnav bench-train`. The loop's
+updates go through `Learner`: DQNLoss's update on plain tensors, one compiled graph, on the same parameters and
+optimizer state (`update` is the TorchRL path it replaced, which `qnav bench-train` and the tests compare with)."""
 
 from __future__ import annotations
 
