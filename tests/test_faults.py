@@ -1,6 +1,7 @@
 """Faults a user meets: a training killed at any moment, damaged or foreign files, a full disk, a store whose
 processes died; each ends in one clear line, and nothing good is lost."""
 
+import contextlib
 import errno
 import os
 import random
@@ -9,13 +10,16 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import mlflow
+import pandas as pd
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from mlflow import MlflowClient
 from omegaconf import OmegaConf
+from test_sweeps import free_port, wait_for
 
 import qnav.agents.brain as brain_module
 import qnav.cli
@@ -345,3 +349,66 @@ def test_a_locked_store_is_waited_for_then_refused_in_one_line(tmp_path, monkeyp
         holder.kill()
         holder.wait()
     assert str(locked.value).startswith(f"{uri}: locked by another process") and "\n" not in str(locked.value)
+
+
+# ---- an MLflow server that goes away mid-run and comes back
+
+
+def mlflow_server(tmp_path, port) -> subprocess.Popen:
+    command = [str(Path(sys.executable).parent / "mlflow"), "server", "--host", "127.0.0.1", "--port", str(port)]
+    command += ["--backend-store-uri", f"sqlite:///{tmp_path / 'server.db'}", "--workers", "1"]
+    command += ["--default-artifact-root", (tmp_path / "artifacts").as_uri()]
+    server = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert wait_for(f"http://127.0.0.1:{port}/health", server) == 200
+    return server
+
+
+def checkpointed_frames(run_dir) -> int:
+    with contextlib.suppress(FileNotFoundError, CheckpointError):
+        return read_checkpoint(run_dir / CHECKPOINT)["frames"]
+    return 0
+
+
+@pytest.mark.slow  # a real `mlflow server`, stopped while the run trains and started again: a few minutes
+def test_a_run_whose_mlflow_server_goes_away_trains_on_and_catches_up(tmp_path):
+    port, run_dir = free_port(), tmp_path / "run"
+    base = f"http://127.0.0.1:{port}"
+    server = mlflow_server(tmp_path, port)
+    retries = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "6", "MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR": "1"}  # about 1 min
+    command = [sys.executable, "-m", "qnav.cli", "train", *TINY, f"tracking.tracking_uri={base}"]
+    command += [f"hydra.run.dir={run_dir}", "tracking.experiment=away"]
+    log = tmp_path / "train.err"  # MLflow warns on every retry: a file, not a pipe that could fill and block it
+    process = subprocess.Popen(command, env={**os.environ, **retries}, stdout=subprocess.DEVNULL, stderr=log.open("w"))
+    try:
+        deadline = time.monotonic() + 300
+        while checkpointed_frames(run_dir) == 0:  # training, logging to the server
+            assert process.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
+            time.sleep(0.2)
+        server.terminate()
+        server.wait(timeout=30)
+        away_at = checkpointed_frames(run_dir)
+        while checkpointed_frames(run_dir) < away_at + 2048:  # it trains and checkpoints on without the server
+            assert process.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
+            time.sleep(0.2)
+        server = mlflow_server(tmp_path, port)
+        assert process.wait(timeout=600) == 0, log.read_text()[-3000:]
+    finally:
+        if process.poll() is None:
+            process.kill()
+        server.terminate()
+        server.wait(timeout=30)
+    server = mlflow_server(tmp_path, port)
+    try:
+        mlflow.set_tracking_uri(base)
+        (run,) = [
+            r
+            for r in mlflow.search_runs(experiment_names=["away"], output_format="list")
+            if r.data.tags.get("mlflow.parentRunId") is None
+        ]
+        assert run.info.status == "FINISHED"
+        logged = sorted(m.step for m in MlflowClient().get_metric_history(run.info.run_id, "train.reward_per_step"))
+        curve = pd.read_csv(run_dir / "learning_curves.csv")
+        assert logged == sorted(curve["frames"]), "every logged row reached the server, once"
+    finally:
+        server.terminate()
+        server.wait(timeout=30)

@@ -169,6 +169,24 @@ def last_step(run_id: str, metric: str) -> int:
     return max((m.step for m in MlflowClient().get_metric_history(run_id, metric)), default=-1)
 
 
+def catch_up(run_id: str, history: list[dict[str, float]], prefix: str) -> int:
+    """Log the rows of a run's metric history (one per step, `frames` its step) whose step the store lacks: those
+    lost while the store was away, after MLflow's bounded retries. Returns how many rows were logged."""
+    import mlflow
+    from mlflow import MlflowClient
+    from mlflow.entities import Metric
+
+    mlflow.flush_async_logging()
+    client, now = MlflowClient(), int(time.time() * 1000)
+    have = {m.step for m in client.get_metric_history(run_id, f"{prefix}frames_per_s")}
+    missing = [row for row in history if int(row["frames"]) not in have]
+    metrics = [Metric(f"{prefix}{k}", float(v), now, int(row["frames"])) for row in missing for k, v in row.items()]
+    metrics = [m for m in metrics if m.key != f"{prefix}frames"]
+    for start in range(0, len(metrics), 1000):  # MLflow's most metrics in one batch
+        client.log_batch(run_id, metrics=metrics[start : start + 1000])
+    return len(missing)
+
+
 def log_brain_model(brain_dir: Path, obs_dim: int, register_as: str | None = None) -> str:
     """Log a brain folder as the MLflow model `brain_model` of the active run (a signature, no pickle);
     `register_as`: also a new version of that registered model. Returns the model's URI."""

@@ -254,7 +254,8 @@ def train(
                 next_interim += interim_every
                 figures = interim_figures(cfg, brain)
                 if frames > logged_until:
-                    mlflow.log_metrics({f"interim.{k}": v for k, v in figures.items() if v == v}, step=frames)
+                    interim = {f"interim.{k}": v for k, v in figures.items() if v == v}
+                    mlflow.log_metrics(interim, step=frames, synchronous=False)  # a store that is away: train on
                 if on_eval is not None:
                     on_eval(frames, figures)
             if frames >= next_checkpoint:
@@ -265,6 +266,8 @@ def train(
         bar.close()
         collector.shutdown()
     elapsed = time.perf_counter() - started
+    if run_id is not None:  # what a store that went away missed (its retries spent) is logged now, from the history
+        tracking.catch_up(run_id, history, "train.")
     log.info("trained %d frames, %d updates in %.0f s", frames, updates, elapsed)
 
     extra = {"frames": frames, "mlflow_run_id": run_id, "planner": str(cfg.planner.mode)}
