@@ -152,3 +152,26 @@ def test_a_bad_arm_override_stops_the_study_before_anything_exists(tmp_path):
     assert result.returncode == 2, result.stderr
     assert "study.arms.a" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "study").exists() and not (tmp_path / "mlflow.db").exists()
+
+
+def test_a_killed_job_is_resumed_a_finished_one_reused_and_another_config_moved_aside(tmp_path):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from qnav.cli import schema
+    from qnav.cli.study import JOB_FILE, job_state
+
+    schema.register("study")
+    with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
+        job, other = (OmegaConf.to_object(compose("train", overrides=[f"seed={s}"])) for s in (3, 4))
+    job_dir = tmp_path / "s3"
+    assert job_state(job_dir, job, "abc", retrain=False) == "new"
+    job_dir.mkdir()
+    OmegaConf.save(OmegaConf.structured(job), job_dir / "config.yaml")
+    (job_dir / "checkpoint.pt").write_bytes(b"")
+    assert job_state(job_dir, job, "abc", retrain=False) == "resume"  # killed after a checkpoint, before the end
+    assert job_state(job_dir, other, "abc", retrain=False) == "stale"  # another config was trained there
+    (job_dir / JOB_FILE).write_text('{"commit": "abc"}')
+    assert job_state(job_dir, job, "abc", retrain=False) == "done"
+    assert job_state(job_dir, job, "def", retrain=False) == "stale"  # the same config at another commit
+    assert job_state(job_dir, job, "abc", retrain=True) == "stale"

@@ -27,6 +27,11 @@ EXAMPLES = {
     "report": ["qnav report +brains.mine=outputs/train/<run>/brain compile_sim=true"],
     "compare": ["qnav compare experiments=[qnav-dynamic] '+tags={qnav.command: evaluate}'"],
     "tune": ["qnav tune space=dqn_dynamic n_trials=20"],
+    "study": [
+        "qnav study study=two_recipes",
+        'qnav study study=two_recipes "study.arms.b=[algo.lr=2.5e-4]" study.name=lr_low',
+        'qnav study study=dynamic launcher=joblib "launcher_overrides=[hydra.launcher.n_jobs=2]"',
+    ],
     "demo": ["qnav demo brain=pretrained:dynamic steps=500"],
     "bench": ["qnav bench scenarios=[dynamic] batch_sizes=[1,1024]"],
     "bench-train": ["qnav bench-train collector.workers=1"],
