@@ -1,0 +1,47 @@
+"""Each shipped brain (`brain=pretrained:<name>`) still scores, on report seeds, what its brain.json recorded
+when it was trained: a change to the simulator, the sensor or the brain's loading that alters what it does
+shows up here."""
+
+import math
+
+import pytest
+from omegaconf import OmegaConf
+from scipy import stats
+
+from qnav.agents.brain import load_brain
+from qnav.eval import evaluate
+from qnav.sim import ScenarioConfig
+
+REPORT = (1000, 1001, 1002)
+FIGURES = ("reward_per_step", "contacts_per_1k")
+
+
+def consistent(recorded: dict, metric: str, values: list[float], level: float = 0.99) -> tuple[bool, str]:
+    """Whether a Welch interval of (new mean - recorded mean) holds 0: the recorded figure is a mean over its
+    own evaluation seeds with a 95% t half-width, the new one a mean over `values`."""
+    n1, mean1, half1 = int(recorded[f"{metric}_n"]), recorded[metric], recorded[f"{metric}_ci95"]
+    sd1 = half1 * math.sqrt(n1) / stats.t.ppf(0.975, n1 - 1)
+    n2, mean2 = len(values), sum(values) / len(values)
+    sd2 = stats.tstd(values)
+    v1, v2 = sd1**2 / n1, sd2**2 / n2
+    df = (v1 + v2) ** 2 / (v1**2 / (n1 - 1) + v2**2 / (n2 - 1))
+    half = stats.t.ppf(0.5 + level / 2, df) * math.sqrt(v1 + v2)
+    return abs(mean2 - mean1) <= half, f"{metric}: recorded {mean1:.4g} ± {half1:.2g}, now {mean2:.4g} (± {half:.2g})"
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["dynamic", "stationary", pytest.param("waterworld", marks=pytest.mark.slow)],  # 500k ticks at steady state
+)
+def test_a_shipped_brain_scores_on_report_seeds_what_it_recorded(name):
+    brain = load_brain(f"pretrained:{name}")
+    provenance = brain.spec["provenance"]
+    recorded, ev = provenance["figures"][name], provenance["config"]["eval"]
+    scenario = OmegaConf.to_object(
+        OmegaConf.merge(OmegaConf.structured(ScenarioConfig), provenance["config"]["scenario"])
+    )
+    # a quarter of its worlds per seed: the check takes the new seeds' own spread, so fewer worlds only widen it
+    result = evaluate(scenario, brain.act, ev["num_envs"] // 4, ev["steps"], REPORT, burn_in=ev["burn_in"])
+    for metric in FIGURES:
+        ok, message = consistent(recorded, metric, [seed[metric] for seed in result.per_seed])
+        assert ok, message
