@@ -96,10 +96,11 @@ def compile_plan(
     whole of them inside it. Many worlds tick as two graphs (robot, events and objects: fused into one, inductor
     would recompute the robot's sub-steps per object) and a reading: on the CPU the C kernel of `qnav.sim.native`
     (4x the compiled graphs' speed, which test every ray against every object in reach with buffers between their
-    loops), elsewhere one `sensing.sense` graph. A few worlds (up to `FEW_WORLDS`)
-    tick as one graph (`tick`), since there each graph's call costs more than its loops; they are read again
-    (`sense`) only after respawns or with a guide, which moves the beacon between the move and the
-    reading. Resets read with `sense` and spawn rounds run `free_pick`, as graphs with their batch dimension dynamic
+    loops), elsewhere one `sensing.sense` graph. A few worlds (up to `FEW_WORLDS`) tick as one graph (`tick`), since
+    there each graph's call costs more than its loops; they are read again (`sense`) only after respawns or with a
+    guide, which moves the beacon between the move and the reading. With the C kernel, a few worlds (two or more)
+    tick as the advance graph and the kernel's reading, whose call costs less than the reading inside the graph.
+    Resets read with `sense` and spawn rounds run `free_pick`; as graphs, both take their batch dimension dynamic
     (one graph for any count; see `graphs.dynamic_batch`). The robot and object graphs read the (B, N, 2) state on x and
     y apart (stride 2): inductor's tiling heuristic would leave such loops scalar, without it they vectorise
     (gathered loads). A single world on the CPU (the Gymnasium env) runs its tick as an AOTInductor package
@@ -120,7 +121,7 @@ def compile_plan(
     diagonal = config.diagonal if config.sensor.goal_inputs else None
     if num_worlds <= FEW_WORLDS:  # the tick is overhead-bound: fewer, larger graphs
         bound = (physics, laser, show_beacon, diagonal)
-        if not compile:
+        if not compile or (use_native and num_worlds > 1):  # the advance graph, then the C kernel's reading
             whole_tick = None
         elif num_worlds == 1 and physics.action_deltas.device.type == "cpu":
             example = tick_example(physics, num_worlds)
