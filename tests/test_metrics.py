@@ -188,3 +188,23 @@ def test_evaluation_counts_the_simulators_events():
             seen["contacts"] += int(out.contacts.sum())
             world.reset(out.terminated | out.truncated)
     assert window["caught"].sum() == seen["caught"] and window["contacts"].sum() == seen["contacts"]
+
+
+def test_item_accounting_flags_a_drifting_stock_and_not_noise():
+    from qnav.eval.metrics import item_accounting
+
+    rng = np.random.default_rng(0)
+    worlds, ticks = 16, 4000
+    frame = pd.DataFrame({"world": np.repeat(np.arange(worlds), ticks)})
+    for kind, eaten in (("targets", "caught"), ("obstacles", "contacts")):
+        frame[f"{kind}_added"] = rng.binomial(1, 0.01, len(frame))
+        frame[eaten] = rng.binomial(1, 0.005, len(frame))
+        frame[f"{kind}_aged"] = rng.binomial(1, 0.005, len(frame))  # in the mean, as many go as come
+    steady = item_accounting(frame)
+    assert steady["flow_balanced"] == 1.0 and steady["targets_added_per_1k"] == pytest.approx(10, rel=0.1)
+    assert steady["targets_stock_change_per_1k"] == pytest.approx(
+        1000 * (frame["targets_added"] - frame["caught"] - frame["targets_aged"]).mean()
+    )
+    frame["obstacles_aged"] = rng.binomial(1, 0.01, len(frame))  # the obstacle stock falls: 5 per 1k of a supply of 10
+    falling = item_accounting(frame)
+    assert falling["flow_balanced"] == 0.0 and falling["obstacles_stock_change_per_1k"] < -4

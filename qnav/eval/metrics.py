@@ -76,20 +76,25 @@ def step_figures(steps: pd.DataFrame, safety_distance: float) -> dict[str, float
     return {k: float(v) for k, v in out.items()}
 
 
-FLOW_TOLERANCE = 0.03  # a kind's stock may change by at most 3% of its supply over the window (steady state)
+FLOW_TOLERANCE = 0.03  # a stock may drift by 3% of its supply over the window before it counts as unsteady
+FLOW_SIGMAS = 3.0  # ... and only when the drift is this many standard errors (over worlds) from 0, not noise
 
 
 def item_accounting(window: pd.DataFrame) -> dict[str, float]:
     """A continuing world's item flow per 1k robot-ticks (metrics.md): per kind, the items added, eaten by the
-    robot and aged out, and the stock's change (added - eaten - aged, 0 at steady state); `flow_balanced` is 1
-    when both kinds' changes stay within `FLOW_TOLERANCE` of their supply."""
+    robot and aged out, and the stock's change (added - eaten - aged, 0 at steady state). `flow_balanced` is 0
+    when a kind's stock drifts by more than `FLOW_TOLERANCE` of its supply and by more than `FLOW_SIGMAS`
+    standard errors of its per-world change, else 1."""
     per_1k = 1000 / len(window)
     out, balanced = {}, True
     for kind, eaten in (("targets", "caught"), ("obstacles", "contacts")):
+        flow = window[f"{kind}_added"] - window[eaten] - window[f"{kind}_aged"]
+        per_world = flow.groupby(window["world"]).sum() if "world" in window.columns else flow
         added, aged = window[f"{kind}_added"].sum() * per_1k, window[f"{kind}_aged"].sum() * per_1k
-        change = added - window[eaten].sum() * per_1k - aged
+        change = flow.sum() * per_1k
         out |= {f"{kind}_added_per_1k": added, f"{kind}_aged_per_1k": aged, f"{kind}_stock_change_per_1k": change}
-        balanced &= abs(change) <= FLOW_TOLERANCE * added
+        noise = FLOW_SIGMAS * per_world.std(ddof=1) / math.sqrt(len(per_world)) * len(per_world) * per_1k
+        balanced &= not (abs(change) > FLOW_TOLERANCE * added and abs(change) > noise)
     out["flow_balanced"] = float(balanced)
     return out
 
