@@ -14,7 +14,7 @@ COMMANDS = {
     "tune": ("qnav.cli.tune", "an Optuna study over a search space of sweeps/tune/, each trial a training run"),
     "study": ("qnav.cli.study", "a question answered on report seeds: arms x training seeds vs baselines, paired"),
     "ui": ("qnav.cli.ui", "the MLflow UI on 127.0.0.1 over the project's store; prints the runs table's URL"),
-    "bench-train": ("qnav.cli.bench_train", "training frames/s: the TorchRL pipeline vs a pure torch loop"),
+    "bench-train": ("qnav.cli.bench_train", "training frames/s: the real pipeline beside its bare update's bound"),
     "bench": ("qnav.cli.bench", "env-steps per second of the simulator and the TorchRL env"),
     "export": ("qnav.cli.export", "a brain as an ONNX or TorchScript file for a robot, its observation layout inside"),
 }
