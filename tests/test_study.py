@@ -142,13 +142,13 @@ def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):
 
     again = run_study(tmp_path)  # the same config and commit: nothing is trained or evaluated again
     assert again.stdout.count(": reused") == 2 and "qnav: training" not in again.stdout, first.stdout[-2000:]
-    runs = mlflow.search_runs(experiment_names=["qnav-study-tiny"])
-    assert len(runs) == len(parent) + len(evaluations) + len(arm) + len(trained)
-    assert (runs[runs["tags.qnav.command"] == "study"]["status"] == "FINISHED").all()
+    rerun = mlflow.search_runs(experiment_names=["qnav-study-tiny"])
+    assert sorted(rerun["run_id"]) == sorted(runs["run_id"])  # the same parent run, no new one
+    assert (rerun[rerun["tags.qnav.command"] == "study"]["status"] == "FINISHED").all()
 
 
 def test_a_bad_arm_override_stops_the_study_before_anything_exists(tmp_path):
-    result = run_study(tmp_path, "study.arms.a=[algo.lrr=1]", check=False)
+    result = run_study(tmp_path, "study.arms.a=['algo.lrr=1']", check=False)
     assert result.returncode == 2, result.stderr
     assert "study.arms.a" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "study").exists() and not (tmp_path / "mlflow.db").exists()

@@ -29,7 +29,7 @@ EXAMPLES = {
     "tune": ["qnav tune space=dqn_dynamic n_trials=20"],
     "study": [
         "qnav study study=two_recipes",
-        'qnav study study=two_recipes "study.arms.b=[algo.lr=2.5e-4]" study.name=lr_low',
+        "qnav study study=two_recipes \"study.arms.b=['algo.lr=2.5e-4']\" study.name=lr_low",
         'qnav study study=dynamic launcher=joblib "launcher_overrides=[hydra.launcher.n_jobs=2]"',
     ],
     "demo": ["qnav demo brain=pretrained:dynamic steps=500"],
