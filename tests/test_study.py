@@ -9,25 +9,13 @@ import numpy as np
 import pandas as pd
 import pytest
 from scipy import stats as scipy_stats
+from test_train import TINY
 
 from qnav.eval import stats
 from qnav.eval.study import Method, Scenario, comparisons, pairs
 
-TINY = [  # a study's shared training overrides: seconds, not minutes
-    "algo.total_frames=2048",
-    "algo.warmup_frames=512",
-    "algo.batch_size=64",
-    "algo.updates_per_batch=2",
-    "collector.num_envs=8",
-    "collector.frames_per_batch=256",
-    "collector.compile_sim=false",
-    "collector.workers=0",  # the launcher tests start collector processes; here they would only cost time
-    "eval.steps=50",
-    "eval.num_envs=4",
-    "eval.seeds=[0]",
-    "scenario.max_steps=100",
-    "progress=false",
-]
+# the shared tiny run, its worlds stepped in this process: the launcher tests start collector processes
+STUDY_TINY = [*TINY, "collector.workers=0"]
 
 
 def test_t_interval_matches_scipy():
@@ -97,7 +85,7 @@ def run_study(tmp_path, *overrides, check=True):
         "study",
         "study=two_recipes",
         "study.name=tiny",
-        "study.train=[" + ",".join(f"'{o}'" for o in TINY) + "]",
+        "study.train=[" + ",".join(f"'{o}'" for o in STUDY_TINY) + "]",
         "~study.arms.b",  # one learned arm, a: the defaults
         "study.baselines=[random]",
         "study.ceiling=false",  # the privileged planner's eager ticks would cost a minute: test_chase_oracle.py

@@ -275,7 +275,7 @@ def evaluate_all(cfg, scenarios, finished, study_dir, experiment_id, parent) -> 
     return books
 
 
-def learning_curves(finished: dict) -> dict[str, list[pd.DataFrame]]:
+def training_curves(finished: dict) -> dict[str, list[pd.DataFrame]]:
     """Each arm's training curves (frames, wall seconds from the logged rate, the training figures)."""
     curves = {}
     for arm, seeds in finished.items():
@@ -335,7 +335,7 @@ def write_report(cfg, books, finished, study_dir: Path, command: str) -> tuple[P
     pd.concat(summaries, ignore_index=True).to_csv(report / "summary.csv", index=False)
     pd.concat(compared, ignore_index=True).to_csv(report / "comparisons.csv", index=False)
     pictures = [scatter(books, seeds, report / "reward_vs_contacts.png")]
-    curves = learning_curves(finished)
+    curves = training_curves(finished)
     if curves:
         pictures.append(learning_bands(curves, report / "learning_curves.png"))
     lines += ["", "## Pictures", ""] + [f"![{p.stem}]({p.name})" for p in pictures]
