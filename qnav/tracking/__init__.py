@@ -9,7 +9,6 @@ import sys
 import threading
 import time
 import traceback
-import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -188,26 +187,26 @@ def catch_up(run_id: str, history: list[dict[str, float]], prefix: str) -> int:
 
 
 def log_brain_model(brain_dir: Path, obs_dim: int, register_as: str | None = None) -> str:
-    """Log a brain folder as the MLflow model `brain_model` of the active run (a signature, no pickle);
-    `register_as`: also a new version of that registered model. Returns the model's URI."""
+    """Log a brain folder as the MLflow model `brain_model` of the active run (models from code, no pickle), with
+    qnav's code inside it so that it installs where qnav is on no index (`model_code`); `register_as`: also a new
+    version of that registered model. Returns the model's URI."""
+    import tempfile
+
     import mlflow
     import numpy as np
     from mlflow.models import infer_signature
 
-    import qnav
+    from qnav.tracking.model_code import portable_model_arguments
 
-    example = np.zeros((2, obs_dim), dtype=np.float32)
     quiet = mock.patch.dict(os.environ, {"MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false"})  # our own copy
-    with quiet, warnings.catch_warnings():
-        # the signature below says what an example would: MLflow colours its warnings, hence the leading ".*"
-        warnings.filterwarnings("ignore", message=".*An input example was not provided")
+    with quiet, tempfile.TemporaryDirectory() as folder:
         info = mlflow.pyfunc.log_model(
             name="brain_model",
             python_model=str(Path(__file__).with_name("brain_model.py")),
             artifacts={"brain": str(brain_dir)},
-            signature=infer_signature(example, np.zeros(2, dtype=np.int64)),
+            signature=infer_signature(np.zeros((2, obs_dim), np.float32), np.zeros(2, dtype=np.int64)),
             registered_model_name=register_as,
-            pip_requirements=[f"qnav=={qnav.__version__}"],
+            **portable_model_arguments(obs_dim, folder),
         )
     return info.model_uri
 
