@@ -37,16 +37,17 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/qnav bench $(ARGS)
 
-# The brains qnav ships (`brain=pretrained:<name>`): the defaults on each preset, seed 0 (dynamic is `make
-# train`'s), each folder's brain.json holding its provenance; they replace qnav/brains/<name>.
-BRAINS := outputs/brains
+# The brains qnav ships (`brain=pretrained:<name>`): training seed 0 of the dynamic, stationary and waterworld
+# studies (the defaults on each preset: dynamic's is `make train`'s), so each shipped brain is one of the seeds
+# its published table reports. `make results` trains them (or reuses what it has of the same commit); each
+# brain.json holds its provenance, and tests/test_shipped_brains.py refuses one from a dirty tree or an old recipe.
+SHIPPED := dynamic stationary waterworld
 brains: $(STAMP)
-	$(BIN)/qnav train hydra.run.dir=$(BRAINS)/dynamic
-	$(BIN)/qnav train scenario=stationary hydra.run.dir=$(BRAINS)/stationary
-	$(BIN)/qnav train experiment=waterworld hydra.run.dir=$(BRAINS)/waterworld
-	for name in dynamic stationary waterworld; do \
+	$(MAKE) results STUDIES="$(SHIPPED)"
+	for name in $(SHIPPED); do \
 		rm -rf qnav/brains/$$name && mkdir -p qnav/brains/$$name && \
-		cp $(BRAINS)/$$name/brain/brain.json $(BRAINS)/$$name/brain/brain.safetensors qnav/brains/$$name/ || exit 1; \
+		cp outputs/study/$$name/train/dqn/s0/brain/brain.json outputs/study/$$name/train/dqn/s0/brain/brain.safetensors \
+			qnav/brains/$$name/ || exit 1; \
 	done
 
 # Every published comparison, regenerated: each study of conf/study/ trained and judged on the report seeds
