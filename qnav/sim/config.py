@@ -89,9 +89,14 @@ class SensorConfig:
     circle_range: CircleRange = CircleRange.surface
     normalize_velocity: bool = True  # sensed object velocity / object_speed, own velocity / terminal speed
     goal_inputs: bool = False  # goal task: append GOAL_INPUTS, the bearing and distance of the goal (or waypoint)
+    # a robot's laser (off by default; drawn from the world's generator): see `qnav.sim.sensing.perceive`
+    range_noise: float = 0.0  # std of Gaussian noise on each ray's range, world units (one draw per ray and reading)
+    drop_prob: float = 0.0  # probability that a ray returns nothing (reads as max range, no velocity)
 
     def __post_init__(self) -> None:
         _check(self.n_rays > 0, "sensor.n_rays", f"must be > 0, got {self.n_rays}")
+        _check(self.range_noise >= 0, "sensor.range_noise", f"must be >= 0 (a std), got {self.range_noise}")
+        _check(0 <= self.drop_prob <= 1, "sensor.drop_prob", f"must be in [0, 1], got {self.drop_prob}")
         _check(0 < self.fov <= 360, "sensor.fov", f"must be in (0, 360], got {self.fov}")
         _check(self.max_range > 0, "sensor.max_range", f"must be > 0, got {self.max_range}")
         if self.angle_step is not None:
@@ -195,6 +200,7 @@ class ScenarioConfig:
     accel: float = 1.0
     damping: float = 0.95
     wall_contact: WallContact = WallContact.stop
+    action_latency: int = 0  # ticks: the action applied is the one chosen this many ticks earlier (none at first)
     robot_start: list[float] | None = None  # fixed [x, y]; None = random free position each episode
     # events and episodes
     obstacle_contact: ObstacleContact = ObstacleContact.terminate
@@ -252,6 +258,7 @@ class ScenarioConfig:
             _check(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")
         for name in ("object_speed", "spawn_margin", "safety_distance"):
             _check(getattr(self, name) >= 0, name, f"must be >= 0, got {getattr(self, name)}")
+        _check(self.action_latency >= 0, "action_latency", f"must be >= 0 ticks, got {self.action_latency}")
         _check(0 <= self.damping < 1, "damping", f"must be in [0, 1), got {self.damping}")
         _check(0 <= self.target_fraction <= 1, "target_fraction", f"must be in [0, 1], got {self.target_fraction}")
         if self.n_objects is not None:

@@ -22,6 +22,7 @@ from qnav.sim.graphs import as_flags
 ACTION_NAMES = ("left", "right", "forward", "backward")
 # action k changes the velocity by accel * ACTION_DELTAS[k]: 0: vx -= a, 1: vx += a, 2: vy -= a, 3: vy += a
 ACTION_DELTAS = ((-1.0, 0.0), (1.0, 0.0), (0.0, -1.0), (0.0, 1.0))
+NO_COMMAND = len(ACTION_DELTAS)  # the simulator's own action: no velocity change (the latency queue's start)
 
 
 @dataclass(frozen=True, eq=False)
@@ -34,7 +35,7 @@ class Physics:
     walls: geometry.Walls
     robot_radius: float
     object_radius: float
-    action_deltas: Tensor  # (4, 2) the velocity change of each action: accel * ACTION_DELTAS
+    action_deltas: Tensor  # (5, 2) the velocity change of each action: accel * ACTION_DELTAS, then NO_COMMAND's 0
     damping: float
     substeps: int  # robot moves per tick, each shorter than its radius, so it cannot tunnel through a wall
     slide: bool  # on wall contact the robot keeps its tangential velocity (`wall_contact: slide`), else stops
@@ -64,7 +65,7 @@ class Physics:
             walls=walls,
             robot_radius=c.robot_radius,
             object_radius=c.object_radius,
-            action_deltas=torch.tensor(ACTION_DELTAS, device=device) * c.accel,
+            action_deltas=torch.tensor((*ACTION_DELTAS, (0.0, 0.0)), device=device) * c.accel,
             damping=c.damping,
             substeps=1 if clamp else max(1, math.ceil(math.sqrt(2) * c.terminal_speed / c.robot_radius)),
             slide=c.wall_contact is WallContact.slide,

@@ -4,6 +4,7 @@ Pure tensor functions of a frozen record (`Laser`). A reading is `cast` (the nea
 each ray, with what the ray reports of that object), then `reading` (5 values per ray and the robot's own
 velocity: docs/world.md's 152); compiled, the two are one graph.
 `goal_inputs` are the optional extras after the reading (`sensor.goal_inputs`), a few ops on (B, 2).
+`perceive` turns an exact reading into a robot's laser's (range noise, dropped rays), given the draws.
 """
 
 from __future__ import annotations
@@ -177,6 +178,23 @@ def reading(
         target_val = torch.minimum(target_val, torch.where(beacon_t < wall_t, beacon_t / max_range, ones))
     rays = torch.stack((wall_val, target_val, obstacle_val, sensed_vx, sensed_vy), dim=-1)
     return torch.cat((rays.reshape(B, K * 5), robot_vel * laser.own_vel_scale), dim=-1)
+
+
+def perceive(reading: Tensor, noise: Tensor | None, dropped: Tensor | None) -> Tensor:
+    """The exact `reading` (n, 5 K + 2) as a robot's laser returns it (`sensor.range_noise`, `sensor.drop_prob`).
+
+    `noise` (n, K): each ray's range error over the max range, added to the ray's range values that hold a hit
+    (below 1), clamped to [0, 1] (the sensed velocity stays); `dropped` (n, K) bool: rays that return nothing,
+    read as nothing in range (ranges 1, velocities 0). The robot's own velocity is kept."""
+    n, K = reading.shape[0], (noise if noise is not None else dropped).shape[1]
+    rays = reading[:, : 5 * K].reshape(n, K, 5)
+    ranges, velocities = rays[..., :3], rays[..., 3:]
+    if noise is not None:
+        ranges = torch.where(ranges < 1, (ranges + noise[..., None]).clamp(0, 1), ranges)
+    if dropped is not None:
+        ranges = ranges.masked_fill(dropped[..., None], 1.0)
+        velocities = velocities.masked_fill(dropped[..., None], 0.0)
+    return torch.cat((torch.cat((ranges, velocities), -1).reshape(n, 5 * K), reading[:, 5 * K :]), -1)
 
 
 def goal_inputs(robot_pos: Tensor, beacon: Tensor, diagonal: float) -> Tensor:

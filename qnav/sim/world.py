@@ -19,7 +19,7 @@ from qnav.sim import aot, geometry, native, sensing
 from qnav.sim.config import ConfigError, ScenarioConfig, Task
 from qnav.sim.graphs import dynamic_batch
 from qnav.sim.layouts import wall_segments
-from qnav.sim.physics import Physics, advance, events_and_objects, goal_events, move_robot
+from qnav.sim.physics import NO_COMMAND, Physics, advance, events_and_objects, goal_events, move_robot
 from qnav.sim.sensing import Laser
 from qnav.sim.spawn import FreeSpace, Spawner, free_pick
 
@@ -152,6 +152,8 @@ class World:
     ticks since the episode began; `clock` (B,) ticks since reset (the demo's clock). The goal task adds `goal`
     (B, 2) and `beacon` (B, 2), the point the laser shows as the target to reach (and `sensor.goal_inputs`
     points at): the goal itself, or the waypoint an attached guide (`attach`) puts there before each reading.
+    With `action_latency` k > 0, `action_queue` (B, k) holds the actions chosen and not yet applied, oldest
+    first (`NO_COMMAND` at an episode's start).
     """
 
     ray_directions = staticmethod(sensing.ray_directions)
@@ -200,6 +202,10 @@ class World:
         self.clock = zeros(B, dtype=torch.int64)
         self.goal, self.beacon = zeros(B, 2), zeros(B, 2)
         self.guide = None  # e.g. qnav.planning.Guide: `update(world)` moves the beacon before each reading
+        self.latency = c.action_latency
+        self.action_queue = torch.full((B, self.latency), NO_COMMAND, dtype=torch.int64, device=self.device)
+        self.range_noise = c.sensor.range_noise / c.sensor.max_range  # in the reading's units
+        self.drop_prob = c.sensor.drop_prob
         self.reset()
 
     # ----------------------------------------------------------------------------------------------- state
@@ -210,6 +216,7 @@ class World:
         """Everything that decides the worlds' future, copied (a checkpoint's part): `restore` continues exactly
         where this left off."""
         names = STATE_FIELDS + (("goal", "beacon") if self.goal_task else ())
+        names += ("action_queue",) if self.latency else ()
         return {name: getattr(self, name).clone() for name in names} | {
             "obs": self.obs.clone(),
             "generator": self.generator.get_state(),
@@ -284,12 +291,14 @@ class World:
         self.obj_age.index_copy_(0, index, age)
         self.steps.index_fill_(0, index, 0)
         self.clock.index_fill_(0, index, 0)
+        if self.latency:
+            self.action_queue.index_fill_(0, index, NO_COMMAND)
         if self.guide is not None:
             self.guide.update(self)
         objects = self._sensed_objects(index)
         reading = self._sense_fused(*objects) if self.compiled else self._sense_eager(*objects)
         # a fresh tensor (out-of-place index_copy): earlier readings handed out stay as they were
-        self.obs = self.obs.index_copy(0, index, self._with_extras(reading, index))
+        self.obs = self.obs.index_copy(0, index, self._with_extras(self._perceive(reading), index))
         return self.obs
 
     def attach(self, guide) -> None:
@@ -302,10 +311,14 @@ class World:
 
     # ------------------------------------------------------------------------------------------------ step
     def step(self, action: Tensor) -> StepOutput:
-        """Advance every world one tick with `action` (B,) in {0, 1, 2, 3}. Finished worlds are not reset."""
+        """Advance every world one tick with `action` (B,) in {0, 1, 2, 3} (applied `action_latency` ticks later).
+        Finished worlds are not reset."""
         # the waterworld rule's draws of this tick: the refill, then one age draw per slot
         rand = self._uniform(self.num_worlds, 1 + self.num_objects) if self.physics.waterworld_respawn else None
         action = action.to(self.device).long().reshape(-1)
+        if self.latency:  # apply the oldest queued action, queue this one
+            queue = self.action_queue
+            action, self.action_queue = queue[:, 0], torch.cat((queue[:, 1:], action[:, None]), 1)
         before, inputs = self.robot_pos, (self.robot_pos, self.robot_vel, action, *self._graph_state(), rand)
         if self.graphs.tick is not None and self.guide is None:  # one graph, read again only after respawns
             state, need, events, overflow, obs, extras = self.graphs.tick(*inputs, self.beacon)
@@ -326,7 +339,7 @@ class World:
             obs, extras = self._sense_fused(*self._sensed_objects()), None
         else:
             obs = self._read_again_if_crowded(overflow, obs, self._sensed_objects)
-        self.obs = self._with_extras(obs, extras=extras)
+        self.obs = self._with_extras(self._perceive(obs), extras=extras)
         return StepOutput(self.obs, *events, reached)
 
     def _respawn(self, need: Tensor) -> None:
@@ -350,7 +363,20 @@ class World:
 
         `World.obs` holds the reading of the last step or reset; call this after changing the state by hand.
         """
-        return self._with_extras(self._sense_eager(*self._sensed_objects(index)), index)
+        return self._with_extras(self._perceive(self._sense_eager(*self._sensed_objects(index))), index)
+
+    def _perceive(self, reading: Tensor) -> Tensor:
+        """The exact laser `reading` of some worlds as the robot's laser returns it: `sensing.perceive` with the
+        range noise and dropped rays drawn from the world's generator (the reading itself when both are off)."""
+        if not (self.range_noise or self.drop_prob):
+            return reading
+        shape = (reading.shape[0], self.laser.ray_dirs.shape[0])
+        noise = dropped = None
+        if self.range_noise:
+            noise = torch.randn(*shape, generator=self.generator, device=self.device) * self.range_noise
+        if self.drop_prob:
+            dropped = self._uniform(*shape) < self.drop_prob
+        return sensing.perceive(reading, noise, dropped)
 
     def _with_extras(self, reading: Tensor, index: Tensor | None = None, extras: Tensor | None = None) -> Tensor:
         """The observation of the worlds in `index` (all if None): the laser's `reading`, then the goal inputs
