@@ -1,21 +1,18 @@
 """`qnav study` and its statistics: paired differences, the IQM's stratified bootstrap, the probability of
 improvement, and a whole study (train, reuse, evaluate on report seeds, report, MLflow tree)."""
 
-import subprocess
-import sys
-
 import mlflow
 import numpy as np
 import pandas as pd
 import pytest
+from helpers.cli import TINY, Qnav
 from scipy import stats as scipy_stats
-from test_train import TINY
 
 from qnav.eval import stats
 from qnav.eval.study import Method, Scenario, comparisons, pairs
 
 # the shared tiny run, its worlds stepped in this process: the launcher tests start collector processes
-STUDY_TINY = [*TINY, "collector.workers=0"]
+STUDY_TINY = [TINY, "collector.workers=0"]
 
 
 def test_t_interval_matches_scipy():
@@ -78,10 +75,10 @@ def test_comparisons_pair_the_reference_with_everything_and_each_arm_with_the_ba
 
 
 def run_study(tmp_path, *overrides, check=True):
-    args = [
-        sys.executable,
-        "-m",
-        "qnav.cli",
+    """A tiny `qnav study` run from `tmp_path`, into its store there (tests/helpers/cli.py)."""
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    qnav = Qnav(tmp_path)
+    result = qnav(
         "study",
         "study=two_recipes",
         "study.name=tiny",
@@ -95,15 +92,16 @@ def run_study(tmp_path, *overrides, check=True):
         "steps=60",
         "compile_sim=false",
         "progress=false",
-        f"tracking.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}",
+        f"tracking.tracking_uri={qnav.store}",
         f"hydra.run.dir={tmp_path / 'study'}",
         *overrides,
-    ]
-    result = subprocess.run(args, capture_output=True, text=True, timeout=900)
+        timeout=900,
+    )
     assert not check or result.returncode == 0, result.stderr[-3000:]
     return result
 
 
+@pytest.mark.subprocess  # qnav study
 def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):
     first = run_study(tmp_path)
     report = tmp_path / "study" / "report"
@@ -135,6 +133,7 @@ def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):
     assert (rerun[rerun["tags.qnav.command"] == "study"]["status"] == "FINISHED").all()
 
 
+@pytest.mark.subprocess  # qnav study
 def test_a_bad_arm_override_stops_the_study_before_anything_exists(tmp_path):
     result = run_study(tmp_path, "study.arms.a=['algo.lrr=1']", check=False)
     assert result.returncode == 2, result.stderr
@@ -163,3 +162,19 @@ def test_a_killed_job_is_resumed_a_finished_one_reused_and_another_config_moved_
     assert job_state(job_dir, job, "abc", retrain=False) == "done"
     assert job_state(job_dir, job, "def", retrain=False) == "stale"  # the same config at another commit
     assert job_state(job_dir, job, "abc", retrain=True) == "stale"
+
+
+@pytest.mark.subprocess  # qnav study
+def test_variants_judge_every_method_on_scenario_overrides_and_a_bad_one_stops_the_study(tmp_path):
+    crowded = "+study.variants.crowded=['scenario.n_obstacles=50']"
+    baselines_only = ["~study.arms.a", "study.scenarios=[dynamic]"]
+    run_study(tmp_path, *baselines_only, crowded)
+    scores = pd.read_csv(tmp_path / "study" / "report" / "scores.csv")
+    contacts = scores.groupby("scenario")["contacts_per_1k"].mean()
+    assert set(contacts.index) == {"dynamic", "crowded"}
+    assert contacts["crowded"] > contacts["dynamic"]  # random walks into 50 obstacles more often than into 25
+    assert "## crowded" in (tmp_path / "study" / "report" / "report.md").read_text()
+    for bad, says in [("['algo.lr=1']", "no scenario overrides"), ("['scenario.n_obstacles=-1']", "n_obstacles")]:
+        result = run_study(tmp_path / bad[2:6], *baselines_only, f"+study.variants.x={bad}", check=False)
+        assert result.returncode == 2 and "study.variants" in result.stderr and says in result.stderr, result.stderr
+        assert "Traceback" not in result.stderr and not (tmp_path / bad[2:6] / "study").exists()

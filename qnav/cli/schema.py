@@ -329,6 +329,8 @@ class StudySpec:
     train_seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # each learned arm trains one brain per seed
     train: list[str] = field(default_factory=list)  # `qnav train` overrides every arm shares (before the arm's own)
     scenarios: list[str] = field(default_factory=list)  # presets judged on; empty: the reference arm's own scenario
+    variants: dict[str, list[str]] = field(default_factory=dict)  # more judged scenarios: label -> `scenario...`
+    # overrides as `qnav train` takes them (e.g. noisy: [scenario=stationary, scenario.sensor.range_noise=0.05])
     reference: str | None = None  # the arm the others are compared with first; null: the first arm
     ceiling: bool = True  # chase scenarios: also the privileged planner (`oracle`, qnav/planning/chase_oracle.py)
     metrics: list[str] = field(
@@ -342,6 +344,11 @@ class StudySpec:
         for label in [*self.arms, *map(str, self.baselines)]:
             if not label or not all(c.isalnum() or c in "_-+." for c in label):
                 raise ConfigError(f"study.arms: {label!r} is no name for an arm (letters, digits, _-+. only)")
+        for label, overrides in self.variants.items():
+            if not label or not all(c.isalnum() or c in "_-+." for c in label) or label in self.scenarios:
+                raise ConfigError(f"study.variants: {label!r} is no new name for a scenario (letters, digits, _-+.)")
+            if bad := [o for o in overrides if not o.lstrip("+~").startswith("scenario")]:
+                raise ConfigError(f"study.variants.{label}: {bad} are no scenario overrides (scenario.x=...)")
         clash = sorted(set(self.arms) & set(map(str, self.baselines)))
         if clash:
             raise ConfigError(f"study.arms: {clash} name a baseline too")

@@ -56,12 +56,21 @@ def arm_jobs(cfg: StudyConfig) -> dict[str, dict[int, tuple[list[str], TrainConf
 
 
 def judged_scenarios(cfg: StudyConfig, jobs: dict) -> dict[str, ScenarioConfig]:
-    """The scenarios every method is judged on: the named presets, else the reference arm's training scenario."""
-    if cfg.study.scenarios:
+    """The scenarios every method is judged on: the named presets and the variants (scenario overrides composed
+    as `qnav train` composes them), else the reference arm's training scenario."""
+    scenarios = {}
+    try:
+        scenarios = {name: make_scenario(name) for name in cfg.study.scenarios}
+    except (ConfigError, KeyError, ValueError) as error:
+        fail(f"study.scenarios: {error}")
+    for label, overrides in cfg.study.variants.items():
         try:
-            return {name: make_scenario(name) for name in cfg.study.scenarios}
-        except (ConfigError, KeyError, ValueError) as error:
-            fail(f"study.scenarios: {error}")
+            scenario = OmegaConf.to_object(compose("train", overrides=list(overrides))).scenario
+        except Exception as error:  # Hydra's and OmegaConf's errors, and our ConfigError
+            fail(f"study.variants.{label}: {' '.join(overrides)}: {error}".splitlines()[0])
+        scenarios[label] = scenario
+    if scenarios:
+        return scenarios
     if not jobs:
         fail("study.scenarios: a study of baselines alone names the scenarios to judge them on")
     reference = cfg.study.reference or next(iter(jobs))
@@ -201,9 +210,10 @@ def evaluation_key(cfg: StudyConfig, scenario: ScenarioConfig, source: str) -> d
 
 
 def evaluate_one(
-    cfg, scenario, name, policy_factory, source, out_dir, tags, experiment_id, planner=None
+    cfg, scenario, where, name, policy_factory, source, out_dir, tags, experiment_id, planner=None
 ) -> pd.DataFrame:
-    """One method on one scenario over the report seeds, as a child run; reused when its key matches.
+    """One method on one scenario (`where`: its label in the study) over the report seeds, as a child run;
+    reused when its key matches.
     `planner(world)`: a privileged policy built on the evaluation's own worlds instead (the ceiling)."""
     import mlflow
 
@@ -226,10 +236,10 @@ def evaluate_one(
         burn_in=cfg.burn_in,
         compile=cfg.compile_sim,
         min_ticks=cfg.min_ticks,
-        progress=f"{name} on {scenario.name}" if cfg.progress else None,
+        progress=f"{name} on {where}" if cfg.progress else None,
         planner=planner,
     )
-    label = f"eval-{name}-{scenario.name}"
+    label = f"eval-{name}-{where}"
     with tracking.tracked_run(run_name=label, tags=tags, experiment_id=experiment_id):
         mlflow.log_params({"seeds": list(cfg.seeds), "num_envs": cfg.num_envs, "source": source})
         log_evaluation(result, scenario, name, label, out_dir)
@@ -258,18 +268,22 @@ def evaluate_all(cfg, scenarios, finished, study_dir, experiment_id, parent) -> 
                 factory = lambda artifact=artifact, scenario=scenario: make_policy(artifact, scenario, cfg.device)
                 source = f"{artifact} @ {run['commit']}"
                 method.runs[seed] = evaluate_one(
-                    cfg, scenario, f"{arm}-s{seed}", factory, source, out, tags, experiment_id
+                    cfg, scenario, scenario_name, f"{arm}-s{seed}", factory, source, out, tags, experiment_id
                 )
         for baseline in cfg.study.baselines:
             tags = base | {"qnav.arm": str(baseline), "qnav.policy": str(baseline), "qnav.scenario": scenario_name}
             out = study_dir / "eval" / scenario_name / str(baseline)
             factory = lambda b=baseline, scenario=scenario: make_baseline(b, scenario)
-            table = evaluate_one(cfg, scenario, str(baseline), factory, str(baseline), out, tags, experiment_id)
+            table = evaluate_one(
+                cfg, scenario, scenario_name, str(baseline), factory, str(baseline), out, tags, experiment_id
+            )
             book.methods[str(baseline)] = Method(str(baseline), learned=False, runs={0: table})
         if cfg.study.ceiling and scenario.task is Task.chase:  # an upper reference: it reads the true state
             tags = base | {"qnav.arm": CEILING, "qnav.policy": CEILING, "qnav.scenario": scenario_name}
             out = study_dir / "eval" / scenario_name / CEILING
-            table = evaluate_one(cfg, scenario, CEILING, None, CEILING, out, tags, experiment_id, ChaseOracle)
+            table = evaluate_one(
+                cfg, scenario, scenario_name, CEILING, None, CEILING, out, tags, experiment_id, ChaseOracle
+            )
             book.methods[CEILING] = Method(CEILING, learned=False, runs={0: table}, privileged=True)
         books.append(book)
     return books
