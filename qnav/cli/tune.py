@@ -33,7 +33,6 @@ from omegaconf import DictConfig, OmegaConf
 from qnav import tracking
 from qnav.cli.app import check_launcher, fail, hydra_app, job_configs, log, mark_started, run_dir
 from qnav.cli.schema import ParamKind, ParamRange, TrainConfig, TuneConfig
-from qnav.eval.plots import study_history
 from qnav.tracking import experiment_name
 from qnav.tracking.sweeps import Sweep, finish_parent, start_parent
 from qnav.training.run import run_training
@@ -191,16 +190,50 @@ def run_trials(cfg: TuneConfig, study: optuna.Study, sweep: Sweep, out_dir: Path
         study.optimize(objective, callbacks=[enough], catch=(), show_progress_bar=cfg.progress)
 
 
+MIN_TRIALS_FOR_IMPORTANCE = 10  # below it PED-ANOVA rates every parameter alike, which would mislead
+
+
+def optuna_plots(study: optuna.Study, out_dir: Path) -> list[Path]:
+    """Optuna's own pictures of the study (its matplotlib backend): `study_history.png` (each trial's objective
+    and the best so far), `intermediate_values.png` (the interim evaluations the pruner judged), `slice.png`
+    (objective against each parameter) and, from 10 finished trials, `param_importances.png` (PED-ANOVA, which
+    needs no scikit-learn). A picture the trials cannot make yet (none finished) is left out."""
+    import matplotlib
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from optuna.visualization import matplotlib as pictures
+
+    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    if not complete:
+        return []
+    plots = {"study_history": pictures.plot_optimization_history, "slice": pictures.plot_slice}
+    if any(t.intermediate_values for t in study.get_trials(deepcopy=False)):
+        plots["intermediate_values"] = pictures.plot_intermediate_values
+    if len(complete) >= MIN_TRIALS_FOR_IMPORTANCE:
+        evaluator = optuna.importance.PedAnovaImportanceEvaluator()
+        plots["param_importances"] = lambda s: pictures.plot_param_importances(s, evaluator=evaluator)
+    written = []
+    for name, plot in plots.items():
+        with matplotlib.rc_context(), warnings.catch_warnings():  # Optuna sets a global style
+            warnings.simplefilter("ignore", UserWarning)  # a parameter sampled at one value: a flat axis
+            axes = plot(study)
+            figure = np.atleast_1d(axes).flat[0].figure
+            figure.set_size_inches(max(8, figure.get_figwidth()), 4.5)
+            figure.tight_layout()
+            figure.savefig(out_dir / f"{name}.png", dpi=110)
+            plt.close(figure)
+        written.append(out_dir / f"{name}.png")
+    return written
+
+
 def summarise(cfg: TuneConfig, study: optuna.Study, sweep: Sweep, out_dir: Path, failed: bool) -> None:
     """The trials' table and history into the parent run, which ends; the best trial on the terminal."""
     out_dir.mkdir(parents=True, exist_ok=True)
     frame = trials_frame(study)
     frame.to_csv(out_dir / "trials.csv", index=False)
-    maximize = str(cfg.space.direction) == "maximize"
-    picture = study_history(frame, out_dir / "study_history.png", maximize, cfg.space.study)
     client = MlflowClient(sweep.tracking_uri)
-    client.log_artifact(sweep.parent_run_id, str(out_dir / "trials.csv"))
-    client.log_artifact(sweep.parent_run_id, str(picture))
+    for path in [out_dir / "trials.csv", *optuna_plots(study, out_dir)]:
+        client.log_artifact(sweep.parent_run_id, str(path))
     shown = ["objective", "targets_per_1k", "contacts_per_1k"]
     finish_parent(sweep, out_dir, "objective", str(cfg.space.direction), shown, failed)
     print(frame.to_markdown(index=False, floatfmt=".4g"))

@@ -125,23 +125,3 @@ def episode_pictures(recording, scenario, title: str, folder: str | Path, suffix
     if recording.frames:
         paths.append(animation(recording.frames, folder / f"episode{suffix}.gif"))
     return paths
-
-
-def study_history(trials, path: str | Path, maximize: bool = True, title: str = "") -> Path:
-    """An Optuna study at a glance: each trial's objective (pruned ones at their last interim value, hollow)
-    and the best so far."""
-    fig, ax = subplots(figsize=(8, 4))
-    done = trials[trials["state"] == "COMPLETE"]
-    pruned = trials[trials["state"] == "PRUNED"]
-    ax.scatter(done["number"], done["value"], color="tab:blue", label="complete", zorder=3)
-    if len(pruned):
-        ax.scatter(pruned["number"], pruned["value"], facecolors="none", edgecolors="grey", label="pruned")
-    if len(done):
-        best = done["value"].cummax() if maximize else done["value"].cummin()
-        ax.step(done["number"], best, where="post", color="tab:orange", label="best so far")
-    ax.set_xlabel("trial")
-    ax.set_ylabel("objective")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    ax.set_title(title)
-    return save_figure(fig, path)
