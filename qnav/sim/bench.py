@@ -4,7 +4,9 @@ Env-steps per second of `World` with a random policy and per-world auto-reset, a
 laser's reading on its own: the path the worlds use (on the CPU the C kernel of `qnav.sim.native`) beside the
 eager torch reading that tests/test_raycast.py checks against a float64 reference. It imports nothing beyond
 torch and `qnav.sim`, so a machine with its own torch (a GPU host) runs it from the working tree. `qnav bench`
-prints the same figures beside the TorchRL and Gymnasium envs'.
+prints the same figures beside the TorchRL and Gymnasium envs'. `--pool P` adds a batch of different layouts
+(`layout_pool`: each world its own procedural plan, drawn per episode) against `dynamic`, timed in turns in one
+process, since on a loaded host only such a ratio means much.
 """
 
 from __future__ import annotations
@@ -80,6 +82,40 @@ def measure(scenario: str, batch: int, device: str, repeats: int, compile: bool 
     return row
 
 
+def measure_pool(pool: int, batch: int, device: str, repeats: int, compile: bool = True) -> dict[str, float]:
+    """`dynamic` in a pool of `pool` procedural plans (`layout_pool`) against `dynamic` in the office: env-steps/s
+    of each (medians of `repeats` timings taken in turns, after both are warm) and the plans' most segments."""
+    office = World(make_scenario("dynamic"), batch, device=device, seed=0, compile=compile)
+    plans = make_scenario("dynamic", layout="procedural", layout_pool=pool)
+    pooled = World(plans, batch, device=device, seed=0, compile=compile)
+    steps = steps_for(batch)
+    actions = torch.randint(0, 4, (steps, batch), device=office.device)
+    for world in (office, pooled):
+        time_world(world, actions[:5])
+    times: dict[str, list[float]] = {"office": [], "pool": []}
+    for _ in range(repeats):
+        times["office"].append(time_world(office, actions))
+        times["pool"].append(time_world(pooled, actions))
+    office_rate, pool_rate = (batch * steps / statistics.median(times[k]) for k in ("office", "pool"))
+    return {"office": office_rate, "pool": pool_rate, "segments": pooled.laser.segments.shape[-2]}
+
+
+POOL_TABLE = [
+    "",
+    "A batch of different layouts (`layout_pool`): `dynamic` with each world in its own procedural plan, drawn",
+    "per episode, against `dynamic` in the office; timed in turns in one process (medians):",
+    "",
+    "| plans | most segments | B | office env-steps/s | pool env-steps/s | office / pool |",
+    "|---:|---:|---:|---:|---:|---:|",
+]
+
+
+def pool_line(pool: int, batch: int, row: dict[str, float]) -> str:
+    """A row of `POOL_TABLE` from `measure_pool`'s figures."""
+    office, pooled = row["office"], row["pool"]
+    return f"| {pool} | {row['segments']} | {batch} | {office:,.0f} | {pooled:,.0f} | {office / pooled:.2f} |"
+
+
 HEADER = "| preset | B | sim env-steps/s |\n|---|---:|---:|"
 READING_TABLE = [
     "",
@@ -100,25 +136,32 @@ def reading_line(scenario: str, batch: int, row: dict[str, float]) -> str:
 def main(argv: list[str] | None = None) -> None:
     """Print the table for the presets and batch sizes asked for."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenarios", nargs="+", default=["dynamic", "stationary", "waterworld"])
+    parser.add_argument("--scenarios", nargs="*", default=["dynamic", "stationary", "waterworld"], help="none: skip")
     parser.add_argument("--batch-sizes", nargs="+", type=int, default=[1024])
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--eager", action="store_true", help="no torch.compile (and no C kernel)")
+    parser.add_argument("--pool", type=int, default=0, help="also P procedural plans, one per world, against dynamic")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     name = torch.cuda.get_device_name() if args.device.startswith("cuda") else "cpu"
     print(f"torch {torch.__version__}, device {args.device} ({name}), {args.threads} thread(s), "
           f"compile={not args.eager}; medians of {args.repeats}\n")  # fmt: skip
-    print(HEADER, flush=True)
-    readings = []
-    for scenario in args.scenarios:
+    if args.scenarios:
+        print(HEADER, flush=True)
+        readings = []
+        for scenario in args.scenarios:
+            for batch in args.batch_sizes:
+                row = measure(scenario, batch, args.device, args.repeats, not args.eager)
+                print(f"| {scenario} | {batch} | {row['sim']:,.0f} |", flush=True)
+                readings.append(reading_line(scenario, batch, row))
+        print("\n".join([*READING_TABLE, *readings]), flush=True)
+    if args.pool:
+        print("\n".join(POOL_TABLE), flush=True)
         for batch in args.batch_sizes:
-            row = measure(scenario, batch, args.device, args.repeats, not args.eager)
-            print(f"| {scenario} | {batch} | {row['sim']:,.0f} |", flush=True)
-            readings.append(reading_line(scenario, batch, row))
-    print("\n".join([*READING_TABLE, *readings]))
+            row = measure_pool(args.pool, batch, args.device, args.repeats, not args.eager)
+            print(pool_line(args.pool, batch, row), flush=True)
 
 
 if __name__ == "__main__":

@@ -179,6 +179,7 @@ class ScenarioConfig:
     # list[Any], not list[list[float]]: OmegaConf refuses ints in a list of lists of floats; checked below
     walls: list[Any] = field(default_factory=list)  # custom layout: [x1, y1, x2, y2] per segment
     layout_seed: int = 0  # procedural layout: the plan's seed
+    layout_pool: int = 0  # procedural layout: N > 0, each world draws a plan of seeds layout_seed + 0..N-1 per episode
     floorplan: FloorPlanConfig = field(default_factory=FloorPlanConfig)  # procedural layout: the generator
     map: str | None = None  # map layout: a ROS map's YAML, a segment file (.json/.yaml) or a shipped map's name
     map_scale: float = 40.0  # map layout: world units per map metre (a robot of radius 10 is 0.25 m)
@@ -304,6 +305,14 @@ class ScenarioConfig:
             _check((x1, y1) != (x2, y2), f"walls[{i}]", f"has zero length: {seg}")
             inside = all(0 <= x <= self.width for x in (x1, x2)) and all(0 <= y <= self.height for y in (y1, y2))
             _check(inside, f"walls[{i}]", f"{seg} lies outside the {self.width} x {self.height} world")
+        _check(self.layout_pool >= 0, "layout_pool", f"must be >= 0, got {self.layout_pool}")
+        if self.layout_pool:
+            _check(
+                self.layout is Layout.procedural,
+                "layout_pool",
+                f"draws procedural plans (scenario.layout=procedural); the layout is {self.layout}",
+            )
+            _check(self.task is Task.chase, "layout_pool", "the goal task plans on one layout: it needs task: chase")
         if self.layout is Layout.office:
             _check(self.width >= 600 and self.height >= 400, "layout", "office needs a world of at least 600 x 400")
         least = {Layout.corridor: (200, 300), Layout.warehouse: (210, 300)}.get(self.layout)

@@ -17,16 +17,17 @@ INF = float("inf")
 def cast_segments(origin: Tensor, dirs: Tensor, max_range: float, seg_a: Tensor, seg_e: Tensor, strict: bool) -> Tensor:
     """Distance along each ray to the nearest segment, (B, K).
 
-    origin (B, 2), dirs (K, 2) unit vectors, seg_a (S, 2) start points, seg_e (S, 2) = end - start.
+    origin (B, 2), dirs (K, 2) unit vectors, seg_a (S, 2) start points, seg_e (S, 2) = end - start, or (B, S, 2)
+    each: every world's own segments (`layout_pool`).
     `strict` is the demo's line_intersect (0 < ua < 1 and 0 < ub < 1); otherwise a hit needs 0 < t <= range
     and 0 <= s <= 1, so rays through a shared corner cannot slip between two segments.
     """
     ux, uy = dirs[:, 0, None], dirs[:, 1, None]  # (K, 1)
-    ex, ey = seg_e[:, 0], seg_e[:, 1]  # (S,)
-    denom = ux * ey - uy * ex  # (K, S)
+    ex, ey = seg_e[..., 0].unsqueeze(-2), seg_e[..., 1].unsqueeze(-2)  # (1, S) or (B, 1, S)
+    denom = ux * ey - uy * ex  # (K, S) or (B, K, S)
     inv = 1.0 / denom  # products by it: the same float ops as the compiled loops and `qnav.sim.native`
-    rx = (seg_a[:, 0] - origin[:, 0, None])[:, None, :]  # (B, 1, S)
-    ry = (seg_a[:, 1] - origin[:, 1, None])[:, None, :]
+    rx = (seg_a[..., 0] - origin[:, 0, None])[:, None, :]  # (B, 1, S)
+    ry = (seg_a[..., 1] - origin[:, 1, None])[:, None, :]
     t = (rx * ey - ry * ex) * inv  # (B, K, S)
     s = (rx * uy - ry * ux) * inv
     if strict:
@@ -43,13 +44,17 @@ def cast_segments_unrolled(
 
     ox, oy (B, 1) the origins, ux, uy (K,) the rays, seg (S, 4) rows of start x, y and end - start x, y (a
     tensor, so any layout plugs in), inv_denom (S, K) 1 / (u x e) per segment and ray (inf where parallel: such
-    a pair compares false). The same float ops as `cast_segments`; the range test is applied once, to the
-    minimum, since the nearest hit is within range exactly when any is. One pointwise loop, no (B, K, S)
-    tensor nor reduction.
+    a pair compares false); or (B, S, 4) and (B, S, K): every world's own segments (`layout_pool`). The same
+    float ops as `cast_segments`; the range test is applied once, to the minimum, since the nearest hit is within
+    range exactly when any is. One pointwise loop, no (B, K, S) tensor nor reduction.
     """
     best = None
-    for s in range(seg.shape[0]):
-        ax, ay, ex, ey, inv = seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3], inv_denom[s]
+    own = seg.dim() == 3
+    for s in range(seg.shape[-2]):
+        if own:  # (B, 1) each
+            (ax, ay, ex, ey), inv = seg[:, s, :, None].unbind(1), inv_denom[:, s]
+        else:
+            ax, ay, ex, ey, inv = seg[s, 0], seg[s, 1], seg[s, 2], seg[s, 3], inv_denom[s]
         rx, ry = ax - ox, ay - oy  # (B, 1)
         t = (rx * ey - ry * ex) * inv
         along = (rx * uy - ry * ux) * inv  # where the hit lies along the segment, 0 to 1
@@ -206,16 +211,59 @@ class Walls:
         self.kinds: Sequence[str] = ["h" if ey == 0 else "v" if ex == 0 else "g" for _, _, ex, ey, _, _ in self.consts]
 
 
+class WorldWalls:
+    """Every world's own segments (`layout_pool`): a pool of P layouts (P, S, 4) padded to S segments, of which
+    `assign` gives each world one; `consts` (7, B, S) holds the worlds' segment_push constants (start x, y,
+    end - start x, y, squared length, the unit normal back x, y), changed in place (the graphs read it as input)."""
+
+    def __init__(self, pool: Tensor, num_worlds: int) -> None:
+        ax, ay = pool[..., 0], pool[..., 1]
+        ex, ey = pool[..., 2] - ax, pool[..., 3] - ay
+        seg_len = torch.sqrt(ex * ex + ey * ey)
+        self.pool = torch.stack((ax, ay, ex, ey, seg_len * seg_len, -ey / seg_len, ex / seg_len))  # (7, P, S)
+        self.consts = self.pool[:, torch.zeros(num_worlds, dtype=torch.long, device=pool.device)].contiguous()
+
+    def assign(self, index: Tensor, layout: Tensor) -> None:
+        """Worlds `index` (n,) take the pool's layouts `layout` (n,)."""
+        self.consts.index_copy_(1, index, self.pool[:, layout])
+
+
+def segment_push_world_walls(
+    px: Tensor, py: Tensor, qx: Tensor, qy: Tensor, radius: float, walls: WorldWalls
+) -> tuple[Tensor, Tensor]:
+    """`segment_push_walls` with every world's own segments: circles (B,) or (B, N) against their world's S
+    segments at once, as `segment_push` computes it."""
+    ax, ay, ex, ey, len2, back_x, back_y = walls.consts.view(7, px.shape[0], *([1] * (px.dim() - 1)), -1).unbind(0)
+    rx, ry = px[..., None] - ax, py[..., None] - ay  # (..., S)
+    t = ((rx * ex + ry * ey) / len2).clamp(0, 1)
+    dx, dy = rx - t * ex, ry - t * ey
+    dist = torch.sqrt(dx * dx + dy * dy)
+    side_before = ex * (qy[..., None] - ay) - ey * (qx[..., None] - ax)
+    crossed = ((ex * ry - ey * rx) * side_before < 0) & (t > 0) & (t < 1)
+    sign = torch.sign(side_before)
+    use_back = crossed | (dist < 1e-12)
+    inv = 1.0 / dist.clamp_min(1e-12)
+    depth = torch.where(crossed, radius + dist, radius - dist).clamp_min(0)
+    push_x = torch.where(use_back, back_x * sign, dx * inv) * depth
+    push_y = torch.where(use_back, back_y * sign, dy * inv) * depth
+    push_x = push_x.clamp_min(0).amax(dim=-1) + push_x.clamp_max(0).amin(dim=-1)
+    push_y = push_y.clamp_min(0).amax(dim=-1) + push_y.clamp_max(0).amin(dim=-1)
+    return push_x, push_y
+
+
 def segment_push_walls(
-    px: Tensor, py: Tensor, qx: Tensor, qy: Tensor, radius: float, walls: Walls
+    px: Tensor, py: Tensor, qx: Tensor, qy: Tensor, radius: float, walls: Walls | WorldWalls
 ) -> tuple[Tensor, Tensor]:
     """`segment_push` against `walls` for circles at (px, py) that came from (qx, qy), as (push_x, push_y).
 
     One segment at a time with its constants inlined (no (..., S) tensors nor reductions: one pointwise loop
     under `torch.compile`), leaving out the terms that vanish on axis-aligned segments (their zero products),
     so the layouts' walls cost about half a general segment. Every nonzero term is the same float32
-    operation as in `segment_push`, so the pushes are the same values.
+    operation as in `segment_push`, so the pushes are the same values. Every world's own walls (`WorldWalls`)
+    go to `segment_push_world_walls`.
     """
+    if isinstance(walls, WorldWalls):
+        return segment_push_world_walls(px, py, qx, qy, radius, walls)
     hi_x = lo_x = hi_y = lo_y = None
     for s, ((ax, ay, ex, ey, back_x, back_y), kind) in enumerate(zip(walls.consts, walls.kinds, strict=True)):
         len2 = walls.len2[s]
@@ -260,8 +308,9 @@ def segment_distance(points: Tensor, seg_a: Tensor, seg_e: Tensor) -> Tensor:
 
 def segment_distance_xy(px: Tensor, py: Tensor, seg_a: Tensor, seg_e: Tensor) -> Tensor:
     """`segment_distance` for points given as x and y (...), the same up to float rounding (a few ulp): it
-    works on x and y apart and takes the square root of the smallest squared distance, about half the ops."""
-    ax, ay, ex, ey = seg_a[:, 0], seg_a[:, 1], seg_e[:, 0], seg_e[:, 1]
+    works on x and y apart and takes the square root of the smallest squared distance, about half the ops.
+    Segments (S, 2), or (n, 1, S, 2) for points (n, M): each row's own."""
+    ax, ay, ex, ey = seg_a[..., 0], seg_a[..., 1], seg_e[..., 0], seg_e[..., 1]
     rx, ry = px[..., None] - ax, py[..., None] - ay  # (..., S)
     t = ((rx * ex + ry * ey) / (ex * ex + ey * ey)).clamp(0, 1)
     dx, dy = rx - t * ex, ry - t * ey

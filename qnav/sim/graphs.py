@@ -20,13 +20,15 @@ def as_flags(mask: Tensor) -> Tensor:
     return torch.where(mask, 1.0, 0.0).to(torch.uint8)
 
 
-def dynamic_batch(*tensors: Tensor) -> tuple[Tensor, ...]:
+def dynamic_batch(*tensors: Tensor | None) -> tuple[Tensor | None, ...]:
     """Views of `tensors` (n, ...) whose first dimension the compiled graphs take as dynamic (one graph for
-    any n). A mark stays with its tensor, hence views; n == 1 is doubled, as size 1 would be specialised."""
+    any n); Nones pass as they are. A mark stays with its tensor, hence views; n == 1 is doubled, as size 1
+    would be specialised."""
     if tensors[0].shape[0] == 1:
-        tensors = tuple(torch.cat((x, x)) for x in tensors)
+        tensors = tuple(None if x is None else torch.cat((x, x)) for x in tensors)
     else:
-        tensors = tuple(x.view(x.shape) for x in tensors)
+        tensors = tuple(None if x is None else x.view(x.shape) for x in tensors)
     for x in tensors:
-        torch._dynamo.mark_dynamic(x, 0)
+        if x is not None:
+            torch._dynamo.mark_dynamic(x, 0)
     return tensors

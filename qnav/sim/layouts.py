@@ -10,7 +10,7 @@ inside the solid parts of a map, and their free area is measured on that grid.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from functools import lru_cache
 from typing import TYPE_CHECKING
@@ -123,6 +123,34 @@ def inner_walls(config: ScenarioConfig) -> list[list[float]]:
 def wall_segments(config: ScenarioConfig) -> list[list[float]]:
     """All segments of the scenario's layout, the border box first."""
     return box(0.0, 0.0, config.width, config.height) + inner_walls(config)
+
+
+# a padding segment, 1 unit long, this far outside the world: no ray reaches it, it touches no circle and leaves
+# every spawn free, so a pool's plans of fewer segments need no mask
+PADDING = (-1.0e4, -1.0e4, -1.0e4 + 1.0, -1.0e4)
+
+
+@dataclass(frozen=True, eq=False)
+class Pool:
+    """The plans of `layout_pool`: `segments` (P, S, 4) each plan's walls padded to the most of any with
+    `PADDING`, and `blocked` (P, rows, cols) their reachable grids' blocked cells."""
+
+    segments: Tensor
+    blocked: Tensor
+    cell: float
+
+
+def layout_pool(config: ScenarioConfig) -> Pool:
+    """The `layout_pool` procedural plans of seeds `layout_seed`, `layout_seed` + 1, ...; each is checked as a
+    scenario of its own (its free space holds the objects)."""
+    walls, grids = [], []
+    for i in range(config.layout_pool):
+        plan = replace(config, layout_seed=config.layout_seed + i, layout_pool=0)  # validated as a scenario
+        walls.append(wall_segments(plan))
+        grids.append(grid_of(plan))
+    most = max(len(w) for w in walls)
+    segments = torch.tensor([w + [list(PADDING)] * (most - len(w)) for w in walls], dtype=torch.float32)
+    return Pool(segments, torch.stack([g.blocked for g in grids]), grids[0].cell)
 
 
 def wall_length(config: ScenarioConfig) -> float:

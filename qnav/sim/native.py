@@ -47,7 +47,7 @@ static inline float surface_key(float qx, float qy, float ux, float uy, float r2
 void qnav_sense(
     int64_t B, int64_t K, int64_t S, int64_t N,
     const float* robot_pos, const float* robot_vel, const float* obj_pos, const float* obj_vel,
-    const uint8_t* obj_target, const uint8_t* obj_alive, const float* beacon,
+    const uint8_t* obj_target, const uint8_t* obj_alive, const float* beacon, const int64_t* layout,
     const float* ux, const float* uy, const float* seg, const float* inv_denom,
     float max_range, float radius, int64_t waterworld, float obj_vel_scale, float own_vel_scale,
     float* out)
@@ -60,14 +60,19 @@ void qnav_sense(
     float wall[MAX_RAYS], best[MAX_RAYS], range[MAX_RAYS], tgt[MAX_RAYS], svx[MAX_RAYS], svy[MAX_RAYS];
     for (int64_t b = 0; b < B; b++) {
         const float ox = robot_pos[2 * b], oy = robot_pos[2 * b + 1];
+        /* the world's walls: one layout's, or its own of a pool of layouts (layout_pool) */
+        const int64_t plan = layout ? layout[b] : 0;
+        const float* walls = seg + plan * S * 4;
+        const float* inv_walls = inv_denom + plan * S * K;
         for (int64_t k = 0; k < K; k++) {
             wall[k] = INFINITY; best[k] = INFINITY; range[k] = INFINITY; tgt[k] = 0.0f; svx[k] = 0.0f; svy[k] = 0.0f;
         }
         /* walls: geometry.cast_segments, t and s as products by 1 / (u x e) */
         for (int64_t s = 0; s < S; s++) {
-            const float rx = seg[4 * s] - ox, ry = seg[4 * s + 1] - oy, ex = seg[4 * s + 2], ey = seg[4 * s + 3];
+            const float rx = walls[4 * s] - ox, ry = walls[4 * s + 1] - oy;
+            const float ex = walls[4 * s + 2], ey = walls[4 * s + 3];
             const float num = rx * ey - ry * ex;
-            const float* inv = inv_denom + s * K;
+            const float* inv = inv_walls + s * K;
             if (waterworld) {
                 for (int64_t k = 0; k < K; k++) {
                     float t = num * inv[k], along = (rx * uy[k] - ry * ux[k]) * inv[k];
@@ -190,7 +195,7 @@ def load() -> ctypes.CDLL | None:
     except (OSError, subprocess.SubprocessError):
         return None
     library.qnav_sense.restype = None
-    library.qnav_sense.argtypes = [ctypes.c_int64] * 4 + [ctypes.c_void_p] * 11 + [ctypes.c_float] * 2
+    library.qnav_sense.argtypes = [ctypes.c_int64] * 4 + [ctypes.c_void_p] * 12 + [ctypes.c_float] * 2
     library.qnav_sense.argtypes += [ctypes.c_int64, ctypes.c_float, ctypes.c_float, ctypes.c_void_p]
     return library
 
@@ -200,16 +205,18 @@ def available(device: torch.device, rays: int) -> bool:
     return device.type == "cpu" and rays <= MAX_RAYS and load() is not None
 
 
-def sense(laser, robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, beacon=None):
-    """`sensing.sense` by the kernel: (None, the (B, 5 K + 2) reading); masks bool or uint8, float32 state."""
+def sense(laser, robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, beacon=None, layout=None):
+    """`sensing.sense` by the kernel: (None, the (B, 5 K + 2) reading); masks bool or uint8, float32 state;
+    `layout` (B,) int64: each world's layout in the laser's pool."""
     B, N = obj_pos.shape[:2]
-    K, S = laser.ray_dirs.shape[0], laser.segments.shape[0]
+    K, S = laser.ray_dirs.shape[0], laser.segments.shape[-2]
     out = torch.empty(B, 5 * K + 2)
     keep = [
         x.contiguous()
         for x in (robot_pos, robot_vel, obj_pos, obj_vel, obj_target.view(torch.uint8), obj_alive.view(torch.uint8))
     ]
     keep.append(beacon.contiguous() if beacon is not None else None)
+    keep.append(layout.contiguous() if layout is not None else None)
     keep += [laser.ray_dirs[:, 0], laser.ray_dirs[:, 1], laser.segments, laser.inv_denom]  # columns: contiguous
     pointers = [None if x is None else x.data_ptr() for x in keep]
     load().qnav_sense(

@@ -32,7 +32,7 @@ class Physics:
     width: float
     height: float
     clamp: bool  # the WaterWorld rule: centres kept in [1, W-1] x [1, H-1], no walls (`boundary: clamp`)
-    walls: geometry.Walls
+    walls: geometry.Walls | geometry.WorldWalls  # the latter: every world's own (`layout_pool`)
     robot_radius: float
     object_radius: float
     action_deltas: Tensor  # (5, 2) the velocity change of each action: accel * ACTION_DELTAS, then NO_COMMAND's 0
@@ -55,7 +55,7 @@ class Physics:
     reward: RewardConfig
 
     @classmethod
-    def of(cls, config: ScenarioConfig, walls: geometry.Walls, device: torch.device) -> Physics:
+    def of(cls, config: ScenarioConfig, walls: geometry.Walls | geometry.WorldWalls, device: torch.device) -> Physics:
         c = config
         clamp = c.boundary is Boundary.clamp
         return cls(

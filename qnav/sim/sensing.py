@@ -48,7 +48,8 @@ def slot_count(config: ScenarioConfig) -> int | None:
 
 @dataclass(frozen=True, eq=False)
 class Laser:
-    """One scenario's laser and the walls it sees."""
+    """One scenario's laser and the walls it sees: one layout's, or with a leading (P,) a pool of P layouts
+    (`layout_pool`), of which a reading takes each world's by its `layout` index."""
 
     ray_dirs: Tensor  # (K, 2) with columns contiguous (a transposed (2, K)): graphs load ux and uy as vectors
     max_range: float
@@ -66,14 +67,14 @@ class Laser:
     def of(cls, config: ScenarioConfig, seg_a: Tensor, seg_e: Tensor) -> Laser:
         c, sensor = config, config.sensor
         dirs = ray_directions(c).to(seg_a.device)
-        denom = dirs[:, 0, None] * seg_e[:, 1] - dirs[:, 1, None] * seg_e[:, 0]  # (K, S), as `cast_segments`
+        denom = dirs[:, 0, None] * seg_e[..., None, :, 1] - dirs[:, 1, None] * seg_e[..., None, :, 0]  # (P,) K, S
         return cls(
             ray_dirs=dirs.T.contiguous().T,
             max_range=sensor.max_range,
             seg_a=seg_a,
             seg_e=seg_e,
             segments=torch.cat((seg_a, seg_e), -1).contiguous(),
-            inv_denom=(1.0 / denom).T.contiguous(),
+            inv_denom=(1.0 / denom).transpose(-1, -2).contiguous(),
             object_radius=c.object_radius,
             waterworld=sensor.circle_range is CircleRange.waterworld,
             slots=slot_count(c),
@@ -89,13 +90,23 @@ def sensed_centres(laser: Laser, obstacle_range: Tensor) -> Tensor:
 
 
 def sense(
-    laser: Laser, robot_pos, robot_vel, obj_pos, obj_vel, obj_target, obj_alive, beacon=None, unroll: bool = False
+    laser: Laser,
+    robot_pos,
+    robot_vel,
+    obj_pos,
+    obj_vel,
+    obj_target,
+    obj_alive,
+    beacon=None,
+    layout=None,
+    unroll: bool = False,
 ):
-    """(overflow, reading) of the state: `cast`, then `reading`; `beacon` (B, 2): the goal task's, if shown.
+    """(overflow, reading) of the state: `cast`, then `reading`; `beacon` (B, 2): the goal task's, if shown;
+    `layout` (B,): each world's layout in the laser's pool (`layout_pool`).
 
     `unroll` is the compiled form, one graph for any number of worlds: loops with running minima that carry
     each ray's hit along (no gathers by ray), so inductor fuses casting and reading into vectorised loops."""
-    overflow, *hits = cast(laser, robot_pos, obj_pos, obj_vel, obj_target, obj_alive, unroll)
+    overflow, *hits = cast(laser, robot_pos, obj_pos, obj_vel, obj_target, obj_alive, unroll, layout)
     return overflow, reading(laser, robot_vel, *hits, robot_pos=robot_pos, beacon=beacon)
 
 
@@ -107,23 +118,23 @@ def beacon_range(laser: Laser, robot_pos: Tensor, beacon: Tensor) -> Tensor:
 
 
 def cast(
-    laser: Laser, robot_pos, obj_pos, obj_vel, obj_target, obj_alive, unroll: bool = False
+    laser: Laser, robot_pos, obj_pos, obj_vel, obj_target, obj_alive, unroll: bool = False, layout=None
 ) -> tuple[Tensor | None, ...]:
     """(overflow, the rays' nearest wall (B, K), and their nearest live object's key, range, target flag (0/1)
     and sensed velocity x, y (B, K) each; no object: the wall alone).
 
     `unroll` is the compiled form: unrolled loops over the walls and the objects in reach (`Laser.slots`);
-    `overflow` (B,) flags the worlds with more (see `geometry.cast_circles`), None without slots."""
+    `overflow` (B,) flags the worlds with more (see `geometry.cast_circles`), None without slots. `layout` (B,)
+    picks each world's walls from the laser's pool."""
+    segments, inv_denom, seg_a, seg_e = laser.segments, laser.inv_denom, laser.seg_a, laser.seg_e
+    if layout is not None:
+        segments, inv_denom, seg_a, seg_e = segments[layout], inv_denom[layout], seg_a[layout], seg_e[layout]
     if unroll:
         ux, uy = laser.ray_dirs[:, 0], laser.ray_dirs[:, 1]
         ox, oy = robot_pos[:, 0, None], robot_pos[:, 1, None]
-        wall_t = geometry.cast_segments_unrolled(
-            ox, oy, ux, uy, laser.max_range, laser.segments, laser.inv_denom, laser.waterworld
-        )
+        wall_t = geometry.cast_segments_unrolled(ox, oy, ux, uy, laser.max_range, segments, inv_denom, laser.waterworld)
     else:
-        wall_t = geometry.cast_segments(
-            robot_pos, laser.ray_dirs, laser.max_range, laser.seg_a, laser.seg_e, laser.waterworld
-        )
+        wall_t = geometry.cast_segments(robot_pos, laser.ray_dirs, laser.max_range, seg_a, seg_e, laser.waterworld)
     if not obj_pos.shape[1]:
         return None, wall_t
     scale = laser.obj_vel_scale

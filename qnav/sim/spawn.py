@@ -15,12 +15,13 @@ from torch import Tensor
 from qnav.sim import geometry
 from qnav.sim.config import Boundary, ConfigError, ScenarioConfig
 from qnav.sim.graphs import dynamic_batch
-from qnav.sim.layouts import grid_of
+from qnav.sim.layouts import Pool, grid_of
 
 
 @dataclass(frozen=True, eq=False)
 class FreeSpace:
-    """What decides where a scenario's robot, goal and objects may be placed."""
+    """What decides where a scenario's robot, goal and objects may be placed: in one layout, or with a leading
+    (P,) on `seg_a`, `seg_e` and `blocked` in a pool of P layouts (`layout_pool`) indexed per world."""
 
     width: float
     height: float
@@ -38,17 +39,18 @@ class FreeSpace:
     cell: float  # the grid's cell side in world units
 
     @classmethod
-    def of(cls, config: ScenarioConfig, segments: Tensor) -> FreeSpace:
+    def of(cls, config: ScenarioConfig, segments: Tensor, pool: Pool | None = None) -> FreeSpace:
+        """`segments` (S, 4), or (P, S, 4) with the `pool` they come from."""
         c = config
-        inner = segments[4:]  # the border box comes first
-        grid = grid_of(c)
+        inner = segments[..., 4:, :]  # the border box comes first
+        grid = pool if pool is not None else grid_of(c)
         return cls(
             width=c.width,
             height=c.height,
-            seg_a=segments[:, :2].contiguous(),
-            seg_e=(segments[:, 2:] - segments[:, :2]).contiguous(),
-            inner_a=inner[:, :2].contiguous(),
-            inner_b=inner[:, 2:].contiguous(),
+            seg_a=segments[..., :2].contiguous(),
+            seg_e=(segments[..., 2:] - segments[..., :2]).contiguous(),
+            inner_a=inner[..., :2].contiguous(),
+            inner_b=inner[..., 2:].contiguous(),
             clamp=c.boundary is Boundary.clamp,
             robot_radius=c.robot_radius,
             robot_reach=c.robot_radius + c.spawn_margin,
@@ -60,12 +62,13 @@ class FreeSpace:
         )
 
 
-def on_reachable_cells(space: FreeSpace, px: Tensor, py: Tensor) -> Tensor:
-    """Whether the points (x, y) lie on reachable cells of the layout's grid."""
-    rows, cols = space.blocked.shape
+def on_reachable_cells(space: FreeSpace, px: Tensor, py: Tensor, layout: Tensor | None = None) -> Tensor:
+    """Whether the points (x, y) lie on reachable cells of the layout's grid (points (n, M) of the pool's
+    layouts `layout` (n,))."""
+    rows, cols = space.blocked.shape[-2:]
     row = (py / space.cell).long().clamp(0, rows - 1)
     col = (px / space.cell).long().clamp(0, cols - 1)
-    return ~space.blocked[row, col]
+    return ~(space.blocked[row, col] if layout is None else space.blocked[layout[:, None], row, col])
 
 
 def at_least(fast: Tensor, bound: float, exact) -> tuple[Tensor, Tensor | None]:
@@ -79,9 +82,10 @@ def at_least(fast: Tensor, bound: float, exact) -> tuple[Tensor, Tensor | None]:
 
 
 def is_free(
-    space: FreeSpace, points: Tensor, reach: float, robot: Tensor | None, exact: bool = True
+    space: FreeSpace, points: Tensor, reach: float, robot: Tensor | None, exact: bool = True, layout=None
 ) -> tuple[Tensor, Tensor | None]:
-    """Whether `points` (n, M, 2) are free: `reach` away from every wall and clear of the robot.
+    """Whether `points` (n, M, 2) are free: `reach` away from every wall and clear of the robot; `layout` (n,)
+    the pool's layout of each row (`layout_pool`).
 
     `robot` is (n, 2), or (n, P, 2) robot-sized places to keep clear (the goal task adds the goal). Returns
     (free, close): without `exact`, `close` (0-dim bool) says whether some answer came within float32
@@ -90,12 +94,13 @@ def is_free(
         free = torch.ones(points.shape[:-1], dtype=torch.bool, device=points.device)
         return free, None if exact else points.new_zeros((), dtype=torch.bool)
     px, py = points[..., 0], points[..., 1]
-    wall = geometry.segment_distance_xy(px, py, space.seg_a, space.seg_e)
-    ok, close = at_least(
-        wall, reach, (lambda: geometry.segment_distance(points, space.seg_a, space.seg_e)) if exact else None
-    )
+    seg_a, seg_e = space.seg_a, space.seg_e
+    if layout is not None:
+        seg_a, seg_e = seg_a[layout][:, None], seg_e[layout][:, None]  # (n, 1, S, 2)
+    wall = geometry.segment_distance_xy(px, py, seg_a, seg_e)
+    ok, close = at_least(wall, reach, (lambda: geometry.segment_distance(points, seg_a, seg_e)) if exact else None)
     if space.blocked is not None:
-        ok = ok & on_reachable_cells(space, px, py)
+        ok = ok & on_reachable_cells(space, px, py, layout)
     if robot is not None:
         places = robot if robot.dim() == 3 else robot[:, None, :]
         dx, dy = px[:, :, None] - places[:, None, :, 0], py[:, :, None] - places[:, None, :, 1]
@@ -108,13 +113,20 @@ def is_free(
 
 
 def free_pick(
-    space: FreeSpace, unit: Tensor, lo: Tensor, span: Tensor, reach: float, robot: Tensor | None, exact=False
+    space: FreeSpace,
+    unit: Tensor,
+    lo: Tensor,
+    span: Tensor,
+    reach: float,
+    robot: Tensor | None,
+    exact: bool = False,
+    layout: Tensor | None = None,
 ):
     """One round of rejection sampling: candidates `lo + unit * span` (n, count, tries, 2), each position's first
     free one (n, count, 2), whether it has one (n, count), and `close` (see `is_free`)."""
     n, count, tries = unit.shape[:3]
     cand = lo + unit * span
-    ok, close = is_free(space, cand.reshape(n, count * tries, 2), reach, robot, exact)
+    ok, close = is_free(space, cand.reshape(n, count * tries, 2), reach, robot, exact, layout)
     ok = ok.reshape(n, count, tries)
     first = ok.to(torch.uint8).argmax(dim=-1)  # the first free candidate of each position
     pick = torch.gather(cand, 2, first[..., None, None].expand(n, count, 1, 2)).squeeze(2)
@@ -146,12 +158,15 @@ class Spawner:
             box = self._boxes[reach] = (lo, hi - lo)
         return box
 
-    def free(self, n: int, count: int, reach: float, robot: Tensor | None, tries: int = 4) -> Tensor:
-        """`count` free positions in each of `n` worlds: `tries` candidates per position at once, the first free
-        one taken, the rare remainder drawn again until every position is free."""
+    def free(
+        self, n: int, count: int, reach: float, robot: Tensor | None, tries: int = 4, layout: Tensor | None = None
+    ) -> Tensor:
+        """`count` free positions in each of `n` worlds (of the pool's layouts `layout` (n,), if given): `tries`
+        candidates per position at once, the first free one taken, the rare remainder drawn again until every
+        position is free."""
         out = todo = None
         for _ in range(250):
-            pick, found = self._pick(self.uniform(n, count, tries, 2), *self.box(reach), reach, robot)
+            pick, found = self._pick(self.uniform(n, count, tries, 2), *self.box(reach), reach, robot, layout)
             if out is None:  # the first round: its picks stand where found, the rest are drawn again
                 out, todo = pick, ~found
             else:
@@ -183,7 +198,9 @@ class Spawner:
                 return out
         raise ConfigError("goal_min_distance: no goal found that far from the start in 4000 tries")
 
-    def _pick(self, unit: Tensor, lo: Tensor, span: Tensor, reach: float, robot: Tensor | None):
+    def _pick(self, unit: Tensor, lo: Tensor, span: Tensor, reach: float, robot: Tensor | None, layout=None):
+        if layout is not None:  # a pool's worlds: eagerly (spawns are few per tick)
+            return free_pick(self.space, unit, lo, span, reach, robot, exact=True, layout=layout)[:2]
         if self.pick_graph is not None:
             n = unit.shape[0]
             args = dynamic_batch(unit, *(() if robot is None else (robot,)))

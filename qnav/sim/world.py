@@ -15,7 +15,7 @@ from functools import partial
 import torch
 from torch import Tensor
 
-from qnav.sim import aot, geometry, native, sensing
+from qnav.sim import aot, geometry, layouts, native, sensing
 from qnav.sim.config import ConfigError, ScenarioConfig, Task
 from qnav.sim.graphs import dynamic_batch
 from qnav.sim.layouts import wall_segments
@@ -121,7 +121,8 @@ def compile_plan(
     diagonal = config.diagonal if config.sensor.goal_inputs else None
     if num_worlds <= FEW_WORLDS:  # the tick is overhead-bound: fewer, larger graphs
         bound = (physics, laser, show_beacon, diagonal)
-        if not compile or (use_native and num_worlds > 1):  # the advance graph, then the C kernel's reading
+        # the advance graph, then the C kernel's reading; a pool's worlds' walls change, which a package would bake
+        if not compile or (use_native and num_worlds > 1) or config.layout_pool:
             whole_tick = None
         elif num_worlds == 1 and physics.action_deltas.device.type == "cpu":
             example = tick_example(physics, num_worlds)
@@ -153,7 +154,8 @@ class World:
     (B, 2) and `beacon` (B, 2), the point the laser shows as the target to reach (and `sensor.goal_inputs`
     points at): the goal itself, or the waypoint an attached guide (`attach`) puts there before each reading.
     With `action_latency` k > 0, `action_queue` (B, k) holds the actions chosen and not yet applied, oldest
-    first (`NO_COMMAND` at an episode's start).
+    first (`NO_COMMAND` at an episode's start). With `layout_pool` P > 0, `layout` (B,) is each world's plan of
+    the pool, drawn again at each reset (`walls_of` gives a world's walls).
     """
 
     ray_directions = staticmethod(sensing.ray_directions)
@@ -181,10 +183,17 @@ class World:
         self.show_beacon = self.goal_task and c.goal_visible
         self.goal_inputs = c.sensor.goal_inputs  # the beacon's bearing and distance after the laser's values
 
-        space = FreeSpace.of(c, torch.tensor(wall_segments(c), dtype=torch.float32, device=self.device))
-        self.seg_a, self.seg_e = space.seg_a, space.seg_e
-        self.physics = Physics.of(c, geometry.Walls(self.seg_a, self.seg_e), self.device)
-        self.laser = Laser.of(c, self.seg_a, self.seg_e)
+        self.pool_size = c.layout_pool
+        self.layout = torch.zeros(num_worlds, dtype=torch.int64, device=self.device)
+        if self.pool_size:
+            pool = layouts.layout_pool(c)
+            space = FreeSpace.of(c, pool.segments.to(self.device), pool)
+            walls = geometry.WorldWalls(pool.segments.to(self.device), num_worlds)
+        else:
+            space = FreeSpace.of(c, torch.tensor(wall_segments(c), dtype=torch.float32, device=self.device))
+            walls = geometry.Walls(space.seg_a, space.seg_e)
+        self.physics = Physics.of(c, walls, self.device)
+        self.laser = Laser.of(c, space.seg_a, space.seg_e)
         self.ray_dirs = self.laser.ray_dirs
         self.compiled = compile
         self.graphs = compile_plan(c, self.physics, self.laser, space, num_worlds, compile)
@@ -209,6 +218,25 @@ class World:
         self.reset()
 
     # ----------------------------------------------------------------------------------------------- state
+    @property
+    def seg_a(self) -> Tensor:
+        """(S, 2) wall starts (of world 0's plan, in a `layout_pool`)."""
+        return self.walls_of(0)[0]
+
+    @property
+    def seg_e(self) -> Tensor:
+        """(S, 2) wall end - start (of world 0's plan, in a `layout_pool`)."""
+        return self.walls_of(0)[1]
+
+    def walls_of(self, world: int) -> tuple[Tensor, Tensor]:
+        """(starts, ends - starts) of world `world`'s walls, (S, 2) each (its plan's, without the padding)."""
+        seg_a, seg_e = self.spawn.space.seg_a, self.spawn.space.seg_e
+        if not self.pool_size:
+            return seg_a, seg_e
+        plan = int(self.layout[world])
+        real = seg_a[plan, :, 0] > layouts.PADDING[0]
+        return seg_a[plan][real], seg_e[plan][real]
+
     def state(self) -> tuple[Tensor, ...]:
         return tuple(getattr(self, name) for name in STATE_FIELDS)
 
@@ -217,6 +245,7 @@ class World:
         where this left off."""
         names = STATE_FIELDS + (("goal", "beacon") if self.goal_task else ())
         names += ("action_queue",) if self.latency else ()
+        names += ("layout",) if self.pool_size else ()
         return {name: getattr(self, name).clone() for name in names} | {
             "obs": self.obs.clone(),
             "generator": self.generator.get_state(),
@@ -228,6 +257,8 @@ class World:
             if name != "generator":
                 setattr(self, name, value.to(self.device).clone())
         self.generator.set_state(snapshot["generator"])
+        if self.pool_size:
+            self.physics.walls.assign(torch.arange(self.num_worlds, device=self.device), self.layout)
 
     def _set_state(self, state: tuple[Tensor, ...]) -> None:
         for name, value in zip(STATE_FIELDS, state, strict=True):
@@ -262,10 +293,15 @@ class World:
         n = index.numel()
         if n == 0:
             return self.obs
+        plan = None
+        if self.pool_size:  # a fresh plan of the pool for each new episode
+            plan = (self._uniform(n) * self.pool_size).long().clamp_max(self.pool_size - 1)
+            self.layout.index_copy_(0, index, plan)
+            self.physics.walls.assign(index, plan)
         if c.robot_start is not None:
             robot = torch.tensor(c.robot_start, dtype=torch.float32, device=self.device).expand(n, 2)
         else:
-            robot = self.spawn.free(n, 1, space.robot_reach, None).squeeze(1)
+            robot = self.spawn.free(n, 1, space.robot_reach, None, layout=plan).squeeze(1)
         N = self.num_objects
         if c.random_types:
             target = self._uniform(n, N) < c.target_fraction
@@ -284,7 +320,7 @@ class World:
             self.goal.index_copy_(0, index, goal)
             self.beacon.index_copy_(0, index, goal)
             keep_out = torch.stack((robot, goal), 1)
-        self.obj_pos.index_copy_(0, index, self.spawn.free(n, N, space.object_reach, keep_out))
+        self.obj_pos.index_copy_(0, index, self.spawn.free(n, N, space.object_reach, keep_out, layout=plan))
         self.obj_vel.index_copy_(0, index, (self._uniform(n, N, 2) * 2 - 1) * c.object_speed)
         self.obj_target.index_copy_(0, index, target)
         self.obj_alive.index_fill_(0, index, True)
@@ -348,8 +384,9 @@ class World:
         world, slot = need.nonzero(as_tuple=True)
         n = world.numel()
         where = (world, slot)
+        plan = self.layout[world] if self.pool_size else None
         self.obj_pos.index_put_(
-            where, self.spawn.free(n, 1, self.spawn.space.object_reach, self.robot_pos[world]).squeeze(1)
+            where, self.spawn.free(n, 1, self.spawn.space.object_reach, self.robot_pos[world], layout=plan).squeeze(1)
         )
         self.obj_vel.index_put_(where, (self._uniform(n, 2) * 2 - 1) * c.object_speed)
         if c.random_types:
@@ -407,14 +444,19 @@ class World:
         if overflow is None or not bool(overflow.any()):
             return obs
         redo = overflow.nonzero().squeeze(-1)
-        return obs.index_copy(0, redo, self._sense_eager(*(x.index_select(0, redo) for x in state())))
+        again = (None if x is None else x.index_select(0, redo) for x in state())
+        return obs.index_copy(0, redo, self._sense_eager(*again))
 
     def _sensed_objects(self, index: Tensor | None = None) -> tuple[Tensor, ...]:
         """What the laser reads (`sensing.sense`'s state): the robot and the objects, and in the goal task the
-        beacon."""
+        beacon; in a `layout_pool`, no beacon and each world's plan."""
         state = (self.robot_pos, self.robot_vel, *self._graph_state()[:4])
+        if self.pool_size:
+            state = (*state, self.layout)
         if index is not None:
             state = tuple(x.index_select(0, index) for x in state)
+        if self.pool_size:
+            return *state[:-1], None, state[-1]
         if not self.show_beacon:
             return state
         return *state, self.beacon if index is None else self.beacon.index_select(0, index)
