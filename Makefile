@@ -8,11 +8,9 @@ STAMP := $(VENV)/.installed
 # extension is built against; elsewhere the CPU build of 2.13.0. `make setup TORCH=...` picks another.
 TORCH ?= $(shell nvidia-smi -L 2>/dev/null | grep -q '^GPU' && echo torch==2.14.1 || echo torch==2.13.0)
 
-SMOKE := algo.total_frames=40000 collector.compile_sim=false scenario.max_steps=100 eval.num_envs=16 eval.steps=100 \
-	"eval.seeds=[0,1]" \
-	tracking.experiment=qnav-smoke hydra.run.dir=outputs/smoke
+SMOKE := debug=tiny tracking.experiment=qnav-smoke hydra.run.dir=outputs/smoke
 
-.PHONY: setup train smoke demo bench brains results paper paper-report goal goal-report test test-slow test-cluster lint clean
+.PHONY: setup train smoke demo bench brains results paper paper-report goal goal-report test test-fast test-slow test-cluster lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,7 +24,8 @@ setup: $(STAMP)
 train: $(STAMP)
 	$(BIN)/qnav train $(ARGS)
 
-# The whole pipeline in about half a minute (a tiny, eager run: it shows that everything works, not what qnav learns).
+# The whole pipeline on the tests' tiny run (conf/debug/tiny.yaml): it shows that everything works, not what qnav
+# learns.
 smoke: $(STAMP)
 	rm -rf outputs/smoke
 	$(BIN)/qnav train $(SMOKE) $(ARGS)
@@ -133,6 +132,11 @@ goal-report: $(STAMP)
 # Two test processes (pytest-xdist), one per core; a worker takes the next test when it is free (worksteal).
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n auto --dist worksteal $(ARGS)
+
+# The fast tier, in one process: every test that neither starts a process of its own (`subprocess`: the qnav command,
+# a probe) nor is slow or cluster.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m 'not slow and not cluster and not subprocess' $(ARGS)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow $(ARGS)

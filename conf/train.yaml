@@ -12,6 +12,7 @@ defaults:
   - tracking: default
   - optional shaping: ${scenario}  # a scenario's own shaping (and algo fields), conf/shaping/<scenario>.yaml
   - experiment: null
+  - debug: null  # debug=tiny: every stage in seconds (conf/debug/tiny.yaml), after the experiment it shrinks
 
 shaping:  # training only: the final evaluation and every report score the scenario's own reward
   safety_scale: 3.0  # x the scenario's safety penalty (dynamic: 0.1 -> 0.3); 1 (or shaping=none): unshaped

@@ -1,7 +1,6 @@
 """The `qnav` command end to end with tiny budgets, writing into tmp_path."""
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -11,10 +10,6 @@ from qnav.cli import main, schema
 from qnav.sim import make_scenario
 
 
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "qnav.cli", *args], capture_output=True, text=True, timeout=300)
-
-
 def test_demo_writes_a_picture_and_a_gif(tmp_path):
     main(["demo", "steps=12", "num_worlds=2", f"hydra.run.dir={tmp_path}"])
     assert (tmp_path / "demo.png").stat().st_size > 1000
@@ -22,13 +17,13 @@ def test_demo_writes_a_picture_and_a_gif(tmp_path):
     assert (tmp_path / ".hydra" / "config.yaml").exists()
 
 
-def test_demo_drives_with_a_brain_and_refuses_one_that_does_not_fit(tmp_path, capsys):
+def test_demo_drives_with_a_brain_and_refuses_one_that_does_not_fit(tmp_path, capsys, run_qnav):
     network = QNetwork(NetworkConfig(hidden=[8]), 152)
     save_brain(tmp_path / "brain", network, make_scenario("dynamic"))
     main(["demo", "steps=6", "num_worlds=2", f"brain={tmp_path / 'brain'}", f"hydra.run.dir={tmp_path / 'run'}"])
     assert (tmp_path / "run" / "demo.gif").exists() and f"(brain {tmp_path / 'brain'})" in capsys.readouterr().out
     rays = ["scenario.sensor.n_rays=12", f"hydra.run.dir={tmp_path / 'bad'}"]
-    result = run_cli("demo", f"brain={tmp_path / 'brain'}", *rays)
+    result = run_qnav("demo", f"brain={tmp_path / 'brain'}", *rays)
     assert result.returncode == 2 and "does not match scenario" in result.stderr and not (tmp_path / "bad").exists()
 
 
@@ -51,20 +46,20 @@ def test_bench_prints_a_table(tmp_path, capsys):
     assert "| dynamic | 8 |" in (tmp_path / "BENCHMARKS.sim.md").read_text()
 
 
-def test_a_typo_in_an_override_fails_clearly(tmp_path):
-    result = run_cli("demo", "scenario.n_obstacle=3", f"hydra.run.dir={tmp_path}")
+def test_a_typo_in_an_override_fails_clearly(tmp_path, run_qnav):
+    result = run_qnav("demo", "scenario.n_obstacle=3", f"hydra.run.dir={tmp_path}")
     assert result.returncode != 0 and "n_obstacle" in result.stderr
     assert not (tmp_path / "demo.png").exists()
 
 
-def test_a_negative_count_fails_naming_the_field(tmp_path):
-    result = run_cli("demo", "scenario.n_obstacles=-2", f"hydra.run.dir={tmp_path}")
+def test_a_negative_count_fails_naming_the_field(tmp_path, run_qnav):
+    result = run_qnav("demo", "scenario.n_obstacles=-2", f"hydra.run.dir={tmp_path}")
     assert result.returncode == 2 and "n_obstacles: must be >= 0" in result.stderr
 
 
-def test_unknown_command_and_help():
-    assert run_cli("fly").returncode == 2
-    result = run_cli("--help")
+def test_unknown_command_and_help(run_qnav):
+    assert run_qnav("fly").returncode == 2
+    result = run_qnav("--help")
     assert result.returncode == 0 and "demo" in result.stdout
 
 
@@ -84,8 +79,8 @@ def test_command_help_says_what_it_does_with_examples_and_each_fields_comment(co
         assert "explore = 0.0" in out and "# epsilon while evaluating a brain" in out
 
 
-def test_help_shows_the_overridden_config():
-    result = run_cli("train", "scenario=stationary", "algo.gamma=0.9", "--help")
+def test_help_shows_the_overridden_config(run_qnav):
+    result = run_qnav("train", "scenario=stationary", "algo.gamma=0.9", "--help")
     assert result.returncode == 0 and "scenario.name = stationary" in result.stdout
     assert "algo.gamma = 0.9 " in result.stdout
 
@@ -97,9 +92,8 @@ def test_scenario_and_reward_groups_compose(tmp_path, scenario):
     assert f"name: {scenario}" in config and "safety_penalty: 0.0" in config
 
 
-def test_two_commands_started_together_get_run_dirs_of_their_own(tmp_path):
-    command = [sys.executable, "-m", "qnav.cli", "demo", "steps=1", "num_worlds=1"]
-    started = [subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.DEVNULL) for _ in range(2)]
+def test_two_commands_started_together_get_run_dirs_of_their_own(tmp_path, run_qnav):
+    started = [run_qnav.start("demo", "steps=1", "num_worlds=1", stdout=subprocess.DEVNULL) for _ in range(2)]
     assert all(p.wait(timeout=300) == 0 for p in started)
     runs = list((tmp_path / "outputs" / "demo").iterdir())
     assert len(runs) == 2 and all((run / "demo.gif").exists() for run in runs)  # same second, separate folders

@@ -17,21 +17,8 @@ from slurm_cluster import Cluster, missing
 
 pytestmark = pytest.mark.cluster
 
-TINY = [  # a training of a few seconds: what is tested is the cluster's side, not learning
-    "algo.total_frames=2048",
-    "algo.warmup_frames=256",
-    "algo.batch_size=32",
-    "algo.updates_per_batch=1",
-    "collector.num_envs=4",
-    "collector.frames_per_batch=256",
-    "collector.compile_sim=false",
-    # the default collector.workers=1: every job starts its collector process on its node
-    "eval.steps=20",
-    "eval.num_envs=2",
-    "eval.seeds=[0]",
-    "scenario.max_steps=40",
-    "progress=false",
-]
+TINY = ["debug=tiny"]  # conf/debug/tiny.yaml: what is tested is the cluster's side, not learning; each job starts
+# its collector process (the default collector.workers=1) on its node
 SLURM = ["hydra/launcher=slurm", "hydra.launcher.cpus_per_task=1", "hydra.launcher.mem_gb=2"]
 
 
@@ -125,7 +112,7 @@ def test_an_invalid_job_stops_the_sweep_before_anything_is_submitted(cluster, tm
 def test_a_cancelled_or_killed_job_ends_its_run_and_the_parent_says_so(cluster, tmp_path):
     """Job #0 completes; #1 is `scancel`ed (SIGTERM: qnav ends its run KILLED); #2's process is SIGKILLed on the
     node, as by the memory limit (the launcher ends its run FAILED). The sweep waits for all three."""
-    long = [a for a in TINY if not a.startswith("algo.total_frames")] + ["algo.total_frames=2048,3000000,3000000"]
+    long = [*TINY, "algo.total_frames=2048,3000000,3000000"]
     command = [sys.executable, "-m", "qnav.cli", "train", "-m", *SLURM, *long, "tracking.experiment=c-fault"]
     sweep = subprocess.Popen(command, cwd=tmp_path, env=cluster.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:

@@ -69,6 +69,7 @@ def test_compare_pools_runs_that_differ_only_in_their_training_seed(tmp_path):
     assert "Pooled over training seeds" in (tmp_path / "p" / "comparison_pooled.md").read_text()
 
 
+@pytest.mark.subprocess  # a fresh interpreter: the backend as a notebook would find it
 def test_the_plots_leave_matplotlibs_backend_alone():
     probe = "import sys, matplotlib, qnav.eval.plots, qnav.eval.compare; "
     probe += "print(matplotlib.get_backend(), 'matplotlib.pyplot' in sys.modules)"

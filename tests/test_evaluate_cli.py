@@ -1,40 +1,27 @@
 """`qnav evaluate` end to end: an MLflow run with the figures, the tables and the pictures."""
 
-import subprocess
-import sys
-
 import mlflow
 import pytest
+from helpers.cli import EVALUATE_TINY
 
 from qnav.agents.brain import save_brain
 from qnav.agents.config import NetworkConfig
 from qnav.agents.networks import QNetwork
 from qnav.sim import make_scenario
 
-TINY = ["num_envs=4", "steps=120", "seeds=[0,1]", "record_steps=120", "gif_every=20", "scenario.max_steps=150"]
+
+def evaluate(run_qnav, *overrides):
+    return run_qnav(
+        "evaluate", *EVALUATE_TINY, f"tracking.tracking_uri={run_qnav.store}", "hydra.run.dir=run", *overrides
+    )
 
 
-def evaluate_cli(tmp_path, *overrides):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    args = [
-        sys.executable,
-        "-m",
-        "qnav.cli",
-        "evaluate",
-        *TINY,
-        f"tracking.tracking_uri={uri}",
-        f"hydra.run.dir={tmp_path / 'run'}",
-        *overrides,
-    ]
-    return subprocess.run(args, capture_output=True, text=True, timeout=300), uri
-
-
-def test_evaluate_a_brain_logs_figures_tables_and_pictures(tmp_path):
+def test_evaluate_a_brain_logs_figures_tables_and_pictures(tmp_path, run_qnav):
     save_brain(tmp_path / "brain", QNetwork(NetworkConfig(), 152), make_scenario("dynamic"))
-    result, uri = evaluate_cli(tmp_path, f"brain={tmp_path / 'brain'}", "scenario=stationary")
+    result = evaluate(run_qnav, f"brain={tmp_path / 'brain'}", "scenario=stationary")
     assert result.returncode == 0, result.stderr[-3000:]
     assert "| collision_index_mean |" in result.stdout
-    mlflow.set_tracking_uri(uri)
+    mlflow.set_tracking_uri(run_qnav.store)
     (run,) = mlflow.search_runs(experiment_names=["qnav-stationary"], output_format="list")
     for key in (
         "targets_per_1k",
@@ -64,20 +51,20 @@ def test_evaluate_a_brain_logs_figures_tables_and_pictures(tmp_path):
 
 
 @pytest.mark.parametrize("policy", ["greedy", "potential_field"])
-def test_evaluate_a_baseline(tmp_path, policy):
-    result, _ = evaluate_cli(tmp_path, f"policy={policy}", "scenario.n_obstacles=40", "scenario.object_speed=4")
+def test_evaluate_a_baseline(tmp_path, policy, run_qnav):
+    result = evaluate(run_qnav, f"policy={policy}", "scenario.n_obstacles=40", "scenario.object_speed=4")
     assert result.returncode == 0, result.stderr[-3000:]
 
 
-def test_a_brain_that_does_not_match_the_scenario_is_refused(tmp_path):
+def test_a_brain_that_does_not_match_the_scenario_is_refused(tmp_path, run_qnav):
     save_brain(tmp_path / "brain", QNetwork(NetworkConfig(), 152), make_scenario("dynamic"))
-    result, _ = evaluate_cli(tmp_path, f"brain={tmp_path / 'brain'}", "scenario.sensor.n_rays=16")
+    result = evaluate(run_qnav, f"brain={tmp_path / 'brain'}", "scenario.sensor.n_rays=16")
     assert result.returncode == 2 and "n_rays: brain 30 vs scenario 16" in result.stderr
     assert not (tmp_path / "mlflow.db").exists()
 
 
-def test_missing_brain_and_unknown_policy(tmp_path):
-    result, _ = evaluate_cli(tmp_path)
+def test_missing_brain_and_unknown_policy(tmp_path, run_qnav):
+    result = evaluate(run_qnav)
     assert result.returncode == 2 and "policy=brain needs brain=" in result.stderr
-    result, _ = evaluate_cli(tmp_path, "policy=wander")
+    result = evaluate(run_qnav, "policy=wander")
     assert result.returncode == 2 and "unknown policy 'wander'" in result.stderr

@@ -16,6 +16,7 @@ import mlflow
 import pandas as pd
 import pytest
 import torch
+from helpers.cli import TINY
 from hydra import compose, initialize_config_dir
 from mlflow import MlflowClient
 from omegaconf import OmegaConf
@@ -39,36 +40,20 @@ from qnav.training.checkpoint import (
 )
 from qnav.training.run import run_training
 
-TINY = [
-    "algo.total_frames=12288",
-    "algo.warmup_frames=512",
-    "algo.batch_size=64",
-    "algo.updates_per_batch=2",
-    "collector.num_envs=8",
-    "collector.frames_per_batch=256",
-    "collector.compile_sim=false",
-    # the default collector.workers=1: the worlds are stepped in a collector process, which dies with each kill
-    "eval.steps=50",
-    "eval.num_envs=4",
-    "eval.seeds=[0,1]",
-    "scenario.max_steps=100",
-    "tracking.checkpoint_every=1024",
-    "progress=false",
-]
+KILLED = ["algo.total_frames=12288", "tracking.checkpoint_every=1024"]  # after debug=tiny: 12 batches to kill in
 
 
-def train(tmp_path, *overrides, stdout=subprocess.DEVNULL) -> subprocess.Popen:
-    args = [sys.executable, "-m", "qnav.cli", "train", *TINY, f"tracking.tracking_uri=sqlite:///{tmp_path / 'db'}"]
-    return subprocess.Popen([*args, *overrides], stdout=stdout, stderr=subprocess.PIPE, text=True)
+def train(run_qnav, *overrides, stdout=subprocess.DEVNULL) -> subprocess.Popen:
+    return run_qnav.start_train(*KILLED, *overrides, stdout=stdout, stderr=subprocess.PIPE)
 
 
 @pytest.mark.slow  # eleven starts of `qnav train` and an uninterrupted one: about two to four minutes
-def test_ten_sigkills_at_random_moments_leave_one_run_and_the_uninterrupted_brain(tmp_path):
-    whole = train(tmp_path, f"hydra.run.dir={tmp_path / 'whole'}", "tracking.experiment=whole")
+def test_ten_sigkills_at_random_moments_leave_one_run_and_the_uninterrupted_brain(tmp_path, run_qnav):
+    whole = train(run_qnav, f"hydra.run.dir={tmp_path / 'whole'}", "tracking.experiment=whole")
     assert whole.wait(timeout=600) == 0, whole.stderr.read()[-3000:]
 
     run_dir, moments = tmp_path / "killed", random.Random(0)
-    process = train(tmp_path, f"hydra.run.dir={run_dir}", "tracking.experiment=killed")
+    process = train(run_qnav, f"hydra.run.dir={run_dir}", "tracking.experiment=killed")
     kills = 0
     while kills < 10:
         if not (run_dir / "checkpoint.pt").exists():  # nothing to resume from yet: wait for the first checkpoint
@@ -81,13 +66,13 @@ def test_ten_sigkills_at_random_moments_leave_one_run_and_the_uninterrupted_brai
         os.kill(process.pid, signal.SIGKILL)
         process.wait()
         kills += 1
-        process = train(tmp_path, f"resume={run_dir}", f"hydra.run.dir={tmp_path / f'resumed{kills}'}")
+        process = train(run_qnav, f"resume={run_dir}", f"hydra.run.dir={tmp_path / f'resumed{kills}'}")
     assert process.wait(timeout=600) == 0, process.stderr.read()[-3000:]
     assert kills >= 8, kills  # nearly all landed before the run was done
 
     brains = [d / "brain" / "brain.safetensors" for d in (tmp_path / "whole", run_dir)]
     assert brains[1].read_bytes() == brains[0].read_bytes()
-    mlflow.set_tracking_uri(f"sqlite:///{tmp_path / 'db'}")
+    mlflow.set_tracking_uri(run_qnav.store)
     runs = mlflow.search_runs(experiment_names=["killed"], output_format="list")
     (run,) = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]  # one training run, resumed each time
     assert {r.info.status for r in runs} == {"FINISHED"}  # it and its evaluation's child runs
@@ -179,7 +164,7 @@ def tiny_config(*overrides):
     """The tiny run's config, composed and checked in this process as `qnav train` would."""
     schema.register("train")
     with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
-        return to_object(compose("train", overrides=[*TINY, *overrides]))
+        return to_object(compose("train", overrides=[TINY, *KILLED, *overrides]))
 
 
 def test_a_full_disk_ends_the_run_failed_and_its_last_good_checkpoint_resumes(tmp_path, monkeypatch):
@@ -220,10 +205,10 @@ def test_a_full_disk_ends_the_run_failed_and_its_last_good_checkpoint_resumes(tm
     assert steps and len(steps) == len(set(steps))
 
 
-def test_a_run_killed_before_its_first_checkpoint_trains_again_from_frame_0_in_the_same_run(tmp_path):
+def test_a_run_killed_before_its_first_checkpoint_trains_again_from_frame_0_in_the_same_run(tmp_path, run_qnav):
     run_dir = tmp_path / "killed"
     early = ["tracking.experiment=early", "tracking.checkpoint_every=1000000", "algo.total_frames=3072"]
-    process = train(tmp_path, f"hydra.run.dir={run_dir}", *early)
+    process = train(run_qnav, f"hydra.run.dir={run_dir}", *early)
     deadline = time.monotonic() + 300
     while not any("collecting in" in log.read_text() for log in run_dir.glob("*.log")):  # its MLflow run is open
         assert process.poll() is None and time.monotonic() < deadline, process.stderr.read()[-3000:]
@@ -231,11 +216,11 @@ def test_a_run_killed_before_its_first_checkpoint_trains_again_from_frame_0_in_t
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     assert not (run_dir / CHECKPOINT).exists()
-    mlflow.set_tracking_uri(f"sqlite:///{tmp_path / 'db'}")
+    mlflow.set_tracking_uri(run_qnav.store)
     (killed,) = mlflow.search_runs(experiment_names=["early"], output_format="list")
     assert killed.info.status == "RUNNING"
 
-    resumed = train(tmp_path, f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}", stdout=subprocess.PIPE)
+    resumed = train(run_qnav, f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}", stdout=subprocess.PIPE)
     out, err = resumed.communicate(timeout=600)
     assert resumed.returncode == 0, err[-3000:]
     runs = mlflow.search_runs(experiment_names=["early"], output_format="list")
@@ -370,15 +355,14 @@ def checkpointed_frames(run_dir) -> int:
 
 
 @pytest.mark.slow  # a real `mlflow server`, stopped while the run trains and started again: a few minutes
-def test_a_run_whose_mlflow_server_goes_away_trains_on_and_catches_up(tmp_path):
+def test_a_run_whose_mlflow_server_goes_away_trains_on_and_catches_up(tmp_path, run_qnav):
     port, run_dir = free_port(), tmp_path / "run"
     base = f"http://127.0.0.1:{port}"
     server = mlflow_server(tmp_path, port)
     retries = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "6", "MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR": "1"}  # about 1 min
-    command = [sys.executable, "-m", "qnav.cli", "train", *TINY, f"tracking.tracking_uri={base}"]
-    command += [f"hydra.run.dir={run_dir}", "tracking.experiment=away"]
+    overrides = [TINY, *KILLED, f"tracking.tracking_uri={base}", f"hydra.run.dir={run_dir}", "tracking.experiment=away"]
     log = tmp_path / "train.err"  # MLflow warns on every retry: a file, not a pipe that could fill and block it
-    process = subprocess.Popen(command, env={**os.environ, **retries}, stdout=subprocess.DEVNULL, stderr=log.open("w"))
+    process = run_qnav.start("train", *overrides, env=retries, stdout=subprocess.DEVNULL, stderr=log.open("w"))
     try:
         deadline = time.monotonic() + 300
         while checkpointed_frames(run_dir) == 0:  # training, logging to the server

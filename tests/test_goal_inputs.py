@@ -3,15 +3,12 @@ world, the envs and the brain file, which refuses a scenario whose inputs differ
 
 import json
 import math
-import subprocess
-import sys
 
 import gymnasium as gym
 import mlflow
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
-from test_train import TINY
 
 import qnav
 from qnav.agents.brain import BrainMismatchError, load_brain, observation_layout, save_brain
@@ -117,21 +114,13 @@ def test_a_brain_without_the_inputs_refuses_a_scenario_with_them(tmp_path):
     load_brain("pretrained:dynamic").check_compatible(make_scenario("dynamic"))  # brains from before the field
 
 
-def run(*args):
-    return subprocess.run([sys.executable, "-m", "qnav.cli", *args], capture_output=True, text=True, timeout=600)
-
-
 @pytest.mark.slow
-def test_a_brain_trained_with_the_inputs_evaluates_with_them_and_is_refused_without(tmp_path):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    store = f"tracking.tracking_uri={uri}"
-    trained = run(
-        "train",
-        *TINY,
+def test_a_brain_trained_with_the_inputs_evaluates_with_them_and_is_refused_without(tmp_path, run_qnav):
+    store = f"tracking.tracking_uri={run_qnav.store}"
+    trained = run_qnav.train(
         "scenario=office_goal_static",
         "scenario.sensor.goal_inputs=true",
         "planner.mode=waypoint",
-        store,
         f"hydra.run.dir={tmp_path / 'train'}",
     )
     assert trained.returncode == 0, trained.stderr[-3000:]
@@ -139,12 +128,12 @@ def test_a_brain_trained_with_the_inputs_evaluates_with_them_and_is_refused_with
     assert json.loads((brain / "brain.json").read_text())["observation"]["obs_dim"] == 155
     tiny = ["num_envs=4", "steps=60", "seeds=[0]", "scenario.max_steps=80", "progress=false", store]
     inputs = ("scenario.sensor.goal_inputs=true", f"hydra.run.dir={tmp_path / 'fits'}")
-    fits = run("evaluate", "scenario=office_goal_dynamic", *inputs, f"brain={brain}", *tiny)
+    fits = run_qnav("evaluate", "scenario=office_goal_dynamic", *inputs, f"brain={brain}", *tiny)
     assert fits.returncode == 0, fits.stderr[-3000:]
     assert (tmp_path / "fits" / "episodes.csv").exists()
-    mlflow.set_tracking_uri(uri)
+    mlflow.set_tracking_uri(run_qnav.store)
     before = len(mlflow.search_runs(search_all_experiments=True, output_format="list"))
-    refused = run(
+    refused = run_qnav(
         "evaluate", "scenario=office_goal_dynamic", f"brain={brain}", *tiny, f"hydra.run.dir={tmp_path / 'no'}"
     )
     assert refused.returncode == 2 and "Traceback" not in refused.stderr

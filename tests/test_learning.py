@@ -5,8 +5,10 @@ import subprocess
 import sys
 
 import pandas as pd
+import pytest
 
 
+@pytest.mark.subprocess  # qnav study, as CI runs it
 def test_the_dqn_beats_random_and_the_greedy_chaser_by_the_paired_test(tmp_path):
     command = [
         sys.executable,

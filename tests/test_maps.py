@@ -124,6 +124,7 @@ def test_a_bad_map_file_is_one_line_naming_the_file_and_the_problem(tmp_path, na
     assert line.startswith(f"map: {path}") and message in line and "\n" not in line
 
 
+@pytest.mark.subprocess  # the command's exit code
 def test_a_missing_map_ends_the_command_with_exit_code_2_and_creates_nothing(tmp_path):
     run = tmp_path / "run"
     args = [sys.executable, "-m", "qnav.cli", "demo", "scenario.layout=map", f"scenario.map={tmp_path / 'no.yaml'}"]

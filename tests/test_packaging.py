@@ -21,21 +21,7 @@ envs.reset(seed=0)
 envs.step([0] * 8)
 print(" ".join(sorted({name.split(".")[0] for name in sys.modules})))
 """
-TINY = [
-    "algo.total_frames=1024",
-    "algo.warmup_frames=256",
-    "algo.batch_size=32",
-    "algo.updates_per_batch=1",
-    "collector.num_envs=4",
-    "collector.frames_per_batch=256",
-    "collector.compile_sim=false",
-    "collector.workers=0",
-    "eval.steps=20",
-    "eval.num_envs=2",
-    "eval.seeds=[0]",
-    "scenario.max_steps=40",
-    "progress=false",
-]
+TINY = ["debug=tiny", "collector.workers=0"]  # conf/debug/tiny.yaml, the wheel's own copy; the learner alone
 
 
 @pytest.mark.slow  # a wheel build and three commands from it: about a minute
@@ -88,6 +74,7 @@ def test_the_core_requires_torch_numpy_and_gymnasium_only():
     assert project["license"] == "MIT" and (REPO / "LICENSE").read_text().startswith("MIT License")
 
 
+@pytest.mark.subprocess  # fresh interpreters: what a user without the extras meets
 def test_version_and_a_command_whose_extra_is_missing():
     version = subprocess.run([sys.executable, "-m", "qnav.cli", "--version"], capture_output=True, text=True)
     assert version.returncode == 0 and version.stdout.strip() == "qnav 0.1.0"

@@ -65,6 +65,7 @@ def test_batches_depend_on_the_seed_alone_and_a_restored_collector_carries_on(wo
     assert head + tail == whole
 
 
+@pytest.mark.subprocess  # a learner process of its own, to be killed
 def test_a_killed_learner_leaves_no_collector_process():
     """SIGKILL gives the learner no chance to stop its workers: they end when their pipe closes."""
     probe = (

@@ -1,14 +1,11 @@
 """The goal task and global planning: grid, A*, distance fields, waypoints, combination modes end to end."""
 
 import math
-import subprocess
-import sys
 
 import mlflow
 import pandas as pd
 import pytest
 import torch
-from test_train import TINY
 
 from qnav.agents.brain import save_brain
 from qnav.agents.config import NetworkConfig
@@ -188,17 +185,10 @@ def test_path_following_reaches_goals_in_an_empty_office():
 
 
 @pytest.mark.slow  # a training run and seven evaluations: about three minutes; each mode's own tests run by default
-def test_every_combination_mode_runs_end_to_end(tmp_path):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    trained = subprocess.run(
-        [
-            *(sys.executable, "-m", "qnav.cli", "train", *TINY),
-            *("scenario=office_goal_dynamic", "planner.mode=waypoint"),
-            *(f"tracking.tracking_uri={uri}", f"hydra.run.dir={tmp_path / 'train'}"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
+def test_every_combination_mode_runs_end_to_end(tmp_path, run_qnav):
+    uri = run_qnav.store
+    trained = run_qnav.train(
+        "scenario=office_goal_dynamic", "planner.mode=waypoint", f"hydra.run.dir={tmp_path / 'train'}"
     )
     assert trained.returncode == 0, trained.stderr[-3000:]
     save_brain(tmp_path / "chase", QNetwork(NetworkConfig(), 152), make_scenario("dynamic"))

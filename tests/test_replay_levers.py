@@ -136,7 +136,7 @@ def test_the_lr_follows_its_schedule_over_the_runs_updates(schedule):
 
 
 def test_the_schedule_spans_the_updates_the_loop_makes():
-    algo = DQNConfig(total_frames=3072, warmup_frames=512, updates_per_batch=2)  # tests/test_train.py's TINY
+    algo = DQNConfig(total_frames=3072, warmup_frames=512, updates_per_batch=2)  # conf/debug/tiny.yaml's
     assert planned_updates(algo, 256) == 11 * 2  # batches 2..12 end at or past warm-up
     assert planned_updates(DQNConfig(total_frames=3000, warmup_frames=0, updates_per_batch=3), 256) == 12 * 3
     assert planned_updates(DQNConfig(total_frames=512, warmup_frames=10_000), 256) == 0

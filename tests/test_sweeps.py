@@ -2,7 +2,6 @@
 `qnav compare sweep=`, and MLflow over HTTP (a real `mlflow server`, the REST API the UI reads)."""
 
 import json
-import os
 import socket
 import subprocess
 import sys
@@ -13,30 +12,18 @@ from pathlib import Path
 import mlflow
 import pandas as pd
 import pytest
+from helpers.cli import EVALUATE_TINY, TINY
 from hydra import compose, initialize_config_dir
-from test_train import TINY
+from omegaconf import OmegaConf
 
 from qnav.cli import schema
 from qnav.cli.sweep import SweepCallback, check_jobs
 from qnav.tracking import HEARTBEAT
 
+CONF = Path(schema.CONF_DIR)
 SWEEPS = sorted(p.stem for p in schema.SWEEPS_DIR.glob("*.yaml"))
-EVAL_TINY = ["policy=random", "steps=40", "num_envs=4", "seeds=[0,1]", "record_steps=20", "gif_every=10"]
-EVAL_TINY.append("scenario.max_steps=100")  # whole episodes: the run-on past the window is short
+EVAL_TINY = ["policy=random", *EVALUATE_TINY]
 COLLECTOR_STARTED = "collecting in 1 process(es) beside the learner"  # the default collector.workers=1, logged
-
-
-def qnav(tmp_path, *args, env=None, timeout=600):
-    """The installed command, run outside the repository (as a user would)."""
-    full_env = {**os.environ, "MLFLOW_TRACKING_URI": "", **(env or {})}
-    return subprocess.run(
-        [sys.executable, "-m", "qnav.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=tmp_path,
-        env=full_env,
-    )
 
 
 def store(tmp_path):
@@ -70,9 +57,9 @@ def test_every_sweep_composes_and_expands_to_valid_jobs(name):
     assert first_line[0] == "# @package _global_" and first_line[1].startswith("# ") and "?" in first_line[1]
 
 
-def test_a_bad_job_stops_the_sweep_before_anything_runs(tmp_path):
-    result = qnav(
-        tmp_path, "evaluate", "-m", *EVAL_TINY, "scenario.n_obstacles=10,-3", f"tracking.tracking_uri={store(tmp_path)}"
+def test_a_bad_job_stops_the_sweep_before_anything_runs(tmp_path, run_qnav):
+    result = run_qnav(
+        "evaluate", "-m", *EVAL_TINY, "scenario.n_obstacles=10,-3", f"tracking.tracking_uri={run_qnav.store}"
     )
     assert result.returncode == 2
     assert "sweep job #1" in result.stderr and "n_obstacles: must be >= 0, got -3" in result.stderr
@@ -113,41 +100,39 @@ def test_tune_workers_refuse_the_same_joblib_settings(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_basic_multirun_trains_every_job_with_the_default_collector_process(tmp_path):
-    assert not any(o.startswith("collector.workers") for o in TINY)  # the default process layout
-    result = qnav(
-        tmp_path,
+def test_a_basic_multirun_trains_every_job_with_the_default_collector_process(tmp_path, run_qnav):
+    assert "workers" not in OmegaConf.load(CONF / "debug" / "tiny.yaml").collector  # the default process layout
+    result = run_qnav(
         "train",
         "-m",
-        *TINY,
+        TINY,
         "seed=0,1",
-        f"tracking.tracking_uri={store(tmp_path)}",
+        f"tracking.tracking_uri={run_qnav.store}",
         f"hydra.sweep.dir={tmp_path / 'sweep'}",
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert (result.stdout + result.stderr).count(COLLECTOR_STARTED) == 2
-    parent, children = split(all_runs(store(tmp_path)))
+    parent, children = split(all_runs(run_qnav.store))
     assert parent.info.status == "FINISHED" and [c.info.status for c in children] == ["FINISHED"] * 2
     assert all(HEARTBEAT in r.data.tags for r in [parent, *children])  # each beat while its process ran it
 
 
-def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path):
+def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path, run_qnav):
     """The README's sweep path: loky processes, each job's collector process beside it (default settings)."""
-    result = qnav(
-        tmp_path,
+    result = run_qnav(
         "train",
         "-m",
-        *TINY,
+        TINY,
         "algo.gamma=0.9,0.99",
         "seed=0,1",
         "hydra/launcher=joblib",
         "hydra.launcher.n_jobs=2",
-        f"tracking.tracking_uri={store(tmp_path)}",
+        f"tracking.tracking_uri={run_qnav.store}",
         f"hydra.sweep.dir={tmp_path / 'sweep'}",
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert (result.stdout + result.stderr).count(COLLECTOR_STARTED) == 4
-    runs = all_runs(store(tmp_path))
+    runs = all_runs(run_qnav.store)
     parent, children = split(runs)
     sweep_id = parent.data.tags["qnav.sweep_id"]
     assert len(children) == 4 and parent.info.status == "FINISHED"
@@ -180,11 +165,10 @@ def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path):
     grandchildren = [r for r in runs if r.data.tags.get("mlflow.parentRunId") in {c.info.run_id for c in children}]
     assert len(grandchildren) == 4
 
-    compare = qnav(
-        tmp_path,
+    compare = run_qnav(
         "compare",
         f"sweep={sweep_id}",
-        f"tracking.tracking_uri={store(tmp_path)}",
+        f"tracking.tracking_uri={run_qnav.store}",
         f"hydra.run.dir={tmp_path / 'cmp'}",
     )
     assert compare.returncode == 0, compare.stderr[-2000:]
@@ -196,21 +180,20 @@ def test_joblib_sweep_of_four_training_jobs_folds_under_one_parent(tmp_path):
 
 
 @pytest.mark.slow  # submitit subprocesses; the joblib sweep above covers the launcher path by default
-def test_submitit_local_sweep_with_a_sweep_file(tmp_path):
+def test_submitit_local_sweep_with_a_sweep_file(tmp_path, run_qnav):
     params = "hydra.sweeper.params={scenario.n_obstacles: '10,25', scenario.object_speed: '0,2.5'}"
-    result = qnav(
-        tmp_path,
+    result = run_qnav(
         "evaluate",
         "-m",
         "+sweep=brain_robustness",
         params,
         *EVAL_TINY,
         "hydra/launcher=submitit_local",
-        f"tracking.tracking_uri={store(tmp_path)}",
+        f"tracking.tracking_uri={run_qnav.store}",
         f"hydra.sweep.dir={tmp_path / 'sweep'}",
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    parent, children = split(all_runs(store(tmp_path)))
+    parent, children = split(all_runs(run_qnav.store))
     assert len(children) == 4 and parent.info.status == "FINISHED"
     assert parent.data.tags["qnav.sweep_id"].startswith("brain_robustness-")
     assert {c.data.params["scenario.n_obstacles"] for c in children} == {"10", "25"}
@@ -222,38 +205,37 @@ def test_submitit_local_sweep_with_a_sweep_file(tmp_path):
 
 
 @pytest.mark.slow  # submitit subprocesses, each starting its collector process
-def test_submitit_local_training_sweep_with_the_default_collector(tmp_path):
-    result = qnav(
-        tmp_path,
+def test_submitit_local_training_sweep_with_the_default_collector(tmp_path, run_qnav):
+    result = run_qnav(
         "train",
         "-m",
-        *TINY,
+        TINY,
         "seed=0,1",
         "hydra/launcher=submitit_local",
-        f"tracking.tracking_uri={store(tmp_path)}",
+        f"tracking.tracking_uri={run_qnav.store}",
         f"hydra.sweep.dir={tmp_path / 'sweep'}",
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    parent, children = split(all_runs(store(tmp_path)))
+    parent, children = split(all_runs(run_qnav.store))
     assert parent.info.status == "FINISHED" and [c.info.status for c in children] == ["FINISHED"] * 2
     logs = "".join(p.read_text() for p in (tmp_path / "sweep" / ".submitit").rglob("*_log.*"))
     assert logs.count(COLLECTOR_STARTED) == 2  # each job's own log: it trained with a collector process
 
 
 @pytest.mark.slow  # three trials and a resume: over two minutes (make test-cluster runs `qnav tune` by default)
-def test_tune_runs_trials_as_child_runs_prunes_and_resumes(tmp_path):
-    train = ",".join(f"'{o}'" for o in [*TINY, "eval.interim_envs=4", "eval.interim_steps=40"])
+def test_tune_runs_trials_as_child_runs_prunes_and_resumes(tmp_path, run_qnav):
+    train = ",".join(f"'{o}'" for o in [TINY, "eval.interim_envs=4", "eval.interim_steps=40"])
     args = [
         "tune",
         "interim_every=1024",
         "pruner.n_startup_trials=1",
         f"train=[{train}]",
         f"storage=sqlite:///{tmp_path / 'optuna.db'}",
-        f"tracking.tracking_uri={store(tmp_path)}",
+        f"tracking.tracking_uri={run_qnav.store}",
     ]
-    result = qnav(tmp_path, *args, "n_trials=3", f"hydra.run.dir={tmp_path / 'tune'}")
+    result = run_qnav(*args, "n_trials=3", f"hydra.run.dir={tmp_path / 'tune'}")
     assert result.returncode == 0, result.stderr[-3000:]
-    parent, children = split(all_runs(store(tmp_path)))
+    parent, children = split(all_runs(run_qnav.store))
     assert len(children) == 3 and parent.data.tags["qnav.sweep_id"] == "tune-dqn_dynamic"
     trials = pd.read_csv(tmp_path / "tune" / "trials.csv")
     assert list(trials["number"]) == [0, 1, 2] and set(trials["state"]) <= {"COMPLETE", "PRUNED"}
@@ -274,28 +256,28 @@ def test_tune_runs_trials_as_child_runs_prunes_and_resumes(tmp_path):
         a.path for a in mlflow.MlflowClient().list_artifacts(parent.info.run_id)
     }
     # a rerun with more trials resumes the same study and parent run
-    again = qnav(tmp_path, *args, "n_trials=4", f"hydra.run.dir={tmp_path / 'tune2'}")
+    again = run_qnav(*args, "n_trials=4", f"hydra.run.dir={tmp_path / 'tune2'}")
     assert again.returncode == 0, again.stderr[-3000:]
     assert "3 trials done, 1 to run" in again.stdout
-    parent2, children2 = split(all_runs(store(tmp_path)))
+    parent2, children2 = split(all_runs(run_qnav.store))
     assert parent2.info.run_id == parent.info.run_id and len(children2) == 4
     assert len(pd.read_csv(tmp_path / "tune2" / "trials.csv")) == 4
 
 
 @pytest.mark.slow  # two workers' trials: about a minute and a half (the cluster test runs them as SLURM jobs)
-def test_tune_workers_share_one_study_on_a_journal_file(tmp_path):
+def test_tune_workers_share_one_study_on_a_journal_file(tmp_path, run_qnav):
     """Two workers as joblib jobs: one study, its n_trials (not more), every trial a child of one parent run."""
-    train = ",".join(f"'{o}'" for o in TINY)
+    train = f"'{TINY}'"
     args = ["tune", "-m", "hydra/launcher=joblib", "worker=range(2)", "n_trials=4", "interim_every=0"]
-    args += [f"train=[{train}]", f"tracking.tracking_uri={store(tmp_path)}", f"hydra.sweep.dir={tmp_path / 'tune'}"]
-    refused = qnav(tmp_path, *args, f"storage=sqlite:///{tmp_path / 'optuna.db'}")
+    args += [f"train=[{train}]", f"tracking.tracking_uri={run_qnav.store}", f"hydra.sweep.dir={tmp_path / 'tune'}"]
+    refused = run_qnav(*args, f"storage=sqlite:///{tmp_path / 'optuna.db'}")
     assert refused.returncode == 2 and "SQLite file takes one writer" in refused.stderr
-    assert "Traceback" not in refused.stderr and not all_runs(store(tmp_path))
+    assert "Traceback" not in refused.stderr and not all_runs(run_qnav.store)
 
-    result = qnav(tmp_path, *args, f"storage=journal:{tmp_path / 'study.journal'}")
+    result = run_qnav(*args, f"storage=journal:{tmp_path / 'study.journal'}")
     assert result.returncode == 0, result.stderr[-3000:]
     assert "2 workers share it" in result.stdout
-    parent, children = split(all_runs(store(tmp_path)))
+    parent, children = split(all_runs(run_qnav.store))
     assert parent.info.status == "FINISHED" and len(children) == 4
     assert sorted(int(c.data.tags["qnav.trial"]) for c in children) == [0, 1, 2, 3]
     assert {c.data.tags["qnav.trial_state"] for c in children} == {"complete"}
@@ -333,13 +315,13 @@ def rest(base, endpoint, body=None, query=""):
 
 
 @pytest.mark.slow  # a server and its REST API (make test-cluster reads every figure through one)
-def test_a_run_reaches_a_real_mlflow_server_and_comes_back_through_its_rest_api(tmp_path):
+def test_a_run_reaches_a_real_mlflow_server_and_comes_back_through_its_rest_api(tmp_path, run_qnav):
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     server = subprocess.Popen(
         [
             *(str(Path(sys.executable).parent / "mlflow"), "server"),
-            *("--backend-store-uri", store(tmp_path), "--default-artifact-root", (tmp_path / "art").as_uri()),
+            *("--backend-store-uri", run_qnav.store, "--default-artifact-root", (tmp_path / "art").as_uri()),
             *("--host", "127.0.0.1", "--port", str(port), "--workers", "1"),
         ],
         stdout=subprocess.PIPE,
@@ -348,9 +330,7 @@ def test_a_run_reaches_a_real_mlflow_server_and_comes_back_through_its_rest_api(
     )
     try:
         assert wait_for(f"{base}/health", server) == 200
-        result = qnav(
-            tmp_path, "evaluate", *EVAL_TINY, f"hydra.run.dir={tmp_path / 'ev'}", env={"MLFLOW_TRACKING_URI": base}
-        )
+        result = run_qnav("evaluate", *EVAL_TINY, f"hydra.run.dir={tmp_path / 'ev'}", env={"MLFLOW_TRACKING_URI": base})
         assert result.returncode == 0, result.stderr[-3000:]
         (experiment,) = rest(base, "experiments/search", {"max_results": 10, "filter": "name = 'qnav-dynamic'"})[
             "experiments"
@@ -363,7 +343,7 @@ def test_a_run_reaches_a_real_mlflow_server_and_comes_back_through_its_rest_api(
         listing = rest(base, "artifacts/list", query=f"run_id={run['info']['run_id']}")
         assert {"steps.parquet", "fig5_clearance.png"} <= {f["path"] for f in listing["files"]}
         # `qnav ui` against this server starts nothing and prints the runs table's URL
-        ui = qnav(tmp_path, "ui", env={"MLFLOW_TRACKING_URI": base})
+        ui = run_qnav("ui", env={"MLFLOW_TRACKING_URI": base})
         assert f"{base}/#/experiments/{experiment['experiment_id']}/runs" in ui.stdout
     finally:
         server.terminate()
@@ -371,26 +351,19 @@ def test_a_run_reaches_a_real_mlflow_server_and_comes_back_through_its_rest_api(
 
 
 @pytest.mark.slow  # an MLflow server start-up of its own; the REST test above covers `qnav ui` over HTTP
-def test_qnav_ui_serves_the_projects_store_and_prints_the_runs_url(tmp_path):
-    mlflow.set_tracking_uri(store(tmp_path))
+def test_qnav_ui_serves_the_projects_store_and_prints_the_runs_url(tmp_path, run_qnav):
+    mlflow.set_tracking_uri(run_qnav.store)
     from qnav import tracking
 
-    experiment = tracking.setup_experiment(store(tmp_path), "qnav-stationary")
+    experiment = tracking.setup_experiment(run_qnav.store, "qnav-stationary")
     port = free_port()
-    ui = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "qnav.cli",
-            "ui",
-            f"port={port}",
-            f"tracking.tracking_uri={store(tmp_path)}",
-            f"hydra.run.dir={tmp_path / 'ui'}",
-        ],
+    ui = run_qnav.start(
+        "ui",
+        f"port={port}",
+        f"tracking.tracking_uri={run_qnav.store}",
+        f"hydra.run.dir={tmp_path / 'ui'}",
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
-        text=True,
-        cwd=tmp_path,
     )
     try:
         line = ui.stdout.readline()
@@ -408,9 +381,8 @@ def test_qnav_ui_serves_the_projects_store_and_prints_the_runs_url(tmp_path):
 
 
 @pytest.mark.slow  # 16 processes on 2 cores: about three minutes
-def test_sixteen_parallel_jobs_on_a_fresh_store_all_finish_under_one_parent(tmp_path):
-    result = qnav(
-        tmp_path,
+def test_sixteen_parallel_jobs_on_a_fresh_store_all_finish_under_one_parent(tmp_path, run_qnav):
+    result = run_qnav(
         "evaluate",
         "-m",
         *EVAL_TINY,
@@ -418,12 +390,12 @@ def test_sixteen_parallel_jobs_on_a_fresh_store_all_finish_under_one_parent(tmp_
         "scenario.object_speed=0,1,2,3",
         "hydra/launcher=joblib",
         "hydra.launcher.n_jobs=16",
-        f"tracking.tracking_uri={store(tmp_path)}",
+        f"tracking.tracking_uri={run_qnav.store}",
         f"hydra.sweep.dir={tmp_path / 'sweep'}",
         timeout=900,
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    parent, children = split(all_runs(store(tmp_path)))
+    parent, children = split(all_runs(run_qnav.store))
     assert parent.info.status == "FINISHED" and len(children) == 16
     assert all(c.info.status == "FINISHED" and "contacts_per_1k" in c.data.metrics for c in children)
     assert len({c.data.tags["qnav.job_overrides"] for c in children}) == 16

@@ -4,7 +4,6 @@ import contextlib
 import os
 import signal
 import subprocess
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -18,33 +17,9 @@ from qnav import tracking
 from qnav.agents.brain import load_brain
 from qnav.cli.app import Terminated
 
-TINY = [
-    "algo.total_frames=3072",
-    "algo.warmup_frames=512",
-    "algo.batch_size=64",
-    "algo.updates_per_batch=2",
-    "collector.num_envs=8",
-    "collector.frames_per_batch=256",
-    "collector.compile_sim=false",
-    # the default collector.workers=1: the worlds are stepped in a collector process (tests that need none say why)
-    "eval.steps=50",
-    "eval.num_envs=4",
-    "eval.seeds=[0,1]",
-    "scenario.max_steps=100",  # whole episodes: the evaluation runs on past its window for at most 100 ticks
-    "progress=false",
-]
-
-
-def train_cli(tmp_path, *overrides, wait=True):
-    args = [sys.executable, "-m", "qnav.cli", "train", *TINY, f"tracking.tracking_uri={uri(tmp_path)}", *overrides]
-    if not wait:  # Ctrl-C must reach it even when the tests themselves run with SIGINT ignored (in the background)
-        restore = lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)
-        return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=restore)
-    return subprocess.run(args, capture_output=True, text=True, timeout=600)
-
 
 def uri(tmp_path):
-    return f"sqlite:///{tmp_path / 'mlflow.db'}"
+    return f"sqlite:///{tmp_path / 'mlflow.db'}"  # run_qnav's store
 
 
 def runs(tmp_path, experiment="qnav-dynamic"):
@@ -52,8 +27,8 @@ def runs(tmp_path, experiment="qnav-dynamic"):
     return mlflow.search_runs(experiment_names=[experiment], output_format="list")
 
 
-def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
-    result = train_cli(tmp_path, f"hydra.run.dir={tmp_path / 'run'}", "tracking.register=true")
+def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path, run_qnav):
+    result = run_qnav.train(f"hydra.run.dir={tmp_path / 'run'}", "tracking.register=true")
     assert result.returncode == 0, result.stderr[-3000:]
     parents = [r for r in runs(tmp_path) if "mlflow.parentRunId" not in r.data.tags]
     children = [r for r in runs(tmp_path) if "mlflow.parentRunId" in r.data.tags]
@@ -96,10 +71,10 @@ def test_train_logs_a_run_with_params_metrics_and_the_brain(tmp_path):
     assert local.spec["provenance"]["figures"]["dynamic"]["reward_per_step"] == run.data.metrics["reward_per_step"]
 
 
-def test_the_final_evaluation_of_a_continuing_scenario_is_at_steady_state(tmp_path):
+def test_the_final_evaluation_of_a_continuing_scenario_is_at_steady_state(tmp_path, run_qnav):
     window = ["eval.burn_in=300", "eval.min_ticks=4000"]  # 2 seeds x 4 worlds: 500 ticks each after 300
     continuing = ["experiment=waterworld", "scenario.max_steps=null"]
-    result = train_cli(tmp_path, *continuing, *window, f"hydra.run.dir={tmp_path / 'run'}")
+    result = run_qnav.train(*continuing, *window, f"hydra.run.dir={tmp_path / 'run'}")
     assert result.returncode == 0, result.stderr[-3000:]
     (run,) = [r for r in runs(tmp_path, "qnav-waterworld") if "mlflow.parentRunId" not in r.data.tags]
     metrics = run.data.metrics
@@ -112,16 +87,10 @@ def test_the_final_evaluation_of_a_continuing_scenario_is_at_steady_state(tmp_pa
 
 @pytest.mark.slow  # 40k frames with a SIGKILL in between: about 80 s
 @pytest.mark.parametrize("workers", [0, 1])
-def test_resume_after_sigkill_continues_frames_and_run(tmp_path, workers):
+def test_resume_after_sigkill_continues_frames_and_run(tmp_path, workers, run_qnav):
     run_dir = tmp_path / "run"
-    process = train_cli(
-        tmp_path,
-        f"hydra.run.dir={run_dir}",
-        "algo.total_frames=40960",
-        "tracking.checkpoint_every=2048",
-        f"collector.workers={workers}",
-        wait=False,
-    )
+    overrides = ["algo.total_frames=40960", "tracking.checkpoint_every=2048", f"collector.workers={workers}"]
+    process = start_training(run_qnav, *overrides, f"hydra.run.dir={run_dir}")
     checkpoint = run_dir / "checkpoint.pt"
     deadline = time.time() + 300
     while not checkpoint.exists() and time.time() < deadline and process.poll() is None:
@@ -135,7 +104,7 @@ def test_resume_after_sigkill_continues_frames_and_run(tmp_path, workers):
     (killed,) = runs(tmp_path)
     assert killed.info.status == "RUNNING"
 
-    result = train_cli(tmp_path, f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}")
+    result = run_qnav.train(f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}")
     assert result.returncode == 0, result.stderr[-3000:]
     (run,) = [r for r in runs(tmp_path) if "mlflow.parentRunId" not in r.data.tags]  # the same run, finished
     assert run.info.run_id == killed.info.run_id and run.info.status == "FINISHED"
@@ -144,6 +113,11 @@ def test_resume_after_sigkill_continues_frames_and_run(tmp_path, workers):
     steps = [m.step for m in mlflow.MlflowClient().get_metric_history(run.info.run_id, "train.epsilon")]
     assert max(steps) >= 40960 and any(s > saved["frames"] for s in steps)
     assert len(steps) == len(set(steps)), "a metric step was logged twice"
+
+
+def start_training(run_qnav, *overrides):
+    """A tiny `qnav train` left running, its stdout and stderr together in `stdout`."""
+    return run_qnav.start_train(*overrides, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
 
 
 def children_of(pid: int) -> list[int]:
@@ -161,10 +135,10 @@ def alive(pid: int) -> bool:
 
 @pytest.mark.slow  # two short training runs with a collector process: about a minute
 @pytest.mark.parametrize("how", ["sigkill", "ctrl-c", "sigterm"])
-def test_collector_processes_end_with_the_run(tmp_path, how):
+def test_collector_processes_end_with_the_run(tmp_path, how, run_qnav):
     run_dir = tmp_path / "run"
     overrides = ["collector.workers=1", "algo.total_frames=4000000", "tracking.checkpoint_every=2048"]
-    process = train_cli(tmp_path, *overrides, f"hydra.run.dir={run_dir}", wait=False)
+    process = start_training(run_qnav, *overrides, f"hydra.run.dir={run_dir}")
     try:
         signal_and_check(process, run_dir, how)
         if how != "sigkill":  # a SIGKILLed run stays RUNNING, for `resume=` to continue
@@ -210,8 +184,8 @@ def signal_and_check(process, run_dir, how):
         pytest.param("algo.optimizer=rmsprop", "rmsprop", marks=pytest.mark.slow),
     ],
 )
-def test_bad_overrides_fail_before_any_run(tmp_path, override, message):
-    result = train_cli(tmp_path, override, f"hydra.run.dir={tmp_path / 'run'}")
+def test_bad_overrides_fail_before_any_run(tmp_path, override, message, run_qnav):
+    result = run_qnav.train(override, f"hydra.run.dir={tmp_path / 'run'}")
     assert result.returncode != 0 and message in result.stderr, result.stderr[-2000:]
     assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "run" / "brain").exists()
 
@@ -236,15 +210,15 @@ def test_a_run_that_fails_ends_failed_with_its_error_and_one_interrupted_ends_ki
             assert "Traceback" in text and "disk full" in text
 
 
-def test_resume_of_an_unknown_run_is_a_clear_error(tmp_path):
-    result = train_cli(tmp_path, "resume=nonexistent-run", f"hydra.run.dir={tmp_path / 'run'}")
+def test_resume_of_an_unknown_run_is_a_clear_error(tmp_path, run_qnav):
+    result = run_qnav.train("resume=nonexistent-run", f"hydra.run.dir={tmp_path / 'run'}")
     assert result.returncode != 0 and "resume='nonexistent-run'" in result.stderr
 
 
-def test_shaping_changes_the_reward_trained_on_not_the_one_evaluated(tmp_path):
+def test_shaping_changes_the_reward_trained_on_not_the_one_evaluated(tmp_path, run_qnav):
     # only the safety penalty pays: x100 while training (about -0.5 a step near obstacles), x1 when evaluated
     reward_terms = ["scenario.reward.target=0", "scenario.reward.obstacle=0", "shaping.safety_scale=100"]
-    result = train_cli(tmp_path, *reward_terms, "algo.total_frames=1024", f"hydra.run.dir={tmp_path / 'run'}")
+    result = run_qnav.train(*reward_terms, "algo.total_frames=1024", f"hydra.run.dir={tmp_path / 'run'}")
     assert result.returncode == 0, result.stderr[-3000:]
     (run,) = [r for r in runs(tmp_path) if "mlflow.parentRunId" not in r.data.tags]
     trained, evaluated = run.data.metrics["train.reward_per_step"], run.data.metrics["reward_per_step"]
@@ -252,10 +226,10 @@ def test_shaping_changes_the_reward_trained_on_not_the_one_evaluated(tmp_path):
     assert load_brain(tmp_path / "run" / "brain").spec["scenario"]["reward"]["safety_penalty"] == 0.1
 
 
-def test_with_a_moving_average_the_brain_is_the_average_of_the_weights_not_the_last(tmp_path):
+def test_with_a_moving_average_the_brain_is_the_average_of_the_weights_not_the_last(tmp_path, run_qnav):
     from safetensors.torch import load_file
 
-    result = train_cli(tmp_path, "algo.ema_decay=0.9", f"hydra.run.dir={tmp_path / 'run'}")
+    result = run_qnav.train("algo.ema_decay=0.9", f"hydra.run.dir={tmp_path / 'run'}")
     assert result.returncode == 0, result.stderr[-3000:]
     state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     brain = load_file(tmp_path / "run" / "brain" / "brain.safetensors")
@@ -279,16 +253,16 @@ LEVERS = ["algo.prioritized=true", "algo.lr_schedule=cosine", "algo.ema_decay=0.
         pytest.param("between checkpoints", 0, LEVERS, marks=pytest.mark.slow, id="between checkpoints-0-levers"),
     ],
 )
-def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when, workers, levers):
+def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when, workers, levers, run_qnav):
     """The checkpoint holds the replay memory (with its priorities), the worlds (in this process, or in the
     collector processes), the collector's carried step and batches asked for, the lr schedule, the weights' moving
     average, every generator and counter: the resumed run is the uninterrupted one."""
     budget = ["algo.total_frames=8192", "tracking.checkpoint_every=1024", f"collector.workers={workers}", *levers]
-    result = train_cli(tmp_path, *budget, f"hydra.run.dir={tmp_path / 'whole'}")
+    result = run_qnav.train(*budget, f"hydra.run.dir={tmp_path / 'whole'}")
     assert result.returncode == 0, result.stderr[-3000:]
 
     run_dir = tmp_path / "killed"
-    process = train_cli(tmp_path, *budget, f"hydra.run.dir={run_dir}", wait=False)
+    process = start_training(run_qnav, *budget, f"hydra.run.dir={run_dir}")
     checkpoint, deadline, saved = run_dir / "checkpoint.pt", time.time() + 300, 0
     while saved < 2048 and time.time() < deadline and process.poll() is None:
         time.sleep(0.1)
@@ -303,7 +277,7 @@ def test_a_killed_run_resumes_to_the_same_brain_bit_for_bit(tmp_path, when, work
     if when == "while writing one":  # what a kill inside torch.save leaves: a partial file beside the last one
         checkpoint.with_name(f"{checkpoint.name}.tmp").write_bytes(checkpoint.read_bytes()[:1000])
 
-    result = train_cli(tmp_path, f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}")
+    result = run_qnav.train(f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}")
     assert result.returncode == 0, result.stderr[-3000:]
     whole, resumed = (d / "brain" / "brain.safetensors" for d in (tmp_path / "whole", run_dir))
     assert resumed.read_bytes() == whole.read_bytes()
