@@ -10,7 +10,10 @@ defaults:
   - algo: dqn
   - collector: default
   - tracking: default
-  - optional shaping: ${scenario}  # a scenario's own shaping (and algo fields), conf/shaping/<scenario>.yaml
+  # a preset's own training recipe for the algorithm, everything it changes from the defaults:
+  # conf/recipe/<algo>/<scenario>.yaml (e.g. recipe/dqn/stationary.yaml); `~recipe` drops it
+  - optional recipe: ${algo}/${scenario}
+  - shaping: null  # shaping=none: train on the scenario's own reward, whatever the recipe shapes
   - experiment: null
   - debug: null  # debug=tiny: every stage in seconds (conf/debug/tiny.yaml), after the experiment it shrinks
 

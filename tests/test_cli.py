@@ -74,7 +74,7 @@ def test_command_help_says_what_it_does_with_examples_and_each_fields_comment(co
         experiments = sorted(p.stem for p in (Path(schema.CONF_DIR) / "experiment").glob("*.yaml"))
         assert f"experiment: {', '.join(experiments)}" in out and "paper_dynamic" in experiments
         assert "reward: paper, safety, sparse" in out  # a group whose default is null is listed too
-        assert "shaping: none, stationary" in out  # and an optional one (a scenario's own shaping)
+        assert "recipe: dqn/stationary, dqn/waterworld" in out  # an optional one too, its options in folders
     if command == "evaluate":
         assert "explore = 0.0" in out and "# epsilon while evaluating a brain" in out
 

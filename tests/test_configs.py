@@ -10,8 +10,22 @@ from omegaconf import OmegaConf
 from qnav.cli import schema
 
 CONF = Path(schema.CONF_DIR)
-GROUPS = ["scenario", "shaping", "reward", "network", "epsilon", "algo", "collector", "tracking", "experiment"]
-OPTIONS = [(g, p.stem) for g in GROUPS for p in sorted((CONF / g).glob("*.yaml"))]
+GROUPS = [
+    "scenario",
+    "recipe",
+    "shaping",
+    "reward",
+    "network",
+    "epsilon",
+    "algo",
+    "collector",
+    "tracking",
+    "experiment",
+]
+GROUPS.append("debug")
+OPTIONS = [
+    (g, p.relative_to(CONF / g).with_suffix("").as_posix()) for g in GROUPS for p in sorted((CONF / g).rglob("*.yaml"))
+]
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -88,20 +102,27 @@ def test_training_shapes_the_safety_penalty_and_the_paper_does_not():
     )
 
 
-def test_shaping_follows_the_scenario_and_the_papers_experiments_train_unshaped():
+def test_a_presets_recipe_is_one_file_that_its_algorithm_and_scenario_pick():
     from qnav.agents.config import ShapingConfig
 
-    assert make().shaping == ShapingConfig(safety_scale=3.0)  # train.yaml's, for a scenario without its own
-    recipe = OmegaConf.load(CONF / "shaping" / "stationary.yaml")  # a scenario's shaping may set algo fields too
-    own = ShapingConfig(**OmegaConf.to_container(recipe.shaping))
+    defaults = make()
+    assert defaults.shaping == ShapingConfig(safety_scale=3.0)  # train.yaml's, for a scenario without a recipe
+    for preset in ("stationary", "waterworld"):  # conf/recipe/dqn/<preset>.yaml: all that differs from the defaults
+        recipe, cfg = OmegaConf.load(CONF / "recipe" / "dqn" / f"{preset}.yaml"), make(f"scenario={preset}")
+        assert all(getattr(cfg.algo, k) == v != getattr(defaults.algo, k) for k, v in recipe.algo.items())
+        assert cfg.shaping == (ShapingConfig(**recipe.shaping) if "shaping" in recipe else defaults.shaping)
+        assert make(f"scenario={preset}", "~recipe").algo == defaults.algo  # `~recipe`: the defaults alone
     stationary = make("scenario=stationary")
-    assert stationary.shaping == own != make().shaping
-    assert all(getattr(stationary.algo, k) == v != getattr(make().algo, k) for k, v in recipe.algo.items())
-    assert make("scenario=stationary", "shaping.idle_step=0").shaping == replace(own, idle_step=0)  # overrides win
-    assert make("scenario=stationary", "algo.loss=smooth_l1").algo.loss == "smooth_l1"
-    unshaped = (["experiment=paper_stationary"], ["experiment=goal_local"], ["scenario=stationary", "shaping=none"])
-    assert all(make(*overrides).shaping == ShapingConfig() for overrides in unshaped)
-    assert make("scenario=stationary", "shaping=none").algo == make().algo
+    assert stationary.shaping != defaults.shaping and make("experiment=waterworld") == make("scenario=waterworld")
+    assert make("scenario=stationary", "shaping.idle_step=0").shaping == replace(stationary.shaping, idle_step=0)
+    assert make("scenario=stationary", "algo.loss=smooth_l1").algo.loss == "smooth_l1"  # overrides win
+    unshaped = make("scenario=stationary", "shaping=none")  # shaping is shaping only: the recipe's algo stays
+    assert unshaped.shaping == ShapingConfig() and unshaped.algo == stationary.algo
+    # another algorithm keeps its own budget and loss on the preset: the Q-table, the paper's DQN
+    assert make("algo=tabular_q", "scenario=stationary").algo == make("algo=tabular_q").algo
+    assert make("algo=tabular_q", "scenario=stationary").shaping == defaults.shaping
+    assert make("algo=paper", "scenario=stationary").algo == make("algo=paper").algo
+    assert all(make(f"experiment={e}").shaping == ShapingConfig() for e in ("paper_stationary", "goal_local"))
     assert make("experiment=paper_stationary").algo == make("experiment=paper_dynamic").algo  # the paper's own
 
 

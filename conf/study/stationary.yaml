@@ -1,4 +1,4 @@
-# The stationary preset with its own recipe (conf/shaping/stationary.yaml) over 3 training seeds, against every
+# The stationary preset with its own recipe (conf/recipe/dqn/stationary.yaml) over 3 training seeds, against every
 # baseline.
 name: stationary
 arms:

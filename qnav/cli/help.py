@@ -83,7 +83,7 @@ def show(command: str, doc: str, overrides: list[str]) -> str:
     defaults = OmegaConf.to_container(OmegaConf.load(conf / f"{config_name}.yaml").defaults)
     listed = {key.removeprefix("optional ") for entry in defaults if isinstance(entry, dict) for key in entry}
     for group in sorted(p.name for p in conf.iterdir() if p.is_dir() and p.name != "hydra"):
-        options = sorted(p.stem for p in (conf / group).glob("*.yaml"))
+        options = sorted(p.relative_to(conf / group).with_suffix("").as_posix() for p in (conf / group).rglob("*.yaml"))
         if group in listed:  # the primary config's defaults list it (reward and experiment default to null)
             groups.append(f"  {group}: {', '.join(options)}")
     rows = fields_of(cfg)
