@@ -27,7 +27,9 @@ from qnav.agents.config import (
     choice,
 )
 from qnav.baselines import BASELINES, Baseline, PotentialFieldConfig
+from qnav.eval import protocol
 from qnav.eval.metrics import POOL_IGNORE
+from qnav.eval.protocol import DEV_SEEDS, REPORT_SEEDS, TUNE_SEEDS
 from qnav.planning import PLANNERS, Mode, PlannerConfig
 from qnav.sim.config import ConfigError, RewardConfig, ScenarioConfig
 from qnav.tracking.config import Direction, StoreConfig, TrackingConfig
@@ -38,12 +40,6 @@ if not (ROOT / "conf" / "train.yaml").is_file():  # an installed qnav: the build
     ROOT = Path(__file__).resolve().parents[1] / "_data"
 CONF_DIR = str(ROOT / "conf")
 SWEEPS_DIR = ROOT / "sweeps"  # `+sweep=<name>`: sweeps/<name>.yaml; `qnav tune space=<name>`: sweeps/tune/<name>.yaml
-# Evaluation seeds come in two disjoint sets (docs/metrics.md, "The protocol"). Development seeds are what
-# `qnav evaluate`, `qnav tune`, training's own evaluation and every search over levers look at; report seeds
-# only `qnav study` and `qnav report` use, so no choice is ever made on the worlds a published figure comes from.
-DEV_SEEDS = (0, 1, 2, 3, 4)  # the default of `qnav evaluate`
-TUNE_SEEDS = (100, 101, 102)  # development seeds too: those `qnav tune` scores trials on
-REPORT_SEEDS = (1000, 1001, 1002, 1003, 1004)  # `qnav study`, `qnav report`; a choice made on them moves to 1005-
 
 
 class PolicyKind(StrEnum):
@@ -109,11 +105,11 @@ class EvaluateConfig:
     policy: PolicyKind = PolicyKind.brain  # brain, tabular_q, or a baseline: random, greedy, potential_field
     brain: str | None = None  # a brain folder or runs:/<run id>/brain (policy=brain); the Q-table folder (tabular_q)
     explore: float = 0.0  # epsilon while evaluating a brain: random actions at this rate (0: greedy)
-    num_envs: int = 64  # worlds per seed, stepped together
-    steps: int = 1000  # recorded ticks per world and seed (continuing scenarios: raised to reach 500k in all)
+    num_envs: int = protocol.NUM_ENVS  # worlds per seed, stepped together
+    steps: int = protocol.STEPS  # recorded ticks per world and seed (continuing scenarios: raised to reach min_ticks)
     seeds: list[int] = field(default_factory=lambda: list(DEV_SEEDS))  # development seeds; disjoint from training
     burn_in: int | None = None  # unrecorded ticks first; null: 10,000 for a continuing scenario, else 0
-    min_ticks: int = 500_000  # continuing scenarios: the fewest robot-ticks measured, all seeds together
+    min_ticks: int = protocol.MIN_TICKS  # continuing scenarios: the fewest robot-ticks measured, all seeds together
     record_steps: int = 1000  # ticks of world 0's first episode kept for Fig. 5, the trajectory and the GIF
     gif_every: int = 4  # every n-th recorded tick becomes a GIF frame
     potential_field: PotentialFieldConfig = field(default_factory=PotentialFieldConfig)
@@ -184,8 +180,8 @@ class ReportConfig:
     brains: dict[str, str] = field(default_factory=dict)  # label -> brain folder or runs:/<id>/brain
     tables: dict[str, str] = field(default_factory=dict)  # label -> tabular_q folder (the paper's Algorithm 1)
     baselines: list[Baseline] = field(default_factory=lambda: list(Baseline))
-    num_envs: int = 64
-    steps: int = 1000
+    num_envs: int = protocol.NUM_ENVS
+    steps: int = protocol.STEPS
     seeds: list[int] = field(default_factory=lambda: list(REPORT_SEEDS))
     gif_every: int = 4
     potential_field: PotentialFieldConfig = field(default_factory=PotentialFieldConfig)
@@ -369,10 +365,10 @@ class StudyConfig:
 
     study: StudySpec = MISSING
     seeds: list[int] = field(default_factory=lambda: list(REPORT_SEEDS))  # the report seeds every arm is judged on
-    num_envs: int = 64  # worlds per evaluation seed
-    steps: int = 1000  # recorded ticks per world (continuing scenarios: raised to reach min_ticks)
+    num_envs: int = protocol.NUM_ENVS  # worlds per evaluation seed
+    steps: int = protocol.STEPS  # recorded ticks per world (continuing scenarios: raised to reach min_ticks)
     burn_in: int | None = None  # null: 10,000 ticks for a continuing scenario, else 0
-    min_ticks: int = 500_000  # continuing scenarios: the fewest robot-ticks measured, all seeds together
+    min_ticks: int = protocol.MIN_TICKS  # continuing scenarios: the fewest robot-ticks measured, all seeds together
     launcher: LauncherKind = LauncherKind.basic  # where the training jobs run
     launcher_overrides: list[str] = field(default_factory=list)  # e.g. [hydra.launcher.n_jobs=2]
     retrain: bool = False  # train again even where a finished run of the same config and commit exists

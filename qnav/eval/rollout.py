@@ -12,6 +12,7 @@ import torch
 from tqdm import tqdm
 
 from qnav.baselines import Policy
+from qnav.eval import protocol
 from qnav.eval.metrics import collision_index, step_figures, with_intervals
 from qnav.planning import GeodesicLength
 from qnav.sim import ScenarioConfig, World
@@ -47,8 +48,8 @@ class Evaluation:
         return pd.DataFrame([{"seed": s, **f} for s, f in zip(self.seeds, self.per_seed, strict=True)])
 
 
-STEADY_STATE_BURN_IN = 10_000  # ticks a continuing scenario's item population needs to settle (metrics.md)
-STEADY_STATE_TICKS = 500_000  # the fewest robot-ticks a continuing scenario is measured over, all seeds together
+STEADY_STATE_BURN_IN = protocol.BURN_IN  # ticks a continuing scenario's item population needs to settle
+STEADY_STATE_TICKS = protocol.MIN_TICKS  # the fewest robot-ticks a continuing scenario is measured over
 
 
 def measurement_window(
@@ -259,9 +260,9 @@ def item_flow(world, alive, target, age, out) -> dict[str, torch.Tensor]:
 def evaluate(
     scenario: ScenarioConfig,
     policy: Policy,
-    num_envs: int = 64,
-    steps: int = 1000,
-    seeds: tuple[int, ...] = (0, 1, 2),
+    num_envs: int = protocol.NUM_ENVS,
+    steps: int = protocol.STEPS,
+    seeds: tuple[int, ...] = protocol.TRAINING_EVAL_SEEDS,
     device: str = "cpu",
     burn_in: int | None = None,
     record: int = 0,

@@ -14,6 +14,7 @@ from qnav.agents.config import (
     ShapingConfig,
     check_positive,
 )
+from qnav.eval import protocol
 from qnav.planning import Mode, PlannerConfig
 from qnav.sim import PRESETS, ConfigError, ScenarioConfig
 from qnav.tracking.config import TrackingConfig
@@ -28,11 +29,12 @@ class TrainEvalConfig:
     scenarios: list[str] = field(
         default_factory=list
     )  # presets; the training scenario's name means it, overrides included
-    num_envs: int = 64
-    steps: int = 1000
-    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # offset by EVAL_SEED_OFFSET: disjoint from training
+    num_envs: int = protocol.NUM_ENVS
+    steps: int = protocol.STEPS
+    # development seeds, offset by EVAL_SEED_OFFSET: disjoint from training's
+    seeds: list[int] = field(default_factory=lambda: list(protocol.TRAINING_EVAL_SEEDS))
     burn_in: int | None = None  # continuing scenarios: unrecorded ticks first; null: 10,000 (metrics.md)
-    min_ticks: int = 500_000  # continuing scenarios: the fewest robot-ticks measured, all seeds together
+    min_ticks: int = protocol.MIN_TICKS  # continuing scenarios: the fewest robot-ticks measured, all seeds together
     interim_every: int = 0  # frames between short greedy evaluations while training (metrics interim.*); 0: none
     interim_envs: int = 16
     interim_steps: int = 500  # on the first eval seed
