@@ -1,5 +1,5 @@
 # The paper's Q-learning (Section 3): SGD at 0.005, gamma 0.9, squared error, no double DQN, one-step targets.
-# Not in the paper: the replay ratio and budget, qnav's defaults before 2026-12-15 (kept for its results).
+# Not in the paper: the replay ratio and budget, those qnav's paper results were trained with (kept so they stand).
 defaults:
   - schema
   - _self_

@@ -1,5 +1,5 @@
 # @package _global_
-# A goal-aware local policy (issue 16): the planner's waypoint as three more inputs (its bearing's cos and sin,
+# A goal-aware local policy: the planner's waypoint as three more inputs (its bearing's cos and sin,
 # its distance / the diagonal; scenario.sensor.goal_inputs) besides the laser's beacon, trained on waypoints in
 # the dynamic goal preset and evaluated on both. `scenario=office_goal_static` trains on the still one.
 defaults:

@@ -11,8 +11,8 @@ from omegaconf import OmegaConf
 from qnav.cli.app import fail, hydra_app, multirun_job, run_dir
 from qnav.cli.schema import TrainConfig
 
-# MLflow and the training stack are imported once the config is composed and checked: a bad override fails in a
-# few seconds (5 s here, against 12 s when they were imported first: BENCHMARKS.md, session 15).
+# MLflow and the training stack are imported once the config is composed and checked: a bad override fails without
+# waiting on their imports, which cost more than composing and checking (BENCHMARKS.md, "A bad override").
 CONFIG = "config.yaml"  # what run_training saves in a run dir before its MLflow run begins
 RUN_ID = re.compile(r"[0-9a-f]{32}")  # MLflow's run ids
 
