@@ -74,7 +74,7 @@ def test_comparisons_pair_the_reference_with_everything_and_each_arm_with_the_ba
     assert table.loc[("dqn", "dqn_small"), "n"] == 2 and table.loc[("dqn", "random"), "paired_over"] == "training seeds"
 
 
-def run_study(tmp_path, *overrides, check=True):
+def run_study(tmp_path, *overrides, check=True, folder="study"):
     """A tiny `qnav study` run from `tmp_path`, into its store there (tests/helpers/cli.py)."""
     tmp_path.mkdir(parents=True, exist_ok=True)
     qnav = Qnav(tmp_path)
@@ -93,7 +93,7 @@ def run_study(tmp_path, *overrides, check=True):
         "compile_sim=false",
         "progress=false",
         f"tracking.tracking_uri={qnav.store}",
-        f"hydra.run.dir={tmp_path / 'study'}",
+        f"hydra.run.dir={tmp_path / folder}",
         *overrides,
         timeout=900,
     )
@@ -132,12 +132,29 @@ def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):
     assert sorted(rerun["run_id"]) == sorted(runs["run_id"])  # the same parent run, no new one
     assert (rerun[rerun["tags.qnav.command"] == "study"]["status"] == "FINISHED").all()
 
+    # another study of the same arms, judged on a variant too: it trains nothing (study.trained_in)
+    crowded = "+study.variants.crowded=['scenario.n_obstacles=50']"
+    shared = run_study(tmp_path, "study.name=elsewhere", f"study.trained_in={tmp_path / 'study'}", crowded, folder="o")
+    assert shared.stdout.count(": reused") == 2 and "qnav: training" not in shared.stdout, shared.stdout[-2000:]
+    scores = pd.read_csv(tmp_path / "o" / "report" / "scores.csv")
+    contacts = scores[scores["method"] == "random"].groupby("scenario")["contacts_per_1k"].mean()
+    assert contacts["crowded"] > contacts["dynamic"]  # random walks into 50 obstacles more often than into 25
+    assert "## crowded" in (tmp_path / "o" / "report" / "report.md").read_text()
+
 
 @pytest.mark.subprocess  # qnav study
-def test_a_bad_arm_override_stops_the_study_before_anything_exists(tmp_path):
-    result = run_study(tmp_path, "study.arms.a=['algo.lrr=1']", check=False)
-    assert result.returncode == 2, result.stderr
-    assert "study.arms.a" in result.stderr and "Traceback" not in result.stderr
+@pytest.mark.parametrize(
+    ("override", "says"),
+    [
+        ("study.arms.a=['algo.lrr=1']", "study.arms.a: debug=tiny collector.workers=0 algo.lrr=1: Could not override"),
+        ("+study.variants.x=['algo.lr=1']", "study.variants.x: ['algo.lr=1'] are no scenario overrides"),
+        ("+study.variants.x=['scenario.n_obstacles=-1']", "study.variants.x: scenario.n_obstacles=-1: n_obstacles"),
+    ],
+)
+def test_a_bad_arm_or_variant_stops_the_study_before_anything_exists(tmp_path, override, says):
+    result = run_study(tmp_path, override, check=False)
+    assert result.returncode == 2 and says in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr
     assert not (tmp_path / "study").exists() and not (tmp_path / "mlflow.db").exists()
 
 
@@ -162,19 +179,3 @@ def test_a_killed_job_is_resumed_a_finished_one_reused_and_another_config_moved_
     assert job_state(job_dir, job, "abc", retrain=False) == "done"
     assert job_state(job_dir, job, "def", retrain=False) == "stale"  # the same config at another commit
     assert job_state(job_dir, job, "abc", retrain=True) == "stale"
-
-
-@pytest.mark.subprocess  # qnav study
-def test_variants_judge_every_method_on_scenario_overrides_and_a_bad_one_stops_the_study(tmp_path):
-    crowded = "+study.variants.crowded=['scenario.n_obstacles=50']"
-    baselines_only = ["~study.arms.a", "study.scenarios=[dynamic]"]
-    run_study(tmp_path, *baselines_only, crowded)
-    scores = pd.read_csv(tmp_path / "study" / "report" / "scores.csv")
-    contacts = scores.groupby("scenario")["contacts_per_1k"].mean()
-    assert set(contacts.index) == {"dynamic", "crowded"}
-    assert contacts["crowded"] > contacts["dynamic"]  # random walks into 50 obstacles more often than into 25
-    assert "## crowded" in (tmp_path / "study" / "report" / "report.md").read_text()
-    for bad, says in [("['algo.lr=1']", "no scenario overrides"), ("['scenario.n_obstacles=-1']", "n_obstacles")]:
-        result = run_study(tmp_path / bad[2:6], *baselines_only, f"+study.variants.x={bad}", check=False)
-        assert result.returncode == 2 and "study.variants" in result.stderr and says in result.stderr, result.stderr
-        assert "Traceback" not in result.stderr and not (tmp_path / bad[2:6] / "study").exists()

@@ -328,6 +328,8 @@ class StudySpec:
     variants: dict[str, list[str]] = field(default_factory=dict)  # more judged scenarios: label -> `scenario...`
     # overrides as `qnav train` takes them (e.g. noisy: [scenario=stationary, scenario.sensor.range_noise=0.05])
     reference: str | None = None  # the arm the others are compared with first; null: the first arm
+    trained_in: str | None = None  # share another study's training runs (its folder's train/): a sibling study
+    # folder's name (outputs/study/<name>) or a folder, so that a study judging the same arms elsewhere reuses them
     ceiling: bool = True  # chase scenarios: also the privileged planner (`oracle`, qnav/planning/chase_oracle.py)
     metrics: list[str] = field(
         default_factory=lambda: ["reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate"]
@@ -352,6 +354,8 @@ class StudySpec:
             raise ConfigError("study.train_seeds: a learned arm needs at least one training seed")
         if len(set(self.train_seeds)) != len(self.train_seeds):
             raise ConfigError(f"study.train_seeds: {self.train_seeds} repeats a seed")
+        if self.trained_in is not None and self.trained_in in ("", self.name):
+            raise ConfigError(f"study.trained_in: {self.trained_in!r} is no other study (null: this study's own)")
         if self.reference is not None and self.reference not in self.arms:
             raise ConfigError(f"study.reference: {self.reference!r} is not one of the arms {sorted(self.arms)}")
         if not self.metrics:

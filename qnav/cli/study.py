@@ -123,8 +123,9 @@ def trained_artifact(job_dir: Path) -> Path | None:
     return None
 
 
-def train_arms(cfg: StudyConfig, jobs: dict, study_dir: Path, uri: str, experiment: str, parent: str) -> dict:
-    """Train what is missing; returns {arm: {seed: job dir}} of every finished job. Exits 1 if a job failed."""
+def train_arms(cfg: StudyConfig, jobs: dict, train_dir: Path, uri: str, experiment: str, parent: str) -> dict:
+    """Train what is missing into `train_dir/<arm>/s<seed>`; returns {arm: {seed: job dir}} of every finished
+    job. Exits 1 if a job failed."""
     commit, dirty = code_state()
     if dirty:
         log.warning("the working tree has uncommitted changes: runs are matched by commit %s alone", commit[:10])
@@ -134,7 +135,7 @@ def train_arms(cfg: StudyConfig, jobs: dict, study_dir: Path, uri: str, experime
     finished: dict[str, dict[int, Path]] = {}
     failed = []
     for arm, seeds in jobs.items():
-        arm_dir = study_dir / "train" / arm
+        arm_dir = train_dir / arm
         todo = []
         for seed, (_, job) in seeds.items():
             job_dir = arm_dir / f"s{seed}"
@@ -401,7 +402,8 @@ def main(cfg: StudyConfig) -> None:
     parent = open_parent(cfg, uri, experiment_id, study_dir)
     client, status = MlflowClient(uri), "FAILED"
     try:
-        finished = train_arms(cfg, jobs, study_dir, uri, experiment, parent)
+        trained_in = study_dir.parent / cfg.study.trained_in if cfg.study.trained_in else study_dir
+        finished = train_arms(cfg, jobs, trained_in / "train", uri, experiment, parent)
         books = evaluate_all(cfg, scenarios, finished, study_dir, experiment_id, parent)
         report, markdown = write_report(cfg, books, finished, study_dir, command)
         client.log_artifacts(parent, str(report), artifact_path="report")
