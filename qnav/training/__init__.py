@@ -2,6 +2,7 @@
 
 - `qnav.training.config`: its settings, `TrainConfig` (the groups of conf/train.yaml);
 - `qnav.training.loop`: the DQN loop on `qnav.agents.dqn`'s builders (collect, store, update, log, checkpoint);
+- `qnav.training.checkpoint`: what a run carries on with, written and read back in one place (`Checkpoint`);
 - `qnav.training.run`: the MLflow run around it (or around the paper's Q-table), the brain's final evaluation
   and provenance: `run_training`.
 

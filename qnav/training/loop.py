@@ -1,8 +1,10 @@
 """The DQN training loop: the paper's Algorithm 2 on TorchRL parts (`qnav.agents.dqn`'s builders).
 
-Read top to bottom: build (env, actor, exploration, loss, optimizer, replay, collector), resume from a
-checkpoint if there is one, then one loop that collects a batch, stores it, updates, logs and checkpoints;
-then save the brain. Metrics go to the active MLflow run; `qnav.training.run` opens it and evaluates the brain.
+Read top to bottom: `build` makes the parts (env, actor and exploration, loss module and target updater,
+optimizer, replay memory, learner); `train` resumes them from the run's checkpoint if there is one
+(`qnav.training.checkpoint`), then runs one loop that collects a batch, stores it, updates, logs, evaluates and
+checkpoints; then saves the brain. Metrics go to the active MLflow run; `qnav.training.run` opens it and evaluates
+the brain.
 """
 
 from __future__ import annotations
@@ -15,8 +17,12 @@ from pathlib import Path
 
 import mlflow
 import torch
-from tensordict import TensorDict
-from torchrl.objectives import HardUpdate
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch.optim.lr_scheduler import LambdaLR
+from torch.optim.swa_utils import AveragedModel
+from torchrl.data import TensorDictReplayBuffer
+from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 from tqdm import tqdm
 
 from qnav import tracking
@@ -24,7 +30,6 @@ from qnav.agents.brain import save_brain
 from qnav.agents.dqn import (
     Learner,
     compiles_update,
-    load_replay_state,
     make_actor,
     make_collector,
     make_env,
@@ -36,19 +41,13 @@ from qnav.agents.dqn import (
     make_transitions,
     make_weight_average,
     planned_updates,
-    replay_state,
 )
+from qnav.agents.exploration import ScheduledEGreedy
 from qnav.agents.networks import QNetwork
+from qnav.envs.torchrl_env import NavigationEnv
 from qnav.eval import evaluate
 from qnav.planning import Mode, with_navigator
-from qnav.training.checkpoint import (
-    CHECKPOINT,
-    CheckpointError,
-    first_line,
-    latest_checkpoint,
-    network_record,
-    save_checkpoint,
-)
+from qnav.training.checkpoint import Checkpoint, network_record
 from qnav.training.config import TrainConfig
 
 EvalHook = Callable[[int, dict], None]  # (frames so far, interim evaluation figures)
@@ -69,22 +68,74 @@ class TrainingResult:
     network: QNetwork | None = None
 
 
-def interim_figures(cfg: TrainConfig, network: QNetwork) -> dict[str, float]:
-    """A quick look at the greedy network from the reset (`interim.*`, what a tuner's pruner judges), not the
-    steady state; on the unshaped scenario, the first evaluation seed."""
-    ev = cfg.eval
-    act, navigator = with_navigator(cfg.planner, lambda obs: network(obs).argmax(-1))
-    seeds = tuple(ev.seeds[:1])
-    return evaluate(
-        cfg.scenario,
-        act,
-        ev.interim_envs,
-        ev.interim_steps,
-        seeds,
-        cfg.collector.device,
-        guide=navigator,
-        steady_state=False,
-    ).figures
+@dataclass
+class Parts:
+    """What a DQN run is built from (`build`), and what its checkpoint holds."""
+
+    env: NavigationEnv  # with collector processes, only the specs: each worker steps its own worlds
+    workers: int  # collector processes (0: the worlds are stepped here, between updates)
+    waypoints: tuple[float, float, bool, float] | None  # planner.mode=waypoint: the guide the worlds steer by
+    behaviour: TensorDictModuleBase  # the actor with its exploration: what the collector acts with
+    exploration: ScheduledEGreedy
+    network: QNetwork  # the online network
+    loss_module: DQNLoss  # the online and target networks, the TD loss
+    target_updater: HardUpdate | SoftUpdate  # of the target network, from the online one
+    optimizer: torch.optim.Optimizer
+    lr_schedule: LambdaLR | None
+    replay: TensorDictReplayBuffer
+    weight_average: AveragedModel | None  # algo.ema_decay > 0: the brain is this average of the weights
+    learner: Learner  # one gradient step per minibatch, on the tensors above
+
+    @property
+    def brain(self) -> QNetwork:
+        """The network the interim evaluations and the saved brain use."""
+        return self.network if self.weight_average is None else self.weight_average.module
+
+
+def build(cfg: TrainConfig) -> Parts:
+    """Every part of a DQN run, from its config: TorchRL's builders in `qnav.agents.dqn`, wired."""
+    algo, planner, workers = cfg.algo, cfg.planner, cfg.collector.workers
+    waypoints = None
+    if planner.mode is Mode.waypoint:
+        waypoints = (planner.resolution, planner.lookahead, planner.map_obstacles, planner.map_margin)
+    trained_on = cfg.shaping.apply(cfg.scenario)  # shaped; the interim evaluations and the brain: cfg.scenario
+    device, compile_here = torch.device(cfg.collector.device), cfg.collector.compile_sim and not workers
+    env = make_env(trained_on, cfg.collector.num_envs, device, cfg.seed, compile_here, waypoints)
+    actor = make_actor(env, cfg.network)
+    behaviour, exploration = make_exploration(actor, env, cfg.epsilon)
+    loss_module, target_updater = make_loss(actor, algo)
+    optimizer = make_optimizer(loss_module, algo)
+    updates = planned_updates(algo, cfg.collector.frames_per_batch)
+    lr_schedule = make_lr_schedule(optimizer, algo, updates)
+    replay = make_replay(algo, device)
+    network = actor.module[0].module  # QValueActor = (TensorDictModule(QNetwork), QValueModule)
+    weight_average = make_weight_average(network, algo)
+    learner = Learner(
+        network,
+        loss_module,
+        optimizer,
+        target_updater,
+        replay,
+        algo,
+        lr_schedule,
+        weight_average,
+        compiles_update(algo, updates),
+    )
+    return Parts(
+        env=env,
+        workers=workers,
+        waypoints=waypoints,
+        behaviour=behaviour,
+        exploration=exploration,
+        network=network,
+        loss_module=loss_module,
+        target_updater=target_updater,
+        optimizer=optimizer,
+        lr_schedule=lr_schedule,
+        replay=replay,
+        weight_average=weight_average,
+        learner=learner,
+    )
 
 
 def train(
@@ -97,151 +148,70 @@ def train(
     `on_eval(frames, figures)` is called: a tuner's pruner raises there to stop a hopeless run."""
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
-    algo, device = cfg.algo, torch.device(cfg.collector.device)
-    workers = cfg.collector.workers
-    planner = cfg.planner
-    waypoints = (
-        (planner.resolution, planner.lookahead, planner.map_obstacles, planner.map_margin)
-        if planner.mode is Mode.waypoint
-        else None
-    )
-    trained_on = cfg.shaping.apply(cfg.scenario)  # shaped; the interim evaluations and the brain: cfg.scenario
-    # with collector processes this env only gives the specs: each worker steps its own
-    env = make_env(
-        trained_on, cfg.collector.num_envs, device, cfg.seed, cfg.collector.compile_sim and not workers, waypoints
-    )
-    actor = make_actor(env, cfg.network)
-    policy, egreedy = make_exploration(actor, env, cfg.epsilon)
-    loss, updater = make_loss(actor, algo)
-    optimizer = make_optimizer(loss, algo)
-    planned = planned_updates(algo, cfg.collector.frames_per_batch)
-    lr_schedule = make_lr_schedule(optimizer, algo, planned)
-    replay = make_replay(algo, device)
-    network = actor.module[0].module  # QValueActor = (TensorDictModule(QNetwork), QValueModule)
-    average = make_weight_average(network, algo)
-    brain = network if average is None else average.module  # what the interim evaluations and the brain use
-    compiled = compiles_update(algo, planned)
-    learner = Learner(network, loss, optimizer, updater, replay, algo, lr_schedule, average, compiled)
-
-    frames, updates, batches, history, logged_until = 0, 0, 0, [], -1
-    warmup_until = algo.warmup_frames
-    found = latest_checkpoint(out_dir)
-    state, checkpoint_path = found if found is not None else (None, out_dir / CHECKPOINT)
-    if state is not None:  # resume: networks, optimizer (and lr), exploration, counters, replay (worlds: below)
-        try:
-            loss.load_state_dict(state["loss"])
-            optimizer.load_state_dict(state["optimizer"])
-        except (RuntimeError, KeyError, ValueError) as error:  # tensors of other shapes, or other parameter groups
-            mismatch = first_line(error)
-            raise CheckpointError(f"{checkpoint_path}: does not fit this run's networks ({mismatch})") from None
-        if lr_schedule is not None and "lr_schedule" in state:
-            lr_schedule.load_state_dict(state["lr_schedule"])
-        egreedy.load_state_dict(state["egreedy"])
-        if "target_counter" in state:
-            updater.counter = state["target_counter"]
-        if average is not None and "weight_average" in state:
-            average.load_state_dict(state["weight_average"])
-        frames, updates = state["frames"], state["updates"]
-        batches, history = state.get("batches", 0), state.get("history", [])
-        if "replay" in state:
-            load_replay_state(replay, state["replay"])
-        else:
-            warmup_until = frames + algo.warmup_frames
-            log.info("the checkpoint holds no replay memory: it refills, and the run differs from an uninterrupted one")
-    if run_id is not None:  # the steps logged after the checkpoint (or before a kill ahead of it) stand: none twice
-        logged_until = tracking.last_step(run_id, "train.frames_per_s")
-
-    fpb = cfg.collector.frames_per_batch
-    remaining = -(-(algo.total_frames - frames) // fpb) * fpb  # whole collector batches
+    algo, frames_per_batch = cfg.algo, cfg.collector.frames_per_batch
+    parts = build(cfg)
+    checkpoint = Checkpoint(out_dir, network_record(cfg.network), run_id, cfg.tracking.checkpoint_replay)
+    progress = checkpoint.resume(parts, algo.warmup_frames)
+    # the steps logged after the checkpoint (or before a kill ahead of it) stand: none is logged twice
+    logged_until = tracking.last_step(run_id, "train.frames_per_s") if run_id is not None else -1
+    remaining = -(-(algo.total_frames - progress.frames) // frames_per_batch) * frames_per_batch  # whole batches
     if remaining <= 0:
-        log.info("nothing left to train: %d of %d frames done", frames, algo.total_frames)
-    if workers:  # worker i seeds its worlds seed + i
-        log.info("collecting in %d process(es) beside the learner", workers)
-    carried = state.get("collector") if state is not None and workers else None  # the processes' worlds and batches
-    collector = make_collector(env, policy, cfg.collector, max(remaining, fpb), cfg.seed, waypoints, carried)
+        log.info("nothing left to train: %d of %d frames done", progress.frames, algo.total_frames)
+    if parts.workers:  # worker i seeds its worlds seed + i
+        log.info("collecting in %d process(es) beside the learner", parts.workers)
+    collector = make_collector(
+        parts.env,
+        parts.behaviour,
+        cfg.collector,
+        max(remaining, frames_per_batch),
+        cfg.seed,
+        parts.waypoints,
+        checkpoint.collector_state(parts.workers),
+    )
     transitions = make_transitions(algo)
-    if state is not None:  # after the collector, whose start reset the worlds and may have drawn random numbers
-        if workers and carried is None:
-            log.info("the checkpoint holds no collector processes' state: the run differs from an uninterrupted one")
-        elif not workers and "world" in state:  # the worlds and the collector's carried step (no public setter)
-            env.world.restore(state["world"])
-            collector._carrier.update(TensorDict.from_dict(state["carrier"], batch_size=env.batch_size))
-        torch.set_rng_state(state["torch_rng"])
-        log.info("resumed from %s at %d frames", checkpoint_path, frames)
-
-    def checkpoint() -> None:
-        """Everything an uninterrupted run would carry on with, bit for bit (the collector's worlds included)."""
-        saved = {
-            "loss": loss.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "egreedy": egreedy.state_dict(),
-            "frames": frames,
-            "updates": updates,
-            "batches": batches,
-            "history": history,
-            "torch_rng": torch.get_rng_state(),
-            "mlflow_run_id": run_id,
-        }
-        if isinstance(updater, HardUpdate):
-            saved["target_counter"] = updater.counter
-        if lr_schedule is not None:
-            saved["lr_schedule"] = lr_schedule.state_dict()
-        if average is not None:
-            saved["weight_average"] = average.state_dict()
-        if cfg.tracking.checkpoint_replay:
-            saved["replay"] = replay_state(replay)
-        if workers:
-            saved["collector"] = collector.state_dict()
-        else:
-            saved |= {"world": env.world.snapshot(), "carrier": collector._carrier.to_dict()}
-        save_checkpoint(out_dir, saved, network_record(cfg.network))
+    checkpoint.resume_collection(parts, collector)
 
     bar = tqdm(
-        total=frames + max(remaining, 0),
-        initial=frames,
+        total=progress.frames + max(remaining, 0),
+        initial=progress.frames,
         unit="frame",
         unit_scale=True,
         disable=not cfg.progress,
         desc="train",
     )
-    next_checkpoint = frames + cfg.tracking.checkpoint_every
+    next_checkpoint = progress.frames + cfg.tracking.checkpoint_every
     interim_every = cfg.eval.interim_every
-    next_interim = frames + interim_every
-    started, start_frames = time.perf_counter(), frames
-    first = batches + 1  # batches counts on over a resume
+    next_interim = progress.frames + interim_every
+    started, start_frames, first_batch = time.perf_counter(), progress.frames, progress.batches + 1
     try:  # the collector's processes end with the run, whatever ends it (Ctrl-C included)
-        for batches, batch in enumerate(collector if remaining > 0 else [], start=first):
-            n = batch.numel()
-            frames += n
-            egreedy.step(n)
-            replay.extend(transitions(batch))
+        for progress.batches, batch in enumerate(collector if remaining > 0 else [], start=first_batch):
+            # collect: a batch of frames_per_batch frames from the behaviour policy, which explores less with each
+            frames_in_batch = batch.numel()
+            progress.frames += frames_in_batch
+            parts.exploration.step(frames_in_batch)
 
+            # store
+            parts.replay.extend(transitions(batch))
+
+            # update: updates_per_batch minibatches once the warm-up is filled
             losses = []
-            if frames >= warmup_until:
+            if progress.frames >= progress.learning_starts:
                 if algo.prioritized:
-                    replay.sampler.beta = algo.beta(frames)
-                for minibatch in learner.minibatches():
-                    losses.append(learner.step(minibatch))
-                    updates += 1
-            if workers:  # the collector processes act with the new weights and epsilon
+                    parts.replay.sampler.beta = algo.beta(progress.frames)
+                for minibatch in parts.learner.minibatches():
+                    losses.append(parts.learner.step(minibatch))
+                    progress.updates += 1
+            if parts.workers:  # the collector processes act with the new weights and epsilon
                 collector.update_policy_weights_()
 
-            if batches % cfg.tracking.log_every == 0:
-                row = {
-                    "reward_per_step": batch["next", "reward"].mean().item(),
-                    "targets_per_1k": 1000.0 * batch["next", "caught"].sum().item() / n,
-                    "contacts_per_1k": 1000.0 * batch["next", "contacts"].sum().item() / n,
-                    "q_mean": batch["chosen_action_value"].mean().item(),
-                    "epsilon": egreedy.eps.item(),
-                    "frames_per_s": (frames - start_frames) / (time.perf_counter() - started),
-                }
-                if losses:
-                    row["loss"] = torch.stack(losses).mean().item()
-                if lr_schedule is not None:
-                    row["lr"] = optimizer.param_groups[0]["lr"]
-                history.append({"frames": frames, **row})
-                if frames > logged_until:
-                    mlflow.log_metrics({f"train.{k}": v for k, v in row.items()}, step=frames, synchronous=False)
+            # log
+            if progress.batches % cfg.tracking.log_every == 0:
+                frames_per_s = (progress.frames - start_frames) / (time.perf_counter() - started)
+                row = batch_row(batch, parts, losses, frames_per_s)
+                progress.history.append({"frames": progress.frames, **row})
+                if progress.frames > logged_until:
+                    metrics = {f"train.{k}": v for k, v in row.items()}
+                    mlflow.log_metrics(metrics, step=progress.frames, synchronous=False)
                 bar.set_postfix(
                     r=f"{row['reward_per_step']:+.4f}",
                     tgt=f"{row['targets_per_1k']:.1f}",
@@ -249,35 +219,73 @@ def train(
                     eps=f"{row['epsilon']:.2f}",
                     refresh=False,
                 )
-            bar.update(n)
-            if interim_every and frames >= next_interim:
+            bar.update(frames_in_batch)
+
+            # evaluate and checkpoint
+            if interim_every and progress.frames >= next_interim:
                 next_interim += interim_every
-                figures = interim_figures(cfg, brain)
-                if frames > logged_until:
+                figures = interim_figures(cfg, parts.brain)
+                if progress.frames > logged_until:  # asynchronous: with the store away, training goes on
                     interim = {f"interim.{k}": v for k, v in figures.items() if v == v}
-                    mlflow.log_metrics(interim, step=frames, synchronous=False)  # a store that is away: train on
+                    mlflow.log_metrics(interim, step=progress.frames, synchronous=False)
                 if on_eval is not None:
-                    on_eval(frames, figures)
-            if frames >= next_checkpoint:
-                checkpoint()
+                    on_eval(progress.frames, figures)
+            if progress.frames >= next_checkpoint:
+                checkpoint.save(parts, collector, progress)
                 next_checkpoint += cfg.tracking.checkpoint_every
-        checkpoint()
+        checkpoint.save(parts, collector, progress)
     finally:
         bar.close()
         collector.shutdown()
     elapsed = time.perf_counter() - started
     if run_id is not None:  # what a store that went away missed (its retries spent) is logged now, from the history
-        tracking.catch_up(run_id, history, "train.")
-    log.info("trained %d frames, %d updates in %.0f s", frames, updates, elapsed)
+        tracking.catch_up(run_id, progress.history, "train.")
+    log.info("trained %d frames, %d updates in %.0f s", progress.frames, progress.updates, elapsed)
 
-    extra = {"frames": frames, "mlflow_run_id": run_id, "planner": str(cfg.planner.mode)}
-    brain_dir = save_brain(out_dir / "brain", brain, cfg.scenario, extra)
+    extra = {"frames": progress.frames, "mlflow_run_id": run_id, "planner": str(cfg.planner.mode)}
+    brain_dir = save_brain(out_dir / "brain", parts.brain, cfg.scenario, extra)
     return TrainingResult(
-        frames=frames,
+        frames=progress.frames,
         seconds=elapsed,
-        history=history,
+        history=progress.history,
         brain_dir=brain_dir,
-        frames_per_s=(frames - start_frames) / max(elapsed, 1e-9),
-        updates=updates,
-        network=brain,
+        frames_per_s=(progress.frames - start_frames) / max(elapsed, 1e-9),
+        updates=progress.updates,
+        network=parts.brain,
     )
+
+
+def batch_row(batch: TensorDictBase, parts: Parts, losses: list[torch.Tensor], frames_per_s: float) -> dict:
+    """One row of the learning curve (metrics `train.*`): what the behaviour policy met in this batch, what the
+    network thought of it, exploration's epsilon, the batch's mean loss and the learning rate."""
+    frames = batch.numel()
+    row = {
+        "reward_per_step": batch["next", "reward"].mean().item(),
+        "targets_per_1k": 1000.0 * batch["next", "caught"].sum().item() / frames,
+        "contacts_per_1k": 1000.0 * batch["next", "contacts"].sum().item() / frames,
+        "q_mean": batch["chosen_action_value"].mean().item(),
+        "epsilon": parts.exploration.eps.item(),
+        "frames_per_s": frames_per_s,
+    }
+    if losses:
+        row["loss"] = torch.stack(losses).mean().item()
+    if parts.lr_schedule is not None:
+        row["lr"] = parts.optimizer.param_groups[0]["lr"]
+    return row
+
+
+def interim_figures(cfg: TrainConfig, network: QNetwork) -> dict[str, float]:
+    """A quick look at the greedy network from the reset (`interim.*`, what a tuner's pruner judges), not the
+    steady state; on the unshaped scenario, the first evaluation seed."""
+    ev = cfg.eval
+    act, navigator = with_navigator(cfg.planner, lambda obs: network(obs).argmax(-1))
+    return evaluate(
+        cfg.scenario,
+        act,
+        ev.interim_envs,
+        ev.interim_steps,
+        tuple(ev.seeds[:1]),
+        cfg.collector.device,
+        guide=navigator,
+        steady_state=False,
+    ).figures
