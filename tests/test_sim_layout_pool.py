@@ -6,7 +6,8 @@ from dataclasses import replace
 import pytest
 import torch
 
-from qnav.sim import ConfigError, World, make_scenario
+from qnav.envs.render import render_world
+from qnav.sim import ConfigError, World, geometry, make_scenario
 from qnav.sim.layouts import grid_of, wall_segments
 from qnav.sim.spawn import on_reachable_cells
 
@@ -57,6 +58,24 @@ def test_a_pools_world_reads_and_moves_as_a_world_of_its_plan_alone():
         assert torch.allclose(single.obj_pos[moved], world.obj_pos[i : i + 1][moved], atol=1e-5), i
 
 
+def test_the_segments_near_a_circle_push_it_as_all_its_worlds_segments_do():
+    """`WorldWalls` tests a circle against the few segments within reach of its cell: the same pushes, exactly."""
+    world = World(POOL, 32, seed=8)
+    gen = torch.Generator().manual_seed(3)
+    pos = torch.rand(32, 400, 2, generator=gen) * torch.tensor([POOL.width, POOL.height])
+    step = (torch.rand(32, 400, 2, generator=gen) * 2 - 1) * 2 * POOL.object_speed  # as fast as objects go
+    prev = pos - step
+    px, py = geometry.segment_push_walls(*pos.unbind(-1), *prev.unbind(-1), POOL.object_radius, world.physics.walls)
+    pushed = 0
+    for i in range(32):
+        seg_a, seg_e = world.walls_of(i)
+        full = geometry.segment_push(pos[i], prev[i], POOL.object_radius, seg_a, seg_e)
+        assert torch.equal(torch.stack((px[i], py[i]), -1), full), i
+        pushed += int((full != 0).any(-1).sum())
+    assert pushed > 500  # many circles touch or cross a wall
+    assert world.physics.walls.table.shape[-1] <= 12  # instead of up to 64
+
+
 def test_walking_into_a_wall_of_its_own_plan_stops_the_robot_there():
     world = World(POOL, 16, seed=3)
     for _ in range(60):  # full speed to the left: every robot meets a wall of its own plan
@@ -82,6 +101,17 @@ def test_robots_and_objects_spawn_in_their_own_plans_free_space():
         space = World(plan_of(world, i), 1, seed=0).spawn.space
         assert on_reachable_cells(space, points[:, 0], points[:, 1]).all(), i
         assert torch.equal(grid_of(plan_of(world, i)).blocked, world.spawn.space.blocked[world.layout[i]])
+
+
+def test_the_picture_of_a_pools_world_shows_its_own_walls():
+    """Without objects, a pool's world i draws as a world of its plan alone with the robot where i's is."""
+    world = World(POOL, 8, seed=9)
+    i = next(i for i in range(8) if world.layout[i] != world.layout[0])  # not world 0's plan
+    single = World(plan_of(world, i), 1, seed=0)
+    single.robot_pos[:] = world.robot_pos[i]
+    single.obj_alive[:] = False
+    world.obj_alive[i] = False
+    assert (render_world(world, i, rays=False) == render_world(single, 0, rays=False)).all()
 
 
 def test_a_pools_worlds_resume_bit_for_bit():

@@ -5,12 +5,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from sim_reference import CASES, PATH, rollout
 
 import qnav
 import qnav.cli
 from qnav.sim import ConfigError, World, make_scenario, sensing
 from qnav.sim.physics import NO_COMMAND
-from sim_reference import CASES, PATH, rollout
 
 OFF = {"sensor": {"range_noise": 0.0, "drop_prob": 0.0}, "action_latency": 0}
 

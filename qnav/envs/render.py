@@ -79,7 +79,8 @@ def render_world(
     if hits is not None:
         for x, y in hits[0]:
             _line(image, robot[0], robot[1], x, y, RAY)
-    for (ax, ay), (ex, ey) in zip(world.seg_a.cpu().numpy(), world.seg_e.cpu().numpy(), strict=True):
+    seg_a, seg_e = world.walls_of(index)  # in a layout pool, each world has its own
+    for (ax, ay), (ex, ey) in zip(seg_a.cpu().numpy(), seg_e.cpu().numpy(), strict=True):
         _line(image, ax, ay, ax + ex, ay + ey, WALL, width=3)
     pos = world.obj_pos[index].cpu().numpy()
     target = world.obj_target[index].cpu().numpy()

@@ -6,7 +6,9 @@ K rays, N circles, S segments. "No hit" is `inf`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from functools import partial
 
 import torch
 from torch import Tensor
@@ -211,29 +213,80 @@ class Walls:
         self.kinds: Sequence[str] = ["h" if ey == 0 else "v" if ex == 0 else "g" for _, _, ex, ey, _, _ in self.consts]
 
 
-class WorldWalls:
-    """Every world's own segments (`layout_pool`): a pool of P layouts (P, S, 4) padded to S segments, of which
-    `assign` gives each world one; `consts` (7, B, S) holds the worlds' segment_push constants (start x, y,
-    end - start x, y, squared length, the unit normal back x, y), changed in place (the graphs read it as input)."""
+def segments_near_boxes(segments: Tensor, x0: Tensor, y0: Tensor, x1: Tensor, y1: Tensor) -> Tensor:
+    """Whether each segment (..., S, 4) meets each box [x0, x1] x [y0, y1] (C,): (..., C, S) bool, by separating
+    axes (the two of the box, then the segment's normal)."""
+    ax, ay, bx, by = (v[..., None, :] for v in segments.unbind(-1))  # (..., 1, S)
+    x0, y0, x1, y1 = (v[:, None] for v in (x0, y0, x1, y1))  # (C, 1)
+    overlap = (torch.minimum(ax, bx) <= x1) & (torch.maximum(ax, bx) >= x0)
+    overlap &= (torch.minimum(ay, by) <= y1) & (torch.maximum(ay, by) >= y0)
+    nx, ny = by - ay, ax - bx
+    line = nx * ax + ny * ay
+    corners = torch.stack((nx * x0 + ny * y0, nx * x1 + ny * y0, nx * x0 + ny * y1, nx * x1 + ny * y1))
+    return overlap & (corners.amin(0) <= line) & (corners.amax(0) >= line)
 
-    def __init__(self, pool: Tensor, num_worlds: int) -> None:
-        ax, ay = pool[..., 0], pool[..., 1]
-        ex, ey = pool[..., 2] - ax, pool[..., 3] - ay
+
+class WorldWalls:
+    """Every world's own segments (`layout_pool`): a pool of P layouts (P, S, 4), of which `assign` gives each
+    world one (`plan` (B,), changed in place: the graphs read it as an input).
+
+    A circle tests only the segments near it: per plan and cell of a grid of `CELL`-unit cells, `table` (7, P * C,
+    M) holds the segment_push constants (start x, y, end - start x, y, squared length, the unit normal back x, y)
+    of the at most M segments within `reach` of the cell (the rest padded with `padding`), where `reach` bounds how
+    far a wall that pushes a circle after its move can be (`physics.wall_reach`): the others would push it by 0,
+    so the pushes are those against all S."""
+
+    CELL = 40.0
+
+    def __init__(
+        self, pool: Tensor, num_worlds: int, width: float, height: float, reach: float, padding: tuple[float, ...]
+    ) -> None:
+        P, S = pool.shape[:2]
+        self.cols, self.rows = math.ceil(width / self.CELL), math.ceil(height / self.CELL)
+        cols = torch.arange(self.cols, device=pool.device).repeat(self.rows) * self.CELL
+        rows = torch.arange(self.rows, device=pool.device).repeat_interleave(self.cols) * self.CELL
+        if math.isinf(reach):
+            near = torch.ones(P, self.rows * self.cols, S, dtype=torch.bool, device=pool.device)
+        else:
+            far = self.CELL + reach
+            near = segments_near_boxes(pool, cols - reach, rows - reach, cols + far, rows + far)
+        most = max(1, int(near.sum(-1).max()))
+        first = torch.sort((~near).to(torch.uint8), dim=-1, stable=True).indices[..., :most]  # the near ones first
+        index = torch.where(torch.arange(most, device=pool.device) < near.sum(-1, keepdim=True), first, S)
+        padded = torch.cat((pool, pool.new_tensor(padding).expand(P, 1, 4)), 1)  # (P, S + 1, 4)
+        seg = padded[torch.arange(P, device=pool.device)[:, None, None], index]  # (P, C, M, 4)
+        ax, ay = seg[..., 0], seg[..., 1]
+        ex, ey = seg[..., 2] - ax, seg[..., 3] - ay
         seg_len = torch.sqrt(ex * ex + ey * ey)
-        self.pool = torch.stack((ax, ay, ex, ey, seg_len * seg_len, -ey / seg_len, ex / seg_len))  # (7, P, S)
-        self.consts = self.pool[:, torch.zeros(num_worlds, dtype=torch.long, device=pool.device)].contiguous()
+        consts = torch.stack((ax, ay, ex, ey, seg_len * seg_len, -ey / seg_len, ex / seg_len))  # (7, P, C, M)
+        self.table = consts.reshape(7, P * self.rows * self.cols, most).contiguous()
+        self.plan = torch.zeros(num_worlds, dtype=torch.long, device=pool.device)
+        self.push = partial(segment_push_world_walls, walls=self)
+
+    def compile_push(self, options: dict) -> None:
+        """Make `push` a graph of its own, which the compiled tick calls (fused into the objects' graph, inductor
+        computes the gathered pushes once per use: 4x the time)."""
+        graph = torch.compile(self.push, dynamic=False, options=options)
+        self.push = torch.compiler.disable(lambda px, py, qx, qy, radius: graph(px, py, qx, qy, radius))
 
     def assign(self, index: Tensor, layout: Tensor) -> None:
         """Worlds `index` (n,) take the pool's layouts `layout` (n,)."""
-        self.consts.index_copy_(1, index, self.pool[:, layout])
+        self.plan.index_copy_(0, index, layout)
+
+    def near(self, px: Tensor, py: Tensor) -> Tensor:
+        """The constants (7, B, ..., M) of the segments near the circles at (px, py) (B, ...) of each world."""
+        col = (px / self.CELL).long().clamp(0, self.cols - 1)
+        row = (py / self.CELL).long().clamp(0, self.rows - 1)
+        plan = self.plan.view(-1, *([1] * (px.dim() - 1)))
+        return self.table[:, (plan * self.rows + row) * self.cols + col]
 
 
 def segment_push_world_walls(
     px: Tensor, py: Tensor, qx: Tensor, qy: Tensor, radius: float, walls: WorldWalls
 ) -> tuple[Tensor, Tensor]:
-    """`segment_push_walls` with every world's own segments: circles (B,) or (B, N) against their world's S
-    segments at once, as `segment_push` computes it."""
-    ax, ay, ex, ey, len2, back_x, back_y = walls.consts.view(7, px.shape[0], *([1] * (px.dim() - 1)), -1).unbind(0)
+    """`segment_push_walls` with every world's own segments: circles (B,) or (B, N) against the segments near
+    them in their world's plan (`WorldWalls.near`) at once, as `segment_push` computes it."""
+    ax, ay, ex, ey, len2, back_x, back_y = walls.near(px, py).unbind(0)  # (B, ..., M) each
     rx, ry = px[..., None] - ax, py[..., None] - ay  # (..., S)
     t = ((rx * ex + ry * ey) / len2).clamp(0, 1)
     dx, dy = rx - t * ex, ry - t * ey
@@ -263,7 +316,7 @@ def segment_push_walls(
     go to `segment_push_world_walls`.
     """
     if isinstance(walls, WorldWalls):
-        return segment_push_world_walls(px, py, qx, qy, radius, walls)
+        return walls.push(px, py, qx, qy, radius)
     hi_x = lo_x = hi_y = lo_y = None
     for s, ((ax, ay, ex, ey, back_x, back_y), kind) in enumerate(zip(walls.consts, walls.kinds, strict=True)):
         len2 = walls.len2[s]

@@ -67,7 +67,7 @@ class Physics:
             object_radius=c.object_radius,
             action_deltas=torch.tensor((*ACTION_DELTAS, (0.0, 0.0)), device=device) * c.accel,
             damping=c.damping,
-            substeps=1 if clamp else max(1, math.ceil(math.sqrt(2) * c.terminal_speed / c.robot_radius)),
+            substeps=1 if clamp else substeps_of(c),
             slide=c.wall_contact is WallContact.slide,
             object_speed=c.object_speed,
             object_collisions=c.object_collisions,
@@ -84,6 +84,21 @@ class Physics:
             goal_tolerance=c.goal_tolerance,
             reward=replace(c.reward),
         )
+
+
+def substeps_of(config: ScenarioConfig) -> int:
+    """The robot's moves per tick among walls: each shorter than its radius (at the diagonal terminal speed)."""
+    return max(1, math.ceil(math.sqrt(2) * config.terminal_speed / config.robot_radius))
+
+
+def wall_reach(config: ScenarioConfig) -> float:
+    """How far from a circle's centre, after a move, a wall can be that pushes it: its radius plus the move (the
+    robot's sub-step at the diagonal terminal speed, an object's at twice its diagonal speed), plus 2 of margin;
+    unbounded when objects collide (their speeds are then not bounded per object)."""
+    if config.object_collisions:
+        return math.inf
+    robot = config.robot_radius + math.sqrt(2) * config.terminal_speed / substeps_of(config)
+    return max(robot, config.object_radius + 2 * math.sqrt(2) * config.object_speed) + 2.0
 
 
 def advance(p: Physics, robot_pos, robot_vel, action, *state):

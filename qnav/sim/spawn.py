@@ -199,12 +199,10 @@ class Spawner:
         raise ConfigError("goal_min_distance: no goal found that far from the start in 4000 tries")
 
     def _pick(self, unit: Tensor, lo: Tensor, span: Tensor, reach: float, robot: Tensor | None, layout=None):
-        if layout is not None:  # a pool's worlds: eagerly (spawns are few per tick)
-            return free_pick(self.space, unit, lo, span, reach, robot, exact=True, layout=layout)[:2]
         if self.pick_graph is not None:
             n = unit.shape[0]
-            args = dynamic_batch(unit, *(() if robot is None else (robot,)))
-            pick, found, close = self.pick_graph(args[0], lo, span, reach, args[1] if len(args) > 1 else None)
+            unit_, robot_, layout_ = dynamic_batch(unit, robot, layout)
+            pick, found, close = self.pick_graph(unit_, lo, span, reach, robot_, False, layout_)
             if not bool(close):
                 return pick[:n], found[:n]
-        return free_pick(self.space, unit, lo, span, reach, robot, exact=True)[:2]
+        return free_pick(self.space, unit, lo, span, reach, robot, exact=True, layout=layout)[:2]

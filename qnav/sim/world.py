@@ -19,7 +19,7 @@ from qnav.sim import aot, geometry, layouts, native, sensing
 from qnav.sim.config import ConfigError, ScenarioConfig, Task
 from qnav.sim.graphs import dynamic_batch
 from qnav.sim.layouts import wall_segments
-from qnav.sim.physics import NO_COMMAND, Physics, advance, events_and_objects, goal_events, move_robot
+from qnav.sim.physics import NO_COMMAND, Physics, advance, events_and_objects, goal_events, move_robot, wall_reach
 from qnav.sim.sensing import Laser
 from qnav.sim.spawn import FreeSpace, Spawner, free_pick
 
@@ -111,6 +111,12 @@ def compile_plan(
         torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 256)
         torch._dynamo.config.accumulated_recompile_limit = max(torch._dynamo.config.accumulated_recompile_limit, 4096)
     strided = {"cpp.enable_tiling_heuristics": False}
+    gathers = None
+    if config.layout_pool:  # the worlds' walls are gathered by computed indices, in bounds by construction: without
+        gathers = {"assert_indirect_indexing": False}  # inductor's check of each index, those loops vectorise (3x)
+        strided |= gathers
+        if compile:
+            physics.walls.compile_push(strided)
 
     def graph(fn, *bound, options=None, **keywords):
         fn = partial(fn, *bound, **keywords)
@@ -133,7 +139,7 @@ def compile_plan(
             advance=graph(advance, physics, options=strided),
             sense=partial(native.sense, laser) if use_native else graph(sensing.sense, laser, unroll=compile),
             tick=whole_tick,
-            free_pick=graph(free_pick, space) if compile else None,
+            free_pick=graph(free_pick, space, options=gathers) if compile else None,
         )
     # compute-bound: graphs that inductor fuses without recomputing
     move, events = graph(move_robot, physics, options=strided), graph(events_and_objects, physics, options=strided)
@@ -142,7 +148,7 @@ def compile_plan(
         return events(*move(robot_pos, robot_vel, action), *state)
 
     sense = partial(native.sense, laser) if use_native else graph(sensing.sense, laser, unroll=compile)
-    return Graphs(advance_apart, sense, None, graph(free_pick, space) if compile else None)
+    return Graphs(advance_apart, sense, None, graph(free_pick, space, options=gathers) if compile else None)
 
 
 class World:
@@ -188,7 +194,9 @@ class World:
         if self.pool_size:
             pool = layouts.layout_pool(c)
             space = FreeSpace.of(c, pool.segments.to(self.device), pool)
-            walls = geometry.WorldWalls(pool.segments.to(self.device), num_worlds)
+            walls = geometry.WorldWalls(
+                pool.segments.to(self.device), num_worlds, c.width, c.height, wall_reach(c), layouts.PADDING
+            )
         else:
             space = FreeSpace.of(c, torch.tensor(wall_segments(c), dtype=torch.float32, device=self.device))
             walls = geometry.Walls(space.seg_a, space.seg_e)
