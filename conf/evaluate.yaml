@@ -7,9 +7,4 @@ defaults:
   - reward: null
   - tracking: default
   - _self_
-
-hydra:
-  callbacks:  # a multirun is one MLflow parent run with a child run per job (qnav/cli/sweep.py)
-    sweep:
-      _target_: qnav.cli.sweep.SweepCallback
-      command: evaluate
+  - override hydra/callbacks: sweep  # a multirun: one MLflow parent run, a child per job

@@ -16,15 +16,10 @@ defaults:
   - shaping: null  # shaping=none: train on the scenario's own reward, whatever the recipe shapes
   - experiment: null
   - debug: null  # debug=tiny: every stage in seconds (conf/debug/tiny.yaml), after the experiment it shrinks
+  - override hydra/callbacks: sweep  # a multirun: one MLflow parent run, a child per job
 
 shaping:  # training only: the final evaluation and every report score the scenario's own reward
   safety_scale: 3.0  # x the scenario's safety penalty (dynamic: 0.1 -> 0.3); 1 (or shaping=none): unshaped
 
 eval:
   scenarios: ["${scenario.name}"]  # where the brain is evaluated at the end (child runs); e.g. [stationary,dynamic]
-
-hydra:
-  callbacks:  # a multirun is one MLflow parent run with a child run per job (qnav/cli/sweep.py)
-    sweep:
-      _target_: qnav.cli.sweep.SweepCallback
-      command: train
