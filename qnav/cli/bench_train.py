@@ -12,26 +12,17 @@ import statistics
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from dataclasses import replace
 from datetime import datetime
 
 import torch
 import torch.nn.functional as F
 
-from qnav.agents.dqn import (
-    Learner,
-    make_actor,
-    make_collector,
-    make_env,
-    make_exploration,
-    make_loss,
-    make_optimizer,
-    make_replay,
-    make_transitions,
-    write_priorities,
-)
+from qnav.agents.dqn import make_collector, make_transitions, write_priorities
 from qnav.agents.networks import QNetwork
 from qnav.cli.app import hydra_app, run_dir
 from qnav.cli.schema import TrainConfig
+from qnav.training.loop import batch_row, build
 
 BATCHES, REPEATS, WARMUP = 20, 5, 3  # collector batches per measured stretch, stretches per path, batches before
 BARE_UPDATES = 60  # bare updates per repeat
@@ -97,28 +88,19 @@ def bare_update(cfg: TrainConfig, compiled: bool) -> Callable[[], int]:
 
 
 class Pipeline:
-    """The training pipeline of `qnav train` (same builders, same config), measured in stretches of `BATCHES`
-    collector batches, its update either `Learner` or the TorchRL path it replaced."""
+    """The training pipeline of `qnav train` (its own parts, `qnav.training.loop.build`), measured in stretches of
+    `BATCHES` collector batches, its update either `Learner` or the TorchRL path it replaced."""
 
     def __init__(self, cfg: TrainConfig, stretches: int) -> None:
-        algo, workers = cfg.algo, cfg.collector.workers
+        compiled = cfg.algo.compile_update is not False  # measured as a long run of `qnav train` runs, compiled
         self.cfg = cfg
-        compile_sim = cfg.collector.compile_sim and not workers  # with collector processes this env gives the specs
-        env = make_env(cfg.shaping.apply(cfg.scenario), cfg.collector.num_envs, seed=cfg.seed, compile_sim=compile_sim)
-        actor = make_actor(env, cfg.network)
-        self.policy, self.egreedy = make_exploration(actor, env, cfg.epsilon)
-        self.loss, self.updater = make_loss(actor, algo)
-        self.optimizer = make_optimizer(self.loss, algo)
-        self.replay = make_replay(algo)
-        self.network = actor.module[0].module
-        compiled = algo.compile_update is not False  # measured as `qnav train` runs its default, compiled
-        self.learner = Learner(
-            self.network, self.loss, self.optimizer, self.updater, self.replay, algo, compile=compiled
-        )
+        parts = build(replace(cfg, algo=replace(cfg.algo, compile_update=compiled)))  # `qnav train`'s own parts
+        self.parts, self.egreedy, self.replay, self.learner = parts, parts.exploration, parts.replay, parts.learner
+        self.loss, self.updater, self.optimizer = parts.loss_module, parts.target_updater, parts.optimizer
         frames = cfg.collector.frames_per_batch * (WARMUP + 1 + stretches * BATCHES)
-        self.collector = make_collector(env, self.policy, cfg.collector, frames, cfg.seed)
+        self.collector = make_collector(parts.env, parts.behaviour, cfg.collector, frames, cfg.seed, parts.waypoints)
         self.batches = iter(self.collector)
-        self.transitions = make_transitions(algo)
+        self.transitions = make_transitions(cfg.algo)
         self.stretch(WARMUP, "learner")  # the worlds' and the update's graphs compile, the memory fills
         self.stretch(1, "torchrl")
 
@@ -166,24 +148,13 @@ class Pipeline:
                     update(watch)
             if self.cfg.collector.workers:
                 watch.time("weights to the collector", self.collector.update_policy_weights_)
-            watch.time("batch statistics (the loop's log row)", batch_statistics, batch)
+            watch.time("the loop's log row", batch_row, batch, self.parts, [], 0.0)
         elapsed = time.perf_counter() - start
         watch.seconds["other"] = elapsed - sum(watch.seconds.values())
         return frames / elapsed, dict(watch.seconds)
 
     def shutdown(self) -> None:
         self.collector.shutdown()
-
-
-def batch_statistics(batch) -> list[float]:
-    """What the training loop logs of each batch (its `.item()` calls)."""
-    n = batch.numel()
-    return [
-        batch["next", "reward"].mean().item(),
-        batch["next", "caught"].sum().item() / n,
-        batch["next", "contacts"].sum().item() / n,
-        batch["chosen_action_value"].mean().item(),
-    ]
 
 
 def learner_alone(pipeline: Pipeline) -> Callable[[], int]:
