@@ -20,15 +20,20 @@ def study_of(n_trials: int, report: bool = True) -> optuna.Study:
     return study
 
 
+def drawing_style() -> dict:
+    """matplotlib's settings less the backend (pyplot picks one when first used)."""
+    return {k: v for k, v in matplotlib.rcParams.items() if not k.startswith("backend")}
+
+
 @pytest.mark.parametrize(("trials", "report"), [(3, True), (MIN_TRIALS_FOR_IMPORTANCE, False)])
 def test_the_tuning_report_holds_optunas_pictures_for_what_the_trials_can_show(tmp_path, trials, report):
-    style = {k: v for k, v in matplotlib.rcParams.items() if not k.startswith("backend")}
+    style = drawing_style()
     written = {path.name for path in optuna_plots(study_of(trials, report), tmp_path)}
     expected = {"study_history.png", "slice.png"}
     expected |= {"intermediate_values.png"} if report else {"param_importances.png"}  # importances from 10 trials
     assert written == expected and {p.name for p in tmp_path.iterdir()} == expected
     assert all((tmp_path / name).stat().st_size > 10_000 for name in expected)  # a drawn picture, not an empty one
-    assert {k: v for k, v in matplotlib.rcParams.items() if not k.startswith("backend")} == style  # Optuna's ggplot style stays inside its pictures
+    assert drawing_style() == style  # Optuna's ggplot style stays inside its pictures
 
 
 def test_a_study_without_a_finished_trial_has_no_pictures(tmp_path):
