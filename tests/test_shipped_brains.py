@@ -1,15 +1,14 @@
-"""Each shipped brain (`brain=pretrained:<name>`) still scores, on report seeds, what its brain.json recorded
-when it was trained: a change to the simulator, the sensor or the brain's loading that alters what it does
-shows up here."""
+"""Each shipped brain (`brain=pretrained:<name>`) still scores, to the last bit, what its brain.json recorded when
+it was trained (a change to the simulator, the sensor or the brain's loading that alters what it does shows up
+here), and was trained at a clean commit of this history with today's recipe."""
 
-import math
 import subprocess
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
-from scipy import stats
 
 from qnav.agents.brain import load_brain
 from qnav.cli import schema
@@ -21,39 +20,34 @@ from qnav.sim import ScenarioConfig
 RECIPES = {"dynamic": [], "stationary": ["scenario=stationary"], "waterworld": ["experiment=waterworld"]}
 REPO = Path(__file__).resolve().parents[1]
 
-REPORT = (1000, 1001, 1002)
-FIGURES = ("reward_per_step", "contacts_per_1k")
-
-
-def consistent(recorded: dict, metric: str, values: list[float], level: float = 0.99) -> tuple[bool, str]:
-    """Whether a Welch interval of (new mean - recorded mean) holds 0: the recorded figure is a mean over its
-    own evaluation seeds with a 95% t half-width, the new one a mean over `values`."""
-    n1, mean1, half1 = int(recorded[f"{metric}_n"]), recorded[metric], recorded[f"{metric}_ci95"]
-    sd1 = half1 * math.sqrt(n1) / stats.t.ppf(0.975, n1 - 1)
-    n2, mean2 = len(values), sum(values) / len(values)
-    sd2 = stats.tstd(values)
-    v1, v2 = sd1**2 / n1, sd2**2 / n2
-    df = (v1 + v2) ** 2 / (v1**2 / (n1 - 1) + v2**2 / (n2 - 1))
-    half = stats.t.ppf(0.5 + level / 2, df) * math.sqrt(v1 + v2)
-    return abs(mean2 - mean1) <= half, f"{metric}: recorded {mean1:.4g} ± {half1:.2g}, now {mean2:.4g} (± {half:.2g})"
+FIGURES = ("reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate", "collision_index_mean")
 
 
 @pytest.mark.parametrize(
     "name",
     ["dynamic", "stationary", pytest.param("waterworld", marks=pytest.mark.slow)],  # 500k ticks at steady state
 )
-def test_a_shipped_brain_scores_on_report_seeds_what_it_recorded(name):
+def test_a_shipped_brain_scores_exactly_what_it_recorded_on_its_own_evaluation(name):
+    """The same seeds, worlds and ticks as the training run's final evaluation, on the compiled world as it ran
+    there: the world and the brain are deterministic, so every figure comes back (to float rounding in a mean).
+    The eager world is no substitute here: its float operations differ in the last bit, which over thousands of
+    ticks turns some action, and the moving worlds drift apart (dynamic: 0.0330 against 0.0328)."""
     brain = load_brain(f"pretrained:{name}")
     provenance = brain.spec["provenance"]
     recorded, ev = provenance["figures"][name], provenance["config"]["eval"]
     scenario = OmegaConf.to_object(
         OmegaConf.merge(OmegaConf.structured(ScenarioConfig), provenance["config"]["scenario"])
     )
-    # a quarter of its worlds per seed: the check takes the new seeds' own spread, so fewer worlds only widen it
-    result = evaluate(scenario, brain.act, ev["num_envs"] // 4, ev["steps"], REPORT, burn_in=ev["burn_in"])
+    threads = torch.get_num_threads()
+    torch.set_num_threads(provenance["config"]["threads"])  # the training run's: a sum's order follows it
+    try:
+        seeds = tuple(ev["seeds"])
+        window = {"burn_in": ev["burn_in"], "min_ticks": ev["min_ticks"]}
+        result = evaluate(scenario, brain.act, ev["num_envs"], ev["steps"], seeds, compile=True, **window)
+    finally:
+        torch.set_num_threads(threads)
     for metric in FIGURES:
-        ok, message = consistent(recorded, metric, [seed[metric] for seed in result.per_seed])
-        assert ok, message
+        assert result.figures[metric] == pytest.approx(recorded[metric], rel=1e-6), metric
 
 
 def differences(recorded: dict, now: dict, prefix: str = "") -> list[str]:
