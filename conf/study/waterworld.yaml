@@ -6,3 +6,4 @@ arms:
 baselines: [potential_field, greedy, random]
 train_seeds: [0, 1, 2]
 scenarios: [waterworld]
+ceiling: false  # the privileged planner's eager ticks over the 10k-tick burn-in: about 45 minutes on 2 cores
