@@ -107,6 +107,7 @@ def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):
     report = tmp_path / "study" / "report"
     markdown = (report / "report.md").read_text()
     assert "## dynamic" in markdown and "a vs random" in markdown and "report seeds [1000, 1001]" in markdown
+    assert "privileged" not in markdown  # study.ceiling=false: no oracle row, and no word of one
     scores = pd.read_csv(report / "scores.csv")
     seeds = scores.groupby("method")["seed"].apply(sorted).map(tuple).to_dict()
     assert seeds == {"a": (1000, 1000, 1001, 1001), "random": (1000, 1001)}  # 2 brains x 2 seeds; 1 policy

@@ -320,8 +320,14 @@ def write_report(cfg, books, finished, study_dir: Path, command: str) -> tuple[P
         f"{time.strftime('%Y-%m-%d')}.",
         "",
         f"- Learned arms: {arms}; fixed policies: {', '.join(map(str, cfg.study.baselines)) or 'none'}.",
-        f"- `{CEILING}` (chase scenarios) is privileged: it plans on the simulator's true state (every object's "
-        "position and velocity), so it is an upper reference, not a robot method.",
+        *(
+            [
+                f"- `{CEILING}` (chase scenarios) is privileged: it plans on the simulator's true state (every "
+                "object's position and velocity), so it is an upper reference, not a robot method."
+            ]
+            if any(CEILING in book.methods for book in books)
+            else []
+        ),
         f"- Judged on {cfg.seed_set} seeds {seeds}, {cfg.num_envs} worlds x {cfg.steps} ticks each "
         "(continuing scenarios: metrics.md's steady state).",
         "- ± is a 95% Student's t interval: over training seeds (each brain's mean over the evaluation seeds) for "
