@@ -17,6 +17,7 @@ from qnav.agents.dqn import (
     make_lr_schedule,
     make_optimizer,
     make_replay,
+    make_transitions,
     make_weight_average,
     planned_updates,
     replay_state,
@@ -251,3 +252,34 @@ def test_the_compiled_learner_matches_the_eager_one_and_resumes_bit_for_bit():
     tail, weights, _ = run(True, 2, state)
     assert torch.equal(torch.cat([head, tail]), whole)
     assert all(torch.equal(value, whole_weights[name]) for name, value in weights.items())
+
+
+@pytest.mark.parametrize("recipe", RECIPES)
+def test_the_update_compiled_ahead_is_the_graph_the_run_steps_with_and_changes_nothing(recipe, monkeypatch):
+    """`Learner.compile_ahead` (a run builds its update's graph while the collector process builds the worlds'):
+    one graph, which the real minibatches then run without a recompile, and the weights, the optimizer's state,
+    the memory's priorities and the random generator as they were. Traced by dynamo with a counting backend
+    (inductor's build would take a minute); its guards are what decides a recompile."""
+    from torch._dynamo.testing import CompileCounter
+
+    algo = DQNConfig(batch_size=64, updates_per_batch=4, hard_every=3, **RECIPES[recipe])
+    network, loss, optimizer, updater, lr_schedule, average, replay = learning_setup(algo)
+    counter, compile_ = CompileCounter(), torch.compile
+    monkeypatch.setattr(torch, "compile", lambda fn, **kwargs: compile_(fn, backend=counter, **kwargs))
+    torch._dynamo.reset()
+    try:
+        learner = Learner(network, loss, optimizer, updater, replay, algo, lr_schedule, average, compile=True)
+        before = [{k: v.clone() for k, v in module.state_dict().items()} for module in (network, loss)]
+        priorities, rng = replay.sampler.priorities.clone() if algo.prioritized else None, torch.get_rng_state()
+        learner.compile_ahead(make_env(make_scenario("dynamic"), 3, seed=0), make_transitions(algo))
+        assert counter.frame_count == 1
+        after = [module.state_dict() for module in (network, loss)]
+        assert all(torch.equal(v, b[k]) for b, a in zip(before, after, strict=True) for k, v in a.items())
+        assert not optimizer.state and torch.equal(torch.get_rng_state(), rng)
+        assert not algo.prioritized or torch.equal(replay.sampler.priorities, priorities)
+        with torch._dynamo.config.patch(error_on_recompile=True):
+            losses = [learner.step(minibatch) for _ in range(2) for minibatch in learner.minibatches()]
+        assert counter.frame_count == 1 and torch.stack(losses).isfinite().all()
+        assert not torch.equal(network.state_dict()["head.weight"], before[0]["head.weight"])
+    finally:
+        torch._dynamo.reset()

@@ -285,6 +285,14 @@ class Minibatch(NamedTuple):
     index: torch.Tensor  # the transitions' slots in the replay memory
 
 
+def copies(tensors: list[torch.Tensor]) -> list[torch.Tensor]:
+    """Detached copies of `tensors`, parameters staying parameters (a compiled graph's guards tell them apart)."""
+    return [
+        torch.nn.Parameter(t.detach().clone(), t.requires_grad) if isinstance(t, torch.nn.Parameter) else t.clone()
+        for t in tensors
+    ]
+
+
 class Learner:
     """One gradient step per minibatch: the update of `update` (DQNLoss's double-DQN targets and loss, backward,
     clipping, the optimizer's step) written as one function of plain tensors, compiled with `compile` into one
@@ -314,6 +322,11 @@ class Learner:
         slot = {id(value): key for key, value in online.items()}  # the loss holds the network's own parameters
         self.target = [target[slot[id(param)]] for param in self.params]  # updated in place by `updater`
         self.adam = algo.optimizer is Optimizer.adam
+        # Adam's constants, read here: in the graph a read of the optimizer's param group guards on its lr too, which
+        # an lr schedule changes at every update (a recompile each time)
+        group = optimizer.param_groups[0]
+        self.betas, self.eps = (group["betas"], group["eps"]) if self.adam else ((0.0, 0.0), 0.0)
+        self.compiled = compile
         self.step_fn = torch.compile(self._step, dynamic=False) if compile else self._step
         self.buffers: dict[str, torch.Tensor] = {}  # minibatch tensors, read into again for each batch
 
@@ -351,6 +364,30 @@ class Learner:
         if buffer is None or buffer.shape[0] != index.numel():
             buffer = self.buffers[name] = tensor.new_empty((index.numel(), *tensor.shape[1:]))
         return torch.index_select(tensor, 0, index, out=buffer)
+
+    def compile_ahead(self, env: NavigationEnv, transitions: Callable[[TensorDictBase], TensorDictBase]) -> None:
+        """Build the compiled update's graph now, on zero minibatches shaped as `env`'s transitions and on copies
+        of the parameters and optimizer state, so that a run compiles it while its collector process compiles the
+        worlds, not after. The weights, the optimizer, the memory and every random generator stay as they were;
+        eager (`compile=False`): nothing to do."""
+        if not self.compiled:
+            return
+        fake = env.fake_tensordict()  # zeros with the specs' shapes and dtypes, drawn from no generator
+        batch = transitions(fake.unsqueeze(-1).expand(*fake.shape, self.algo.n_step + 1).clone())
+        index = torch.zeros(self.algo.batch_size, dtype=torch.long)
+        minibatch = self._read(batch, index, None)
+        if isinstance(self.replay.sampler, PrioritySampler):
+            minibatch = minibatch._replace(weight=torch.ones(self.algo.batch_size))
+        params, target = copies(self.params), copies(self.target)
+        moments = [[], [], []]
+        if self.adam:  # Adam's state as `_moments` holds it, without creating it in the optimizer
+            keys = ("exp_avg", "exp_avg_sq", "step")
+            zero = lambda p: dict(zip(keys, (torch.zeros_like(p), torch.zeros_like(p), torch.tensor(0.0)), strict=True))
+            states = [self.optimizer.state.get(p) or zero(p) for p in self.params]
+            moments = [[state[key].clone() for state in states] for key in keys]
+        lr = torch.tensor(self.optimizer.param_groups[0]["lr"], dtype=torch.float64)
+        self.step_fn(params, target, *moments, lr, minibatch)
+        self.buffers.clear()  # sized again by the first real read
 
     def _moments(self) -> tuple[list[torch.Tensor], list[torch.Tensor], list[torch.Tensor]]:
         """Adam's `exp_avg`, `exp_avg_sq` and `step` per parameter, created as `torch.optim.Adam` creates them (its
@@ -401,12 +438,11 @@ class Learner:
             total = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
             scale = torch.clamp(self.algo.grad_clip / (total + 1e-6), max=1.0)
             grads = [g * scale for g in grads]
-        group = self.optimizer.param_groups[0]
         if not self.adam:
             for param, grad in zip(params, grads, strict=True):
                 param.sub_(lr.float() * grad)
             return loss_value, td_error
-        beta1, beta2 = group["betas"]
+        (beta1, beta2), eps = self.betas, self.eps
         for param, grad, exp_avg, exp_avg_sq, step in zip(params, grads, exp_avgs, exp_avg_sqs, steps, strict=True):
             step.add_(1)
             exp_avg.lerp_(grad, 1 - beta1)
@@ -414,7 +450,7 @@ class Learner:
             count = step.double()
             step_size = (lr / (1 - beta1**count)).float()
             correction2_sqrt = ((1 - beta2**count) ** 0.5).float()
-            param.sub_(step_size * (exp_avg / (exp_avg_sq.sqrt() / correction2_sqrt + group["eps"])))
+            param.sub_(step_size * (exp_avg / (exp_avg_sq.sqrt() / correction2_sqrt + eps)))
         return loss_value, td_error
 
     def _update_target(self) -> None:

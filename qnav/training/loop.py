@@ -170,6 +170,7 @@ def train(
     )
     transitions = make_transitions(algo)
     checkpoint.resume_collection(parts, collector)
+    parts.learner.compile_ahead(parts.env, transitions)  # while the collector process builds its worlds' graphs
 
     bar = tqdm(
         total=progress.frames + max(remaining, 0),
