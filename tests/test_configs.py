@@ -1,29 +1,22 @@
-"""Every option of every config group composes into a valid, typed config (Hydra's compose API)."""
+"""Configs: every option of every config group composes into a valid, typed config (Hydra's compose API), the
+scenario group is qnav.sim's presets, and values no world can have fail at once, naming the field."""
 
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
+from qnav.agents.config import ShapingConfig
+from qnav.cli import help as command_help
 from qnav.cli import schema
+from qnav.sim import PRESETS, ConfigError, World, make_scenario
 
 CONF = Path(schema.CONF_DIR)
-GROUPS = [
-    "scenario",
-    "recipe",
-    "shaping",
-    "reward",
-    "network",
-    "epsilon",
-    "algo",
-    "collector",
-    "tracking",
-    "experiment",
-]
-GROUPS.append("debug")
-OPTIONS = [
+GROUPS = ["recipe", "shaping", "reward", "network", "epsilon", "algo", "collector", "tracking", "experiment", "debug"]
+OPTIONS = [("scenario", name) for name in PRESETS] + [
     (g, p.relative_to(CONF / g).with_suffix("").as_posix()) for g in GROUPS for p in sorted((CONF / g).rglob("*.yaml"))
 ]
 
@@ -77,11 +70,25 @@ def test_other_primary_configs_compose(name):
     assert make(name=name) is not None
 
 
-@pytest.mark.parametrize("preset", ["stationary", "dynamic", "waterworld"])
-def test_conf_presets_equal_the_python_presets(preset):
-    from qnav.sim import make_scenario
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_the_scenario_group_is_the_python_presets(preset):
+    """`scenario=<name>` composes qnav.sim's preset, field for field: there is no second copy to drift."""
+    assert make(f"scenario={preset}").scenario == PRESETS[preset] == make_scenario(preset)
+    assert not (CONF / "scenario").exists()  # the presets are set in qnav/sim/config.py only
 
-    assert make(f"scenario={preset}").scenario == make_scenario(preset)
+
+def test_a_preset_field_is_an_override():
+    cfg = make("scenario=stationary", "scenario.n_obstacles=40", "scenario.sensor.n_rays=16")
+    assert (cfg.scenario.n_obstacles, cfg.scenario.n_targets, cfg.scenario.sensor.obs_dim) == (40, 30, 82)
+    assert PRESETS["stationary"].n_obstacles == 30  # composing copies the preset
+    with pytest.raises(ConfigCompositionException, match="n_obstacle"):
+        make("scenario.n_obstacle=3")
+
+
+def test_help_lists_every_option_of_the_groups():
+    shown = command_help.show("train", "train a DQN", [])
+    assert f"  scenario: {', '.join(sorted(PRESETS))}\n" in shown and "schema" not in shown
+    assert "  recipe: dqn/stationary, dqn/waterworld\n" in shown and "  debug: tiny\n" in shown
 
 
 def test_training_shapes_the_safety_penalty_and_the_paper_does_not():
@@ -103,7 +110,6 @@ def test_training_shapes_the_safety_penalty_and_the_paper_does_not():
 
 
 def test_a_presets_recipe_is_one_file_that_its_algorithm_and_scenario_pick():
-    from qnav.agents.config import ShapingConfig
 
     defaults = make()
     assert defaults.shaping == ShapingConfig(safety_scale=3.0)  # train.yaml's, for a scenario without a recipe
@@ -153,3 +159,61 @@ def test_each_shipped_brain_was_trained_with_what_its_preset_trains_with_today(n
     # fields added after the brain was trained are absent from its record; they default to what it had then
     changed = {k: (v, today[k]) for k, v in shipped.items() if v != today.get(k, v)}
     assert not changed, f"(shipped, today): {changed}"
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        ({"n_obstacles": -1}, "n_obstacles"),
+        ({"n_targets": -3}, "n_targets"),
+        ({"n_objects": -1, "n_targets": None, "n_obstacles": None}, "n_objects"),
+        ({"n_targets": 600, "n_obstacles": 600}, "n_targets + n_obstacles"),
+        ({"sensor": {"max_range": 0.0}}, "sensor.max_range"),
+        ({"sensor": {"n_rays": 0}}, "sensor.n_rays"),
+        ({"layout": "custom", "walls": [[10, 10, 900, 10]]}, "walls[0]"),
+        ({"layout": "custom", "walls": [[10, 10, 10, 10]]}, "walls[0]"),
+        ({"layout": "custom", "walls": []}, "walls"),
+        ({"damping": 1.0}, "damping"),
+        ({"object_speed": -1.0}, "object_speed"),
+        ({"robot_start": [900.0, 10.0]}, "robot_start"),
+        ({"max_steps": 0}, "max_steps"),
+        ({"reward": {"safety_penalty": -1.0}}, "reward.safety_penalty"),
+        ({"layout": "ofice"}, "layout"),
+    ],
+)
+def test_bad_values_name_the_field(overrides, field):
+    with pytest.raises((ConfigError, ValueError)) as error:
+        make_scenario("dynamic", **overrides)
+    assert field in str(error.value) or (field == "layout" and "ofice" in str(error.value))
+
+
+def test_unknown_field_and_preset():
+    with pytest.raises(ConfigError, match="n_obstacle: unknown field"):
+        make_scenario("dynamic", n_obstacle=3)
+    with pytest.raises(ConfigError, match="unknown preset 'dynamc'"):
+        make_scenario("dynamc")
+
+
+def test_num_worlds_must_be_positive():
+    with pytest.raises(ConfigError, match="num_worlds"):
+        World(make_scenario("dynamic"), 0)
+
+
+def test_presets_are_as_world_md_says():
+    stationary, dynamic = make_scenario("stationary"), make_scenario("dynamic")
+    assert (stationary.n_targets, stationary.n_obstacles, stationary.object_speed) == (30, 30, 0.0)
+    assert (dynamic.n_targets, dynamic.n_obstacles, dynamic.object_speed) == (25, 25, 2.5)
+    for c in (stationary, dynamic):
+        assert (c.layout.value, c.obstacle_contact.value, c.respawn.value, c.max_steps) == (
+            "office",
+            "terminate",
+            "immediate",
+            1000,
+        )
+        assert (c.sensor.n_rays, c.sensor.max_range, c.sensor.circle_range.value, c.sensor.normalize_velocity) == (
+            30,
+            120,
+            "surface",
+            True,
+        )
+        assert c.sensor.obs_dim == 152 and c.safety_distance == 15

@@ -8,6 +8,7 @@ import inspect
 import re
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
@@ -70,22 +71,31 @@ def fields_of(node: DictConfig, prefix: str = "") -> list[tuple[str, str, str]]:
     return rows
 
 
+def group_options(loader: Any, group: str) -> list[str]:
+    """A config group's options, from conf/ and the ConfigStore alike (the scenario presets are qnav.sim's), those of
+    its subgroups as `sub/option`; the dataclasses' `schema` entries are no option."""
+    options = [option for option in loader.get_group_options(group) if option != "schema"]
+    for sub in loader.list_groups(group):
+        options += [f"{sub}/{option}" for option in group_options(loader, f"{group}/{sub}")]
+    return sorted(options)
+
+
 def show(command: str, doc: str, overrides: list[str]) -> str:
     from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
 
     from qnav.cli import schema
 
     config_name = CONFIG_NAMES.get(command, command)
     schema.register(config_name)
-    with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
-        cfg = compose(config_name, overrides=overrides)
     groups, conf = [], Path(schema.CONF_DIR)
     defaults = OmegaConf.to_container(OmegaConf.load(conf / f"{config_name}.yaml").defaults)
     listed = {key.removeprefix("optional ") for entry in defaults if isinstance(entry, dict) for key in entry}
-    for group in sorted(p.name for p in conf.iterdir() if p.is_dir() and p.name != "hydra"):
-        options = sorted(p.relative_to(conf / group).with_suffix("").as_posix() for p in (conf / group).rglob("*.yaml"))
-        if group in listed:  # the primary config's defaults list it (reward and experiment default to null)
-            groups.append(f"  {group}: {', '.join(options)}")
+    with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
+        cfg = compose(config_name, overrides=overrides)
+        loader = GlobalHydra.instance().config_loader()
+        for group in sorted(set(loader.list_groups("")) & listed - {"hydra"}):  # reward, experiment: null first
+            groups.append(f"  {group}: {', '.join(group_options(loader, group))}")
     rows = fields_of(cfg)
     width = min(max(len(f"{n} = {v}") for n, v, _ in rows), 56)
     lines = [f"qnav {command}: {doc}", ""]

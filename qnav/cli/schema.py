@@ -31,7 +31,7 @@ from qnav.eval import protocol
 from qnav.eval.metrics import POOL_IGNORE
 from qnav.eval.protocol import DEV_SEEDS, REPORT_SEEDS, TUNE_SEEDS
 from qnav.planning import PLANNERS, Mode, PlannerConfig
-from qnav.sim.config import ConfigError, RewardConfig, ScenarioConfig
+from qnav.sim.config import PRESETS, ConfigError, RewardConfig, ScenarioConfig
 from qnav.tracking.config import Direction, StoreConfig, TrackingConfig
 from qnav.training.config import TrainConfig
 
@@ -418,11 +418,13 @@ SCHEMAS = {  # primary config -> its dataclass (conf/<name>.yaml lists <name>_sc
 
 
 def register(command: str = "train") -> None:
-    """Put the schemas (and, for the sweepable commands, the sweeps) into Hydra's ConfigStore."""
+    """Put the schemas, the scenario presets (and, for the sweepable commands, the sweeps) into Hydra's
+    ConfigStore."""
     # run dirs end in a token of their own: two commands started in the same second never share one
     OmegaConf.register_new_resolver("qnav_run_id", lambda: secrets.token_hex(2), use_cache=True, replace=True)
     cs = ConfigStore.instance()
-    cs.store(group="scenario", name="schema", node=ScenarioConfig)
+    for name, preset in PRESETS.items():  # the `scenario` group is qnav.sim's presets, the one place they are set
+        cs.store(group="scenario", name=name, node=preset)
     cs.store(group="reward", name="schema", node=RewardConfig, package="scenario.reward")
     for config_name, node in SCHEMAS.items():
         cs.store(name=f"{config_name}_schema", node=node)

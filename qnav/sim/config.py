@@ -387,7 +387,8 @@ def _merge(base: Any, overrides: dict[str, Any], prefix: str = "") -> Any:
     return replace(base, **changes)
 
 
-PRESETS: dict[str, ScenarioConfig] = {}
+PRESETS: dict[str, ScenarioConfig] = {}  # the one definition of the presets: `qnav.cli` makes them Hydra's `scenario`
+# group (`qnav train scenario=stationary`), docs/world.md's table describes them
 
 
 def _preset(config: ScenarioConfig) -> ScenarioConfig:
@@ -395,6 +396,7 @@ def _preset(config: ScenarioConfig) -> ScenarioConfig:
     return config
 
 
+# The paper's experiment 1: the office, 60 stationary objects (30 targets, 30 obstacles); contact ends the episode.
 _preset(
     ScenarioConfig(
         name="stationary",
@@ -404,11 +406,14 @@ _preset(
         reward=RewardConfig(safety_penalty=0.1),
     )
 )
+# The paper's experiment 2: the office, 50 moving objects (25 targets, 25 obstacles, per-axis speed up to 2.5).
 _preset(
     ScenarioConfig(
         name="dynamic", n_targets=25, n_obstacles=25, object_speed=2.5, reward=RewardConfig(safety_penalty=0.1)
     )
 )
+# The original REINFORCEjs WaterWorld, number for number: an open 700 x 500 box, 50 items of random type, clamped
+# borders, trickle refill and ageing, the demo's eyes and item test, raw velocities, +1 / -1 only.
 _preset(
     ScenarioConfig(
         name="waterworld",
@@ -434,9 +439,10 @@ _preset(
         reward=RewardConfig(),
     )
 )
-
-
-for _name, _speed in (("office_goal_static", 0.0), ("office_goal_dynamic", 2.5)):  # the goal task (issue 6)
+# The goal task: start at a random free pose, reach a goal out of sight (through a doorway) within 500 steps among
+# 20 obstacles, still or moving at up to 2.5 per tick and axis; contact ends the episode. The goal shows on the
+# laser as a target; progress pays about +1 over a typical path.
+for _name, _speed in (("office_goal_static", 0.0), ("office_goal_dynamic", 2.5)):
     _preset(
         ScenarioConfig(
             name=_name,
