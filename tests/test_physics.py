@@ -210,9 +210,12 @@ def test_spawn_is_free_of_walls_and_robot():
     assert math.isclose(world.obj_target.float().mean().item(), 0.5)
 
 
-def test_unrolled_wall_push_matches_the_general_push():
-    """`segment_push_walls` (one segment at a time, axis-aligned segments special-cased) gives `segment_push`'s
-    values bitwise, for the office walls and for slanted custom segments, near walls and across them."""
+@pytest.mark.parametrize("traced", [False, True])
+def test_unrolled_wall_push_matches_the_general_push(traced, monkeypatch):
+    """`segment_push_walls` gives `segment_push`'s values bitwise, for the office walls and for slanted custom
+    segments, near walls and across them: in the form graphs trace (one segment at a time, axis-aligned segments
+    special-cased; here by posing as a trace) and the eager one (all segments at once)."""
+    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: traced)
     segments = torch.tensor(
         [
             *([0, 0, 700, 0], [700, 0, 700, 500], [100, 100, 300, 100], [300, 100, 300, 400], [300, 400, 100, 400]),

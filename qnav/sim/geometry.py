@@ -210,6 +210,8 @@ class Walls:
         back_x, back_y = -seg_e[:, 1] / seg_len, seg_e[:, 0] / seg_len
         rows = torch.stack((seg_a[:, 0], seg_a[:, 1], seg_e[:, 0], seg_e[:, 1], back_x, back_y), -1)
         self.consts: Sequence[tuple[float, ...]] = [tuple(row) for row in rows.cpu().tolist()]
+        # (7, S): start x, y, end - start x, y, squared length, the unit normal back x, y (`_push_all`'s)
+        self.table = torch.stack((*rows.unbind(-1)[:4], self.len2, *rows.unbind(-1)[4:]))
         self.kinds: Sequence[str] = ["h" if ey == 0 else "v" if ex == 0 else "g" for _, _, ex, ey, _, _ in self.consts]
 
 
@@ -286,7 +288,12 @@ def segment_push_world_walls(
 ) -> tuple[Tensor, Tensor]:
     """`segment_push_walls` with every world's own segments: circles (B,) or (B, N) against the segments near
     them in their world's plan (`WorldWalls.near`) at once, as `segment_push` computes it."""
-    ax, ay, ex, ey, len2, back_x, back_y = walls.near(px, py).unbind(0)  # (B, ..., M) each
+    return _push_all(px, py, qx, qy, radius, *walls.near(px, py).unbind(0))  # (B, ..., M) each
+
+
+def _push_all(px, py, qx, qy, radius, ax, ay, ex, ey, len2, back_x, back_y) -> tuple[Tensor, Tensor]:
+    """`segment_push`'s float ops for circles at (px, py) (...) that came from (qx, qy) against segments given by
+    their constants (`Walls.table`'s rows), (S,) for all circles or (..., S) each circle's own."""
     rx, ry = px[..., None] - ax, py[..., None] - ay  # (..., S)
     t = ((rx * ex + ry * ey) / len2).clamp(0, 1)
     dx, dy = rx - t * ex, ry - t * ey
@@ -313,10 +320,14 @@ def segment_push_walls(
     under `torch.compile`), leaving out the terms that vanish on axis-aligned segments (their zero products),
     so the layouts' walls cost about half a general segment. Every nonzero term is the same float32
     operation as in `segment_push`, so the pushes are the same values. Every world's own walls (`WorldWalls`)
-    go to `segment_push_world_walls`.
+    go to `segment_push_world_walls`. Run eagerly (not traced by `torch.compile` or `torch.export`), it tests
+    all the walls at once instead (`_push_all`: the same values), since there each op's call costs more than
+    its loop: a few ops on (..., S) in place of some twenty per wall.
     """
     if isinstance(walls, WorldWalls):
         return walls.push(px, py, qx, qy, radius)
+    if walls.kinds and not torch.compiler.is_compiling():
+        return _push_all(px, py, qx, qy, radius, *walls.table)
     hi_x = lo_x = hi_y = lo_y = None
     for s, ((ax, ay, ex, ey, back_x, back_y), kind) in enumerate(zip(walls.consts, walls.kinds, strict=True)):
         len2 = walls.len2[s]
