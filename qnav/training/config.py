@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from omegaconf import MISSING
-
 from qnav.agents.config import (
     CollectorConfig,
     DQNConfig,
@@ -51,10 +49,13 @@ class TrainEvalConfig:
 
 @dataclass
 class TrainConfig:
-    scenario: ScenarioConfig = MISSING
-    network: NetworkConfig = MISSING
-    epsilon: EpsilonConfig = MISSING
-    algo: DQNConfig = MISSING
+    """A training run. The four groups without a default are what conf/train.yaml's defaults list chooses (Hydra
+    reads a field without a default as one it must be given)."""
+
+    scenario: ScenarioConfig
+    network: NetworkConfig
+    epsilon: EpsilonConfig
+    algo: DQNConfig
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     eval: TrainEvalConfig = field(default_factory=TrainEvalConfig)

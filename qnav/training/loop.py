@@ -46,7 +46,7 @@ from qnav.agents.exploration import ScheduledEGreedy
 from qnav.agents.networks import QNetwork
 from qnav.envs.torchrl_env import NavigationEnv
 from qnav.eval import evaluate
-from qnav.planning import Mode, with_navigator
+from qnav.planning import Mode, PlannerConfig, with_navigator
 from qnav.training.checkpoint import Checkpoint, network_record
 from qnav.training.config import TrainConfig
 
@@ -74,7 +74,7 @@ class Parts:
 
     env: NavigationEnv  # with collector processes, only the specs: each worker steps its own worlds
     workers: int  # collector processes (0: the worlds are stepped here, between updates)
-    waypoints: tuple[float, float, bool, float] | None  # planner.mode=waypoint: the guide the worlds steer by
+    guide: PlannerConfig | None  # planner.mode=waypoint: the planner of the waypoints the worlds steer by; else None
     behaviour: TensorDictModuleBase  # the actor with its exploration: what the collector acts with
     exploration: ScheduledEGreedy
     network: QNetwork  # the online network
@@ -91,16 +91,27 @@ class Parts:
         """The network the interim evaluations and the saved brain use."""
         return self.network if self.weight_average is None else self.weight_average.module
 
+    @property
+    def waypoints(self) -> tuple[float, float, bool, float] | None:
+        """`guide` as `make_env` and `make_collector` take it."""
+        return waypoints_of(self.guide)
+
+
+def waypoints_of(guide: PlannerConfig | None) -> tuple[float, float, bool, float] | None:
+    """A waypoint guide's settings as `qnav.agents.dqn`'s builders take them: (resolution, lookahead, map_obstacles,
+    map_margin); None without a guide."""
+    if guide is None:
+        return None
+    return guide.resolution, guide.lookahead, guide.map_obstacles, guide.map_margin
+
 
 def build(cfg: TrainConfig) -> Parts:
     """Every part of a DQN run, from its config: TorchRL's builders in `qnav.agents.dqn`, wired."""
-    algo, planner, workers = cfg.algo, cfg.planner, cfg.collector.workers
-    waypoints = None
-    if planner.mode is Mode.waypoint:
-        waypoints = (planner.resolution, planner.lookahead, planner.map_obstacles, planner.map_margin)
+    algo, workers = cfg.algo, cfg.collector.workers
+    guide = cfg.planner if cfg.planner.mode is Mode.waypoint else None
     trained_on = cfg.shaping.apply(cfg.scenario)  # shaped; the interim evaluations and the brain: cfg.scenario
     device, compile_here = torch.device(cfg.collector.device), cfg.collector.compile_sim and not workers
-    env = make_env(trained_on, cfg.collector.num_envs, device, cfg.seed, compile_here, waypoints)
+    env = make_env(trained_on, cfg.collector.num_envs, device, cfg.seed, compile_here, waypoints_of(guide))
     actor = make_actor(env, cfg.network)
     behaviour, exploration = make_exploration(actor, env, cfg.epsilon)
     loss_module, target_updater = make_loss(actor, algo)
@@ -124,7 +135,7 @@ def build(cfg: TrainConfig) -> Parts:
     return Parts(
         env=env,
         workers=workers,
-        waypoints=waypoints,
+        guide=guide,
         behaviour=behaviour,
         exploration=exploration,
         network=network,
@@ -154,38 +165,27 @@ def train(
     progress = checkpoint.resume(parts, algo.warmup_frames)
     # the steps logged after the checkpoint (or before a kill ahead of it) stand: none is logged twice
     logged_until = tracking.last_step(run_id, "train.frames_per_s") if run_id is not None else -1
-    remaining = -(-(algo.total_frames - progress.frames) // frames_per_batch) * frames_per_batch  # whole batches
-    if remaining <= 0:
+    frames_to_go = -(-(algo.total_frames - progress.frames) // frames_per_batch) * frames_per_batch  # whole batches
+    if frames_to_go <= 0:
         log.info("nothing left to train: %d of %d frames done", progress.frames, algo.total_frames)
     if parts.workers:  # worker i seeds its worlds seed + i
         log.info("collecting in %d process(es) beside the learner", parts.workers)
+    collector_state, frames_to_collect = checkpoint.collector_state(parts.workers), max(frames_to_go, frames_per_batch)
     collector = make_collector(
-        parts.env,
-        parts.behaviour,
-        cfg.collector,
-        max(remaining, frames_per_batch),
-        cfg.seed,
-        parts.waypoints,
-        checkpoint.collector_state(parts.workers),
+        parts.env, parts.behaviour, cfg.collector, frames_to_collect, cfg.seed, parts.waypoints, collector_state
     )
     transitions = make_transitions(algo)
     checkpoint.resume_collection(parts, collector)
     parts.learner.compile_ahead(parts.env, transitions)  # while the collector process builds its worlds' graphs
 
-    bar = tqdm(
-        total=progress.frames + max(remaining, 0),
-        initial=progress.frames,
-        unit="frame",
-        unit_scale=True,
-        disable=not cfg.progress,
-        desc="train",
-    )
+    total, shown = progress.frames + max(frames_to_go, 0), cfg.progress
+    bar = tqdm(total=total, initial=progress.frames, unit="frame", unit_scale=True, disable=not shown, desc="train")
     next_checkpoint = progress.frames + cfg.tracking.checkpoint_every
     interim_every = cfg.eval.interim_every
     next_interim = progress.frames + interim_every
-    started, start_frames, first_batch = time.perf_counter(), progress.frames, progress.batches + 1
+    started_at, frames_at_start, first_batch = time.perf_counter(), progress.frames, progress.batches + 1
     try:  # the collector's processes end with the run, whatever ends it (Ctrl-C included)
-        for progress.batches, batch in enumerate(collector if remaining > 0 else [], start=first_batch):
+        for progress.batches, batch in enumerate(collector if frames_to_go > 0 else [], start=first_batch):
             # collect: a batch of frames_per_batch frames from the behaviour policy, which explores less with each
             frames_in_batch = batch.numel()
             progress.frames += frames_in_batch
@@ -195,31 +195,25 @@ def train(
             parts.replay.extend(transitions(batch))
 
             # update: updates_per_batch minibatches once the warm-up is filled
-            losses = []
+            batch_losses = []
             if progress.frames >= progress.learning_starts:
                 if algo.prioritized:
                     parts.replay.sampler.beta = algo.beta(progress.frames)
                 for minibatch in parts.learner.minibatches():
-                    losses.append(parts.learner.step(minibatch))
+                    batch_losses.append(parts.learner.step(minibatch))
                     progress.updates += 1
             if parts.workers:  # the collector processes act with the new weights and epsilon
                 collector.update_policy_weights_()
 
             # log
             if progress.batches % cfg.tracking.log_every == 0:
-                frames_per_s = (progress.frames - start_frames) / (time.perf_counter() - started)
-                row = batch_row(batch, parts, losses, frames_per_s)
+                frames_per_s = (progress.frames - frames_at_start) / (time.perf_counter() - started_at)
+                row = batch_row(batch, parts, batch_losses, frames_per_s)
                 progress.history.append({"frames": progress.frames, **row})
                 if progress.frames > logged_until:
                     metrics = {f"train.{k}": v for k, v in row.items()}
                     mlflow.log_metrics(metrics, step=progress.frames, synchronous=False)
-                bar.set_postfix(
-                    r=f"{row['reward_per_step']:+.4f}",
-                    tgt=f"{row['targets_per_1k']:.1f}",
-                    cnt=f"{row['contacts_per_1k']:.1f}",
-                    eps=f"{row['epsilon']:.2f}",
-                    refresh=False,
-                )
+                bar.set_postfix(bar_postfix(row), refresh=False)
             bar.update(frames_in_batch)
 
             # evaluate and checkpoint
@@ -238,7 +232,7 @@ def train(
     finally:
         bar.close()
         collector.shutdown()
-    elapsed = time.perf_counter() - started
+    elapsed = time.perf_counter() - started_at
     if run_id is not None:  # what a store that went away missed (its retries spent) is logged now, from the history
         tracking.catch_up(run_id, progress.history, "train.")
     log.info("trained %d frames, %d updates in %.0f s", progress.frames, progress.updates, elapsed)
@@ -250,10 +244,20 @@ def train(
         seconds=elapsed,
         history=progress.history,
         brain_dir=brain_dir,
-        frames_per_s=(progress.frames - start_frames) / max(elapsed, 1e-9),
+        frames_per_s=(progress.frames - frames_at_start) / max(elapsed, 1e-9),
         updates=progress.updates,
         network=parts.brain,
     )
+
+
+def bar_postfix(row: dict[str, float]) -> dict[str, str]:
+    """What the progress bar shows of a batch's log row: reward per step, targets and contacts per 1k, epsilon."""
+    return {
+        "r": f"{row['reward_per_step']:+.4f}",
+        "tgt": f"{row['targets_per_1k']:.1f}",
+        "cnt": f"{row['contacts_per_1k']:.1f}",
+        "eps": f"{row['epsilon']:.2f}",
+    }
 
 
 def batch_row(batch: TensorDictBase, parts: Parts, losses: list[torch.Tensor], frames_per_s: float) -> dict:
