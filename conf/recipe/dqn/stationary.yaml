@@ -12,5 +12,5 @@ shaping:  # training only: the final evaluation scores the preset's own reward (
 algo:
   loss: l2  # the squared TD error, not smooth L1: the rare contact behind a target, hidden until the target is
   # caught, weighs what it costs
-  total_frames: 7000000  # not the defaults' 8M: the same results, in a run that fits 15 minutes
+  total_frames: 7000000  # not the defaults' 8M: 7M reach the same results in less time (docs/results/agent.md)
   ema_decay: 0.9995  # the brain: an average of the online weights (half-life ~1,400 updates), a third more reward
