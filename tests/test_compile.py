@@ -1,6 +1,7 @@
 """The compiled tick (fused ray casting) gives the eager tick's results."""
 
 from functools import partial
+from pathlib import Path
 
 import pytest
 import torch
@@ -51,6 +52,19 @@ def test_the_ahead_of_time_ticks_results_are_nested_as_the_ticks():
     results = ((leaves[0], leaves[1]), leaves[2], None, (leaves[4],), leaves[5])
     rebuilt = aot.rebuilder(results)(leaves)
     assert rebuilt == results and rebuilt[0][1] is leaves[1] and rebuilt[4] is leaves[5]
+
+
+def test_the_packages_and_the_kernel_live_where_inductor_keeps_its_cache(monkeypatch, tmp_path):
+    """`aot.cache_dir` finds inductor's cache directory by inductor's own rule, without importing inductor."""
+    from torch._inductor.runtime.cache_dir_utils import default_cache_dir
+
+    monkeypatch.delenv("TORCHINDUCTOR_CACHE_DIR", raising=False)
+    assert aot.cache_dir() == Path(default_cache_dir()).absolute()
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", "inductor")
+    assert aot.cache_dir() == tmp_path / "inductor"
+    assert aot.cache_path("dynamic").parent == tmp_path / "inductor" / "qnav_aot"
+    assert native.library_path("cc").parent == tmp_path / "inductor" / "qnav_native"
 
 
 @pytest.mark.slow

@@ -2,6 +2,7 @@
 unrelated directory with the conf/, sweeps/ and brains the build ships. The light core: `import qnav` and the
 Gymnasium envs need none of the platform's libraries."""
 
+import os
 import subprocess
 import sys
 import zipfile
@@ -13,13 +14,14 @@ REPO = Path(__file__).resolve().parents[1]
 PLATFORM = ("torchrl", "tensordict", "mlflow", "hydra", "omegaconf", "pandas", "optuna", "scipy", "safetensors")
 LIGHT_USE = """
 import sys, gymnasium as gym, qnav
-env = gym.make("qnav/Navigation-v0", compile_sim=False)  # the default compiles where a package is built: slower
+env = gym.make("qnav/Navigation-v0")  # the default, with no package built (an empty cache directory)
 env.reset(seed=0)
 env.step(0)
-envs = gym.make_vec("qnav/Navigation-v0", num_envs=8)
+envs = gym.make_vec("qnav/Navigation-v0", num_envs=64)
 envs.reset(seed=0)
-envs.step([0] * 8)
-print(" ".join(sorted({name.split(".")[0] for name in sys.modules})))
+envs.step([0] * 64)
+inductor = {"inductor" for name in sys.modules if name.startswith("torch._inductor")}
+print(" ".join(sorted({name.split(".")[0] for name in sys.modules} | inductor)))
 """
 TINY = ["debug=tiny", "collector.workers=0"]  # conf/debug/tiny.yaml, the wheel's own copy; the learner alone
 
@@ -56,12 +58,14 @@ def test_an_installed_wheel_has_its_configs_sweeps_and_brains(tmp_path):
     assert "qnav/brains/dynamic/brain.safetensors" in names
 
 
-def test_import_qnav_and_gym_make_import_none_of_the_platform():
-    used = subprocess.run([sys.executable, "-c", LIGHT_USE], capture_output=True, text=True, timeout=300)
+def test_import_qnav_and_gym_make_import_none_of_the_platform(tmp_path):
+    env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(tmp_path)}
+    used = subprocess.run([sys.executable, "-c", LIGHT_USE], capture_output=True, text=True, timeout=300, env=env)
     assert used.returncode == 0, used.stderr[-2000:]
     imported = set(used.stdout.split())
     assert "torch" in imported and "gymnasium" in imported
     assert not imported & set(PLATFORM), imported & set(PLATFORM)
+    assert "inductor" not in imported  # seconds to import: the uncompiled envs start without it
 
 
 def test_the_core_requires_torch_numpy_and_gymnasium_only():
@@ -84,6 +88,7 @@ def test_version_and_a_command_whose_extra_is_missing():
     assert refused.stderr.strip().splitlines()[-1] == "qnav train needs hydra: pip install 'qnav[platform]'"
 
 
+@pytest.mark.subprocess
 def test_the_simulator_imports_with_torch_alone():
     bare = "import sys; sys.modules['gymnasium'] = None; from qnav.sim import World, make_scenario; "
     bare += "print(World(make_scenario('dynamic'), 2, seed=0).step(__import__('torch').zeros(2, dtype=int)).obs.shape)"

@@ -8,8 +8,11 @@ a package in inductor's cache directory, from which later worlds of that scenari
 
 from __future__ import annotations
 
+import getpass
 import hashlib
 import os
+import platform
+import re
 import tempfile
 import warnings
 from collections.abc import Callable
@@ -21,18 +24,38 @@ from torch import Tensor
 SOURCES = Path(__file__).parent  # the simulator's code: a change to any of it builds anew
 
 
+def cache_dir() -> Path:
+    """Inductor's cache directory, found by inductor's rule (`TORCHINDUCTOR_CACHE_DIR`, else `torchinductor_<user>`
+    in the temporary directory) without importing inductor, which takes seconds: looking for a package or the C
+    kernel costs an uncompiled world's start nothing."""
+    root = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
+    if root is None:
+        try:
+            user = getpass.getuser()
+        except (KeyError, ModuleNotFoundError, OSError):
+            user = f"uid_{os.getuid()}" if hasattr(os, "getuid") else "unknown_user"
+        root = os.path.join(tempfile.gettempdir(), "torchinductor_" + re.sub(r'[\\/:*?"<>|]', "_", user))
+    return Path(root).absolute()
+
+
+def cpu_flags() -> str:
+    """The CPU's feature flags (its instruction sets: what inductor's kernels are built for), as the OS lists them."""
+    try:
+        cpuinfo = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor()
+    return next((line for line in cpuinfo.splitlines() if line.startswith(("flags", "Features"))), "")
+
+
 def cache_path(key: str) -> Path:
     """Where the package of `key` lives: inductor's cache directory, named by everything its code depends on."""
-    from torch._inductor.cpu_vec_isa import pick_vec_isa  # imported on use: inductor is slow to import
-    from torch._inductor.runtime.cache_dir_utils import cache_dir
-
     digest = hashlib.sha256()
-    machine = (torch.__version__, str(pick_vec_isa()), str(torch.get_num_threads()))  # the kernels' instruction set
+    machine = (torch.__version__, platform.machine(), cpu_flags(), str(torch.get_num_threads()))
     for part in (*machine, key):
         digest.update(part.encode())
     for source in sorted(SOURCES.glob("*.py")):
         digest.update(source.read_bytes())
-    return Path(cache_dir()) / "qnav_aot" / f"{digest.hexdigest()[:32]}.pt2"
+    return cache_dir() / "qnav_aot" / f"{digest.hexdigest()[:32]}.pt2"
 
 
 class _Tick(torch.nn.Module):

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import torch
 
+from qnav.sim import aot
+
 SOURCE = r"""
 #include <math.h>
 #include <stdint.h>
@@ -167,10 +169,8 @@ def _flags() -> list[str]:
 
 def library_path(compiler: str) -> Path:
     """Where the built kernel lives: inductor's cache directory, named by its source, flags and machine."""
-    from torch._inductor.runtime.cache_dir_utils import cache_dir  # imported on use: inductor is slow to import
-
     key = "\n".join((SOURCE, compiler, *_flags(), platform.machine(), platform.system()))
-    return Path(cache_dir()) / "qnav_native" / f"sense_{hashlib.sha256(key.encode()).hexdigest()[:32]}.so"
+    return aot.cache_dir() / "qnav_native" / f"sense_{hashlib.sha256(key.encode()).hexdigest()[:32]}.so"
 
 
 @cache
