@@ -198,11 +198,11 @@ def test_the_default_single_env_compiles_where_the_package_is_built_and_says_so(
     from qnav.envs import gym_env
 
     made = []
-    monkeypatch.setattr(gym_env, "World", lambda scenario, b, device, seed, compile: made.append(compile))
+    monkeypatch.setattr(gym_env, "World", lambda scenario, b, device, seed, compile, **_: made.append(compile))
     package = tmp_path / "tick.pt2"
     monkeypatch.setattr(gym_env.aot, "cache_path", lambda key: package)
     scenario = gym_env.make_scenario("dynamic")
-    with pytest.warns(UserWarning, match="steps its world eagerly"):
+    with pytest.warns(UserWarning, match="steps its world uncompiled"):
         gym_env.single_world(scenario, "cpu", None)  # no package: eager, and a warning names compile_sim=True
     gym_env.single_world(scenario, "cpu", True)  # builds it: the build says so, and how long it usually takes
     assert "building the compiled tick of scenario 'dynamic'" in capsys.readouterr().err
@@ -210,6 +210,22 @@ def test_the_default_single_env_compiles_where_the_package_is_built_and_says_so(
     gym_env.single_world(scenario, "cpu", None)  # built: the default compiles
     gym_env.single_world(scenario, "cpu", False)
     assert made == [False, True, True, False]
+
+
+def test_a_compiling_vector_env_says_so_and_how_long_it_took(monkeypatch, capsys):
+    from qnav.envs import gym_env
+
+    eager = gym_env.World  # the compile itself is the slow tests'; here its messages
+    monkeypatch.setattr(gym_env, "World", lambda *args, compile, **kwargs: eager(*args, compile=False, **kwargs))
+    envs = gym.make_vec(qnav.GYM_ID, num_envs=4, scenario="stationary", compile_sim=True)
+    said = capsys.readouterr().err
+    assert "compiling the simulator for 4 worlds of scenario 'stationary'" in said and "about a minute" in said
+    envs.reset(seed=0)
+    envs.step(np.zeros(4, dtype=np.int64))
+    envs.step(np.zeros(4, dtype=np.int64))
+    assert capsys.readouterr().err.count("qnav: compiled in") == 1  # after the first step, which builds the tick
+    gym.make_vec(qnav.GYM_ID, num_envs=4, scenario="stationary").step(np.zeros(4, dtype=np.int64))
+    assert capsys.readouterr().err == ""  # eager: nothing to say
 
 
 @pytest.mark.slow  # 16,000 env-steps of DQN: about a minute

@@ -122,7 +122,8 @@ def measure_clients(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, fl
     timed in turn within each repeat, so that a change in the machine's load moves all of them alike."""
     steps = max(cfg.min_steps, min(cfg.max_steps, cfg.env_steps // batch))
     actions = torch.randint(0, 4, (steps, batch), generator=torch.Generator().manual_seed(0))
-    world = World(make_scenario(scenario), batch, device=cfg.device, seed=0, compile=cfg.compile)
+    # the simulator as the Gymnasium envs run it (eager: the C kernel's reading, as compiled worlds read)
+    world = World(make_scenario(scenario), batch, device=cfg.device, seed=0, compile=cfg.compile, native_reading=True)
     paths = {"sim": (world, sim_bench.time_world), **client_paths(cfg, scenario, batch)}
     given = {
         name: actions if timer in (sim_bench.time_world, _time_tensordict) else actions.numpy()

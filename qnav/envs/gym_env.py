@@ -92,13 +92,22 @@ def _info(out: StepOutput, i: int | slice) -> dict[str, Any]:
 
 
 EAGER = (
-    "qnav: gym.make('qnav/Navigation-v0') steps its world eagerly, about 200 steps/s; compile_sim=True steps about "
-    "7,600/s after a one-time build of 1-1.5 minutes (then cached, and used by default); compile_sim=False: no warning"
+    "qnav: gym.make('qnav/Navigation-v0') steps its world uncompiled, about 700-1,000 steps/s; compile_sim=True steps "
+    "about 7,600/s after a one-time build of 1-1.5 minutes (then cached, and used by default); compile_sim=False: no "
+    "warning"
+)
+
+
+COMPILING = (
+    "qnav: compiling the simulator for {} worlds of scenario {!r} (torch.compile: the resets' graphs now, the "
+    "tick's on the first step; about a minute on an idle core with a cold inductor cache, seconds from a warm one)"
 )
 
 
 def single_world(scenario: ScenarioConfig, device: str, compile_sim: bool | None) -> World:
     """The single-robot env's world; `compile_sim=None` compiles where the scenario's package is already built.
+    Uncompiled, the physics runs as eager torch ops and the laser by the C kernel (`World(native_reading=True)`):
+    the reading's some seventy small ops would cost a quarter of the tick.
 
     A build says what it does and how long it usually takes, since it is silent for a minute or more."""
     package = aot.cache_path(repr(scenario)) if torch.device(device).type == "cpu" else None  # the key World uses
@@ -107,10 +116,10 @@ def single_world(scenario: ScenarioConfig, device: str, compile_sim: bool | None
         if not compile_sim:
             warnings.warn(EAGER, UserWarning, stacklevel=4)
     if not compile_sim or package is None or package.exists():
-        return World(scenario, 1, device=device, seed=0, compile=compile_sim)
+        return World(scenario, 1, device=device, seed=0, compile=compile_sim, native_reading=True)
     print(
         f"qnav: building the compiled tick of scenario {scenario.name!r} for this CPU and torch (once per scenario "
-        f"and simulator version; 1-1.5 minutes on an idle core), cached as {package}",
+        f"and simulator version; 1-1.5 minutes on an idle core, several on a busy one), cached as {package}",
         file=sys.stderr,
         flush=True,
     )
@@ -217,17 +226,19 @@ class NavigationGymEnv(gym.Env):
     - `compile_sim`: run the simulator's tick compiled, on the CPU as an AOTInductor package (built once per
       scenario, CPU, torch and simulator version: one to one and a half minutes on an idle core, then cached under
       inductor's cache directory, `/tmp/torchinductor_<user>`) and its resets as `torch.compile`d graphs.
-      `None` (the default): compiled where this scenario's package is already built, else eager (and a warning
-      says so once).
+      `None` (the default): compiled where this scenario's package is already built, else uncompiled (and a
+      warning says so once). `False`: uncompiled: the physics as eager torch ops, the laser's reading by the C
+      kernel of `qnav.sim.native` (built once per machine in about a second by the system's C compiler; without
+      one, the torch reading), within float32 rounding of the torch reading (tests/test_raycast.py).
 
-    Which call gives which speed (one robot, `dynamic`, one CPU thread; `qnav bench`, BENCHMARKS.md):
+    Which call gives which speed (one robot, `dynamic`, one CPU thread; BENCHMARKS.md, sessions 7 and 19):
 
     | call | first start | later starts | steps/s |
     |---|---|---|---|
-    | `gym.make(id)`, no package built yet | instant | instant | about 200 (eager) |
+    | `gym.make(id)`, no package built yet | about 1 s (the C kernel, once per machine) | instant | about 700-1,000 |
     | `gym.make(id, compile_sim=True)` | builds the package: 1-1.5 min | about 6 s | about 7,600 |
     | `gym.make(id)`, the package built | about 6 s | about 6 s | about 7,600 |
-    | `gym.make(id, compile_sim=False)` | instant | instant | about 200 |
+    | `gym.make(id, compile_sim=False)` | about 1 s (the C kernel, once per machine) | instant | about 700-1,000 |
     - `**overrides`: scenario fields, e.g. `n_obstacles=40`, nested ones as dicts (`sensor={"n_rays": 16}`);
       a keyword that is no field raises `TypeError`.
 
@@ -283,6 +294,10 @@ class NavigationVectorEnv(VectorEnv):
       one world after another, and the batch's later draws come from a generator seeded by the whole list.
     - `reset(options={"reset_mask": mask})`: only the worlds where the (B,) bool array is true start anew.
     - `max_episode_steps=N` sets the scenario's `max_steps`; `spec.max_episode_steps` reads the world's limit.
+
+    Uncompiled (the default), the physics runs as eager torch ops and the reading by the C kernel, as in the
+    single env; `compile_sim=True` compiles the tick with `torch.compile` (about a minute with a cold inductor
+    cache, which it says, and how long it took).
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.SAME_STEP}
@@ -301,7 +316,11 @@ class NavigationVectorEnv(VectorEnv):
             overrides["max_steps"] = max_episode_steps
         self.scenario = scenario_of(scenario, overrides)
         self.num_envs = num_envs
-        self.world = World(self.scenario, num_envs, device=device, seed=0, compile=compile_sim)
+        self._compiling_since = None  # when compiling: the start, until the first step has built the tick's graphs
+        if compile_sim:  # silent otherwise for a minute or more
+            print(COMPILING.format(num_envs, self.scenario.name), file=sys.stderr, flush=True)
+            self._compiling_since = time.perf_counter()
+        self.world = World(self.scenario, num_envs, device=device, seed=0, compile=compile_sim, native_reading=True)
         self.single_observation_space = observation_space(self.scenario)
         self.single_action_space = spaces.Discrete(4)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
@@ -336,6 +355,9 @@ class NavigationVectorEnv(VectorEnv):
 
     def step(self, actions):
         out = self.world.step(torch.as_tensor(np.asarray(actions)))
+        if self._compiling_since is not None:
+            print(f"qnav: compiled in {time.perf_counter() - self._compiling_since:.0f} s", file=sys.stderr, flush=True)
+            self._compiling_since = None
         done = out.terminated | out.truncated
         info = _info(out, slice(None))
         if bool(done.any()):

@@ -210,8 +210,9 @@ class Walls:
         back_x, back_y = -seg_e[:, 1] / seg_len, seg_e[:, 0] / seg_len
         rows = torch.stack((seg_a[:, 0], seg_a[:, 1], seg_e[:, 0], seg_e[:, 1], back_x, back_y), -1)
         self.consts: Sequence[tuple[float, ...]] = [tuple(row) for row in rows.cpu().tolist()]
-        # (7, S): start x, y, end - start x, y, squared length, the unit normal back x, y (`_push_all`'s)
-        self.table = torch.stack((*rows.unbind(-1)[:4], self.len2, *rows.unbind(-1)[4:]))
+        # (S,) each: start x, y, end - start x, y, squared length, the unit normal back x, y (`_push_all`'s)
+        columns = (seg_a[:, 0], seg_a[:, 1], seg_e[:, 0], seg_e[:, 1], self.len2, back_x, back_y)
+        self.table = tuple(column.contiguous() for column in columns)
         self.kinds: Sequence[str] = ["h" if ey == 0 else "v" if ex == 0 else "g" for _, _, ex, ey, _, _ in self.consts]
 
 

@@ -85,10 +85,16 @@ def tick_example(physics: Physics, num_worlds: int) -> tuple[Tensor | None, ...]
 
 
 def compile_plan(
-    config: ScenarioConfig, physics: Physics, laser: Laser, space: FreeSpace, num_worlds: int, compile: bool
+    config: ScenarioConfig,
+    physics: Physics,
+    laser: Laser,
+    space: FreeSpace,
+    num_worlds: int,
+    compile: bool,
+    native_reading: bool = False,
 ) -> Graphs:
     """How the tick runs: the pure functions of `physics`, `sensing` and `spawn`, as `torch.compile`d graphs
-    when `compile` (else eagerly, the same functions).
+    when `compile` (else eagerly, the same functions, and with `native_reading` the C kernel's reading).
 
     A tick is `physics.advance` (the robot, then events and objects), the respawns (eager: few per tick, placed
     exactly), then `sensing.sense` (casting, then reading). The goal inputs (`sensor.goal_inputs`) join the reading
@@ -122,7 +128,7 @@ def compile_plan(
         fn = partial(fn, *bound, **keywords)
         return torch.compile(fn, dynamic=False, options=options) if compile else fn
 
-    use_native = compile and native.available(physics.action_deltas.device, laser.ray_dirs.shape[0])
+    use_native = (compile or native_reading) and native.available(physics.action_deltas.device, laser.ray_dirs.shape[0])
     show_beacon = config.task is Task.goal and config.goal_visible
     diagonal = config.diagonal if config.sensor.goal_inputs else None
     if num_worlds <= FEW_WORLDS:  # the tick is overhead-bound: fewer, larger graphs
@@ -162,6 +168,10 @@ class World:
     With `action_latency` k > 0, `action_queue` (B, k) holds the actions chosen and not yet applied, oldest
     first (`NO_COMMAND` at an episode's start). With `layout_pool` P > 0, `layout` (B,) is each world's plan of
     the pool, drawn again at each reset (`walls_of` gives a world's walls).
+
+    `compile`: the tick and resets as graphs (`compile_plan`). `native_reading`: an eager world on the CPU reads
+    with the C kernel of `qnav.sim.native` as compiled ones do (within 1-2 float32 ulps of the torch reading; the
+    torch reading where no C compiler builds it), the single-robot Gymnasium env's path without a build.
     """
 
     ray_directions = staticmethod(sensing.ray_directions)
@@ -173,6 +183,7 @@ class World:
         device: str | torch.device = "cpu",
         seed: int | None = None,
         compile: bool = False,
+        native_reading: bool = False,
     ) -> None:
         if num_worlds <= 0:
             raise ConfigError(f"num_worlds: must be > 0, got {num_worlds}")
@@ -204,7 +215,9 @@ class World:
         self.laser = Laser.of(c, space.seg_a, space.seg_e)
         self.ray_dirs = self.laser.ray_dirs
         self.compiled = compile
-        self.graphs = compile_plan(c, self.physics, self.laser, space, num_worlds, compile)
+        self.graphs = compile_plan(c, self.physics, self.laser, space, num_worlds, compile, native_reading)
+        # resets read as steps do: the compiled graphs, or the C kernel
+        self.fused_reading = compile or (native_reading and native.available(self.device, self.ray_dirs.shape[0]))
         self.spawn = Spawner(space, self.generator, self.graphs.free_pick)
 
         B, N = num_worlds, self.num_objects
@@ -340,7 +353,7 @@ class World:
         if self.guide is not None:
             self.guide.update(self)
         objects = self._sensed_objects(index)
-        reading = self._sense_fused(*objects) if self.compiled else self._sense_eager(*objects)
+        reading = self._sense_fused(*objects) if self.fused_reading else self._sense_eager(*objects)
         # a fresh tensor (out-of-place index_copy): earlier readings handed out stay as they were
         self.obs = self.obs.index_copy(0, index, self._with_extras(self._perceive(reading), index))
         return self.obs
@@ -444,7 +457,7 @@ class World:
         the casting loop's slots are read again eagerly."""
         n = state[0].shape[0]
         # a single world reads with a static graph
-        overflow, obs = self.graphs.sense(*(dynamic_batch(*state) if self.num_worlds > 1 else state))
+        overflow, obs = self.graphs.sense(*(dynamic_batch(*state) if self.num_worlds > 1 and self.compiled else state))
         return self._read_again_if_crowded(None if overflow is None else overflow[:n], obs[:n], lambda: state)
 
     def _read_again_if_crowded(self, overflow: Tensor | None, obs: Tensor, state) -> Tensor:
