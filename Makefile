@@ -134,9 +134,9 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q -n auto --dist worksteal $(ARGS)
 
 # The fast tier, in one process: every test that neither starts a process of its own (`subprocess`: the qnav command,
-# a probe) nor is slow or cluster.
+# a probe) nor evaluates or trains at size (`heavy`), nor is slow or cluster.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m 'not slow and not cluster and not subprocess' $(ARGS)
+	$(BIN)/python -m pytest -q -m 'not slow and not cluster and not subprocess and not heavy' $(ARGS)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow $(ARGS)

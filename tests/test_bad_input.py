@@ -182,8 +182,17 @@ def brains(tmp_path_factory):
     return root
 
 
+def tiered(cases: list[tuple[str, list[str], str]]) -> Iterator[Any]:
+    """The first case of each command in the fast tier, the others `heavy`: each case runs the command (a few
+    tenths of a second of Hydra), and all of them together took half of `make test-fast`."""
+    seen = set()
+    for command, overrides, message in cases:
+        yield pytest.param(command, overrides, message, marks=pytest.mark.heavy if command in seen else ())
+        seen.add(command)
+
+
 @pytest.mark.parametrize(
-    ("command", "overrides", "message"), CASES, ids=lambda v: " ".join(v) if isinstance(v, list) else None
+    ("command", "overrides", "message"), tiered(CASES), ids=lambda v: " ".join(v) if isinstance(v, list) else None
 )
 def test_bad_input_ends_in_one_line_and_creates_nothing(
     command, overrides, message, brains, tmp_path, monkeypatch, capsys
@@ -270,6 +279,7 @@ def field_names(command: str) -> set[str]:
     return {part for key, _ in leaves(schema.SCHEMAS[command]) for part in key.split(".")}
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("command", sorted(schema.SCHEMAS))
 def test_every_fuzzed_config_starts_or_ends_in_one_line_naming_a_field(command, monkeypatch):
     """Up to three fields at a time, each a value of its type: the command either passes its checks (stopped there,

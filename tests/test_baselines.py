@@ -8,6 +8,7 @@ from qnav.eval import evaluate
 from qnav.sim import World, make_scenario
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("name", BASELINES)
 @pytest.mark.parametrize("preset", ["stationary", "dynamic", "waterworld"])
 def test_baseline_runs_on_preset(name, preset):

@@ -27,6 +27,7 @@ def test_demo_drives_with_a_brain_and_refuses_one_that_does_not_fit(tmp_path, ca
     assert result.returncode == 2 and "does not match scenario" in result.stderr and not (tmp_path / "bad").exists()
 
 
+@pytest.mark.heavy
 def test_bench_prints_a_table(tmp_path, capsys):
     main(
         [

@@ -25,6 +25,7 @@ def make_runs(uri):
     return ids
 
 
+@pytest.mark.heavy
 def test_compare_filters_and_writes_table_and_chart(tmp_path, capsys):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     ids = make_runs(uri)
@@ -49,6 +50,7 @@ def test_compare_filters_and_writes_table_and_chart(tmp_path, capsys):
     assert len(pd.read_csv(tmp_path / "e" / "comparison.csv")) == 2
 
 
+@pytest.mark.heavy
 def test_compare_pools_runs_that_differ_only_in_their_training_seed(tmp_path):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     experiment = tracking.setup_experiment(uri, "qnav-dynamic")

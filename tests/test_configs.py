@@ -85,12 +85,14 @@ def test_a_preset_field_is_an_override():
         make("scenario.n_obstacle=3")
 
 
+@pytest.mark.heavy
 def test_help_lists_every_option_of_the_groups():
     shown = command_help.show("train", "train a DQN", [])
     assert f"  scenario: {', '.join(sorted(PRESETS))}\n" in shown and "schema" not in shown
     assert "  recipe: dqn/stationary, dqn/waterworld\n" in shown and "  debug: tiny\n" in shown
 
 
+@pytest.mark.heavy
 def test_training_shapes_the_safety_penalty_and_the_paper_does_not():
     cfg = make()
     assert cfg.shaping.apply(cfg.scenario).reward.safety_penalty == pytest.approx(0.3)
@@ -109,6 +111,7 @@ def test_training_shapes_the_safety_penalty_and_the_paper_does_not():
     )
 
 
+@pytest.mark.heavy
 def test_a_presets_recipe_is_one_file_that_its_algorithm_and_scenario_pick():
 
     defaults = make()

@@ -30,6 +30,7 @@ def recorded():
     return brain, torch.cat(observations)
 
 
+@pytest.mark.heavy
 def test_onnx_brain_in_onnxruntime_finds_the_same_actions(recorded, tmp_path):
     import onnxruntime
 

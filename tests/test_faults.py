@@ -167,6 +167,7 @@ def tiny_config(*overrides):
         return to_object(compose("train", overrides=[TINY, *KILLED, *overrides]))
 
 
+@pytest.mark.heavy
 def test_a_full_disk_ends_the_run_failed_and_its_last_good_checkpoint_resumes(tmp_path, monkeypatch):
     """ENOSPC while a checkpoint is written, then while the brain is: the run ends FAILED each time with the last
     good checkpoint intact, and resuming it (as `qnav train resume=` does) finishes the run."""
@@ -245,6 +246,7 @@ def killed_run_dir(tmp_path, checkpoint: bytes | dict | None = None):
     return run_dir
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize(
     ("checkpoint", "message"),
     [
@@ -268,6 +270,7 @@ def test_resume_that_cannot_go_on_says_why_in_one_line(tmp_path, monkeypatch, ca
 # ---- heartbeats: a run whose process died is marked KILLED by the next command that opens the store
 
 
+@pytest.mark.heavy
 def test_a_run_that_stopped_beating_is_marked_killed_by_the_next_command_and_by_compare(tmp_path, capsys):
     uri = f"sqlite:///{tmp_path / 'db'}"
     experiment = tracking.setup_experiment(uri, "beats")
@@ -286,6 +289,7 @@ def test_a_run_that_stopped_beating_is_marked_killed_by_the_next_command_and_by_
     assert client.get_run(later).info.status == "KILLED"
 
 
+@pytest.mark.heavy
 def test_a_tracked_run_beats_while_it_runs_and_stops_beating_when_it_ends(tmp_path, monkeypatch):
     experiment = tracking.setup_experiment(f"sqlite:///{tmp_path / 'db'}", "beating")
     beats, real_beat = [], tracking.Heartbeat.beat

@@ -45,6 +45,7 @@ def test_dwa_turns_away_from_an_obstacle_its_model_says_it_would_hit():
     assert action != 1 and action in first[0, admissible].tolist()
 
 
+@pytest.mark.heavy
 def test_dwa_acts_only_admissible_candidates_in_a_crowded_rollout():
     scenario = make_scenario("office_goal_dynamic")
     world = World(scenario, 8, seed=3)
@@ -84,6 +85,7 @@ def test_shield_vetoes_the_push_into_an_obstacle_and_keeps_a_safe_one():
     assert int(navigator.act(ahead)) == int(planner.act(ahead)) != 1, "vetoed: the dynamic window's choice"
 
 
+@pytest.mark.heavy
 def test_shielded_policy_acts_only_safe_actions_where_there_are_any():
     world = World(make_scenario("office_goal_dynamic"), 8, seed=3)
     generator = torch.Generator().manual_seed(0)

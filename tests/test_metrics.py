@@ -57,6 +57,7 @@ def test_step_figures_on_a_scripted_trajectory():
     assert step_figures(moved, safety_distance=15)["still_rate"] == pytest.approx(2 / 5)  # 1.0 px is moving
 
 
+@pytest.mark.heavy
 def test_still_rate_sees_a_robot_pressed_against_a_wall():
     """Pushing right for good ends against a wall, where `wall_contact: stop` keeps the robot still; alternating
     left and right hovers on the spot. Driving round a small loop keeps it moving."""
@@ -167,6 +168,7 @@ def test_a_burn_in_leaves_the_episode_in_progress_uncounted():
     assert step_figures(frame, 15)["success_rate"] == 0.5
 
 
+@pytest.mark.heavy
 def test_evaluation_counts_the_simulators_events():
     scenario = make_scenario("stationary", n_targets=10, n_obstacles=10, max_steps=120)
     seen = {"caught": 0, "contacts": 0}

@@ -46,6 +46,7 @@ def run(overrides, seed, steps=40, batch=6):
     return world, history
 
 
+@pytest.mark.heavy
 @SETTINGS
 @given(overrides=scenarios, seed=st.integers(0, 10_000))
 def test_robot_and_objects_stay_in_the_world_and_out_of_walls(overrides, seed):
@@ -64,6 +65,7 @@ def test_robot_and_objects_stay_in_the_world_and_out_of_walls(overrides, seed):
         world.reset(out.terminated | out.truncated)
 
 
+@pytest.mark.heavy
 @SETTINGS
 @given(seed=st.integers(0, 10_000), layout=st.sampled_from(["open", "office"]))
 def test_stationary_objects_never_move(seed, layout):
@@ -78,6 +80,7 @@ def test_stationary_objects_never_move(seed, layout):
     assert moved > 0
 
 
+@pytest.mark.heavy
 @SETTINGS
 @given(seed=st.integers(0, 10_000), speed=st.sampled_from([1.0, 2.5, 6.0]), layout=st.sampled_from(["open", "office"]))
 def test_bouncing_preserves_speed(seed, speed, layout):

@@ -56,6 +56,7 @@ def collect(batches: int, workers: int = 1, stop_after: int | None = None, state
     return prints, saved
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("workers", [1, pytest.param(2, marks=pytest.mark.slow)])
 def test_batches_depend_on_the_seed_alone_and_a_restored_collector_carries_on(workers):
     whole, _ = collect(6, workers)

@@ -167,6 +167,7 @@ def test_goal_metrics_on_a_scripted_run():
     assert figures["geodesic_speed"] == pytest.approx((40 / 5 + 40 / 7) / 2)
 
 
+@pytest.mark.heavy
 def test_path_following_reaches_goals_in_an_empty_office():
     empty = make_scenario("office_goal_static", n_obstacles=0)
     navigator = Navigator("follow")

@@ -141,7 +141,7 @@ def test_ray_k_points_at_k_times_12_degrees():
     assert obs[7, 1].item() == pytest.approx(50 / 120, abs=1e-5)  # surface: 60 - radius 10
 
 
-@pytest.mark.parametrize("compile", [False, True])
+@pytest.mark.parametrize("compile", [False, pytest.param(True, marks=pytest.mark.heavy)])
 def test_the_beacon_shows_as_a_target_and_hides_nothing_behind_it(compile):
     """An obstacle straight behind the goal task's beacon (the waypoint) reads as without it; a wall hides it."""
     scenario = make_scenario("office_goal_static", layout="open", n_obstacles=1)

@@ -254,6 +254,7 @@ def test_the_compiled_learner_matches_the_eager_one_and_resumes_bit_for_bit():
     assert all(torch.equal(value, whole_weights[name]) for name, value in weights.items())
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("recipe", RECIPES)
 def test_the_update_compiled_ahead_is_the_graph_the_run_steps_with_and_changes_nothing(recipe, monkeypatch):
     """`Learner.compile_ahead` (a run builds its update's graph while the collector process builds the worlds'):

@@ -1,6 +1,7 @@
 """`qnav report`: brains and baselines per scenario into a results table and the paper's Fig. 5."""
 
 import pandas as pd
+import pytest
 
 from qnav.agents.brain import save_brain
 from qnav.agents.config import NetworkConfig
@@ -10,6 +11,7 @@ from qnav.cli import main
 from qnav.sim import make_scenario
 
 
+@pytest.mark.heavy
 def test_report_writes_table_and_pictures(tmp_path):
     save_brain(tmp_path / "brain", QNetwork(NetworkConfig(), 152), make_scenario("dynamic"))
     out = tmp_path / "results"

@@ -23,6 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 FIGURES = ("reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate", "collision_index_mean")
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize(
     "name",
     ["dynamic", "stationary", pytest.param("waterworld", marks=pytest.mark.slow)],  # 500k ticks at steady state

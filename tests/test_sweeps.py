@@ -41,6 +41,7 @@ def split(runs):
     return parent, children
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("name", SWEEPS)
 def test_every_sweep_composes_and_expands_to_valid_jobs(name):
     command = "evaluate" if name in ("brain_robustness", "dwa_goal") else "train"

@@ -38,6 +38,7 @@ def test_update_rule_and_averaging_of_shared_cells():
     assert agent.table[3, 1].item() == pytest.approx(0.5 * 1.4)
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize(
     "preset",
     [pytest.param("stationary", marks=pytest.mark.slow), pytest.param("dynamic", marks=pytest.mark.slow), "waterworld"],

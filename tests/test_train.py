@@ -190,6 +190,7 @@ def test_bad_overrides_fail_before_any_run(tmp_path, override, message, run_qnav
     assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "run" / "brain").exists()
 
 
+@pytest.mark.heavy
 def test_a_run_that_fails_ends_failed_with_its_error_and_one_interrupted_ends_killed(tmp_path):
     mlflow.set_tracking_uri(uri(tmp_path))
     experiment = mlflow.create_experiment("faults", artifact_location=(tmp_path / "artifacts").as_uri())

@@ -69,6 +69,7 @@ def test_item_bounces_by_sign_flip_at_the_border():
     assert world.obj_vel.tolist() == [[[-2.0, 1.0]]]
 
 
+@pytest.mark.heavy
 def test_refill_on_every_10th_tick_with_probability_a_quarter():
     world = World(make_scenario("waterworld"), 4000, seed=1)
     world.obj_alive[:, :] = False  # an empty world refills one item per 10th tick w.p. 0.25
