@@ -219,7 +219,7 @@ def test_a_compiling_vector_env_says_so_and_how_long_it_took(monkeypatch, capsys
     monkeypatch.setattr(gym_env, "World", lambda *args, compile, **kwargs: eager(*args, compile=False, **kwargs))
     envs = gym.make_vec(qnav.GYM_ID, num_envs=4, scenario="stationary", compile_sim=True)
     said = capsys.readouterr().err
-    assert "compiling the simulator for 4 worlds of scenario 'stationary'" in said and "about a minute" in said
+    assert "compiling the simulator for 4 worlds of scenario 'stationary'" in said and "1-1.5 minutes" in said
     envs.reset(seed=0)
     envs.step(np.zeros(4, dtype=np.int64))
     envs.step(np.zeros(4, dtype=np.int64))

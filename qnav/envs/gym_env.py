@@ -100,7 +100,7 @@ EAGER = (
 
 COMPILING = (
     "qnav: compiling the simulator for {} worlds of scenario {!r} (torch.compile: the resets' graphs now, the "
-    "tick's on the first step; about a minute on an idle core with a cold inductor cache, seconds from a warm one)"
+    "tick's on the first step; 1-1.5 minutes on an idle core with a cold inductor cache, seconds from a warm one)"
 )
 
 
@@ -296,7 +296,7 @@ class NavigationVectorEnv(VectorEnv):
     - `max_episode_steps=N` sets the scenario's `max_steps`; `spec.max_episode_steps` reads the world's limit.
 
     Uncompiled (the default), the physics runs as eager torch ops and the reading by the C kernel, as in the
-    single env; `compile_sim=True` compiles the tick with `torch.compile` (about a minute with a cold inductor
+    single env; `compile_sim=True` compiles the tick with `torch.compile` (1-1.5 minutes with a cold inductor
     cache, which it says, and how long it took).
     """
 
