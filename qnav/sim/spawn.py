@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from qnav.sim import geometry
+from qnav.sim import geometry, native_tick
 from qnav.sim.config import Boundary, ConfigError, ScenarioConfig
 from qnav.sim.graphs import dynamic_batch
 from qnav.sim.layouts import Pool, grid_of
@@ -145,6 +145,9 @@ class Spawner:
         self.space, self.generator, self.pick_graph = space, generator, pick_graph
         self.device = space.seg_a.device
         self._boxes: dict[float, tuple[Tensor, Tensor]] = {}
+        # with the graph, on the CPU in one layout without a grid: the rounds by the C kernel (no graph call's cost)
+        native = pick_graph is not None and self.device.type == "cpu" and space.blocked is None
+        self.native = native_tick.Pick(space) if native and space.seg_a.dim() == 2 and native_tick.load() else None
 
     def uniform(self, *shape: int) -> Tensor:
         return torch.rand(*shape, generator=self.generator, device=self.device)
@@ -164,6 +167,8 @@ class Spawner:
         """`count` free positions in each of `n` worlds (of the pool's layouts `layout` (n,), if given): `tries`
         candidates per position at once, the first free one taken, the rare remainder drawn again until every
         position is free."""
+        if self.native is not None and layout is None:
+            return self._free_native(n, count, reach, robot, tries)
         out = todo = None
         for _ in range(250):
             pick, found = self._pick(self.uniform(n, count, tries, 2), *self.box(reach), reach, robot, layout)
@@ -174,6 +179,30 @@ class Spawner:
                 out = torch.where(found[..., None], pick, out)
                 todo &= ~found
             if not todo.any():
+                return out
+        raise ConfigError("spawn: no free position found in 1000 tries; the layout leaves too little free space")
+
+    def _free_native(self, n: int, count: int, reach: float, robot: Tensor | None, tries: int) -> Tensor:
+        """`free` by the C kernel's rounds (`native_tick.Pick`): the same draws and answers, merged in place; a round
+        too close to call in float32 is done exactly, eagerly, as `_pick` does."""
+        out = torch.empty(n, count, 2)
+        todo = torch.empty(n, count, dtype=torch.uint8)
+        places = None if robot is None else (robot if robot.dim() == 3 else robot[:, None, :]).contiguous()
+        lo, span = self.box(reach)
+        for round in range(250):
+            unit = self.uniform(n, count, tries, 2)
+            left = self.native.round(unit, lo, span, reach, places, round == 0, out, todo)
+            if left < 0:  # a clearance within float32 rounding of its bound: this round exactly
+                pick, found = free_pick(self.space, unit, lo, span, reach, robot, exact=True)[:2]
+                if round == 0:
+                    out.copy_(pick)
+                    todo.copy_(~found)
+                else:
+                    found &= todo.bool()
+                    out.copy_(torch.where(found[..., None], pick, out))
+                    todo &= (~found).to(torch.uint8)
+                left = int(todo.sum())
+            if left == 0:
                 return out
         raise ConfigError("spawn: no free position found in 1000 tries; the layout leaves too little free space")
 

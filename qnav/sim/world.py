@@ -15,7 +15,7 @@ from functools import partial
 import torch
 from torch import Tensor
 
-from qnav.sim import aot, geometry, layouts, native, sensing
+from qnav.sim import aot, geometry, layouts, native, native_tick, sensing
 from qnav.sim.config import ConfigError, ScenarioConfig, Task
 from qnav.sim.graphs import dynamic_batch
 from qnav.sim.layouts import wall_segments
@@ -106,6 +106,9 @@ def compile_plan(
     there each graph's call costs more than its loops; they are read again (`sense`) only after respawns or with a
     guide, which moves the beacon between the move and the reading. With the C kernel, a few worlds (two or more)
     tick as the advance graph and the kernel's reading, whose call costs less than the reading inside the graph.
+    On the CPU with one set of walls and no object collisions, many worlds' physics is instead the C kernel of
+    `qnav.sim.native_tick` (each circle tests only the walls near it; 3-4x the two graphs at B = 1024), and the
+    spawn rounds of a layout without a grid are its kernel too (`spawn.Spawner`).
     Resets read with `sense` and spawn rounds run `free_pick`; as graphs, both take their batch dimension dynamic
     (one graph for any count; see `graphs.dynamic_batch`). The robot and object graphs read the (B, N, 2) state on x and
     y apart (stride 2): inductor's tiling heuristic would leave such loops scalar, without it they vectorise
@@ -154,6 +157,8 @@ def compile_plan(
         return events(*move(robot_pos, robot_vel, action), *state)
 
     sense = partial(native.sense, laser) if use_native else graph(sensing.sense, laser, unroll=compile)
+    if compile and native_tick.supports(physics):  # on the CPU, one set of walls: the physics as a C kernel
+        advance_apart = native_tick.Advance(physics)
     return Graphs(advance_apart, sense, None, graph(free_pick, space, options=gathers) if compile else None)
 
 
