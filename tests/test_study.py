@@ -142,6 +142,29 @@ def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):
     assert contacts["crowded"] > contacts["dynamic"]  # random walks into 50 obstacles more often than into 25
     assert "## crowded" in (tmp_path / "o" / "report" / "report.md").read_text()
 
+    # the goal task: fixed methods as `qnav evaluate` overrides (a planner, a baseline on the path, the oracle) and
+    # the arm's brains with a path too; a planner's method is left out where there is no goal
+    goal = [
+        "study.name=goal",
+        f"study.trained_in={tmp_path / 'study'}",
+        "study.scenarios=[office_goal_static,dynamic]",
+        "study.metrics=[success_rate,collision_rate,reward_per_step]",
+        "+study.methods.astar_dwa=['planner.mode=dwa']",  # a key on the command line takes no +; in a file it may
+        "+study.methods.pf_waypoint=['policy=potential_field','planner.mode=waypoint']",
+        "+study.methods.oracle=['planner.mode=oracle']",
+        "+study.planners.waypoint=['planner.mode=waypoint']",
+    ]
+    judged = run_study(tmp_path, *goal, folder="g")
+    assert "qnav: training" not in judged.stdout, judged.stdout[-2000:]
+    scores = pd.read_csv(tmp_path / "g" / "report" / "scores.csv")
+    methods = scores.groupby("scenario")["method"].unique().map(set).to_dict()
+    fixed = {"random", "astar_dwa", "pf_waypoint", "oracle"}
+    assert methods == {"office_goal_static": {"a", "a+waypoint", *fixed}, "dynamic": {"a", "random"}}
+    success = scores[scores["scenario"] == "office_goal_static"].groupby("method")["success_rate"].mean()
+    assert success["oracle"] > success["random"] and success["a+waypoint"] >= 0
+    markdown = (tmp_path / "g" / "report" / "report.md").read_text()
+    assert "Privileged, an upper reference" in markdown and "`oracle`" in markdown
+
 
 @pytest.mark.subprocess  # qnav study
 @pytest.mark.parametrize(
@@ -150,6 +173,10 @@ def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):
         ("study.arms.a=['algo.lrr=1']", "study.arms.a: debug=tiny collector.workers=0 algo.lrr=1: Could not override"),
         ("+study.variants.x=['algo.lr=1']", "study.variants.x: ['algo.lr=1'] are no scenario overrides"),
         ("+study.variants.x=['scenario.n_obstacles=-1']", "study.variants.x: scenario.n_obstacles=-1: n_obstacles"),
+        ("+study.methods.x=['algo.lr=1']", "study.methods.x: ['algo.lr=1'] are not policy or planner or potential"),
+        ("+study.methods.x=['planner.mode=fly']", "study.methods.x: planner.mode=fly:"),
+        ("+study.methods.x=['policy=brain']", "study.methods.x: policy=brain is learned"),
+        ("+study.methods.random=['planner.mode=dwa']", "study: ['random'] name more than one"),
     ],
 )
 def test_a_bad_arm_or_variant_stops_the_study_before_anything_exists(tmp_path, override, says):

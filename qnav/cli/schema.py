@@ -331,6 +331,12 @@ class StudySpec:
     trained_in: str | None = None  # share another study's training runs (its folder's train/): a sibling study
     # folder's name (outputs/study/<name>) or a folder, so that a study judging the same arms elsewhere reuses them
     ceiling: bool = True  # chase scenarios: also the privileged planner (`oracle`, qnav/planning/chase_oracle.py)
+    # fixed methods beside the baselines: label -> `qnav evaluate` overrides of policy, planner and potential_field
+    # (e.g. astar+dwa: [planner.mode=dwa]; potential_field+shield: [policy=potential_field, planner.mode=shield])
+    methods: dict[str, list[str]] = field(default_factory=dict)
+    # goal scenarios: each learned arm judged also with these (label -> planner overrides), as `<arm>+<label>`; an
+    # arm's own method runs with its training run's planner there, and with its inputs (sensor.goal_inputs)
+    planners: dict[str, list[str]] = field(default_factory=dict)
     metrics: list[str] = field(
         default_factory=lambda: ["reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate"]
     )  # the figures tabulated and compared (the first one is the headline)
@@ -347,9 +353,19 @@ class StudySpec:
                 raise ConfigError(f"study.variants: {label!r} is no new name for a scenario (letters, digits, _-+.)")
             if bad := [o for o in overrides if not o.lstrip("+~").startswith("scenario")]:
                 raise ConfigError(f"study.variants.{label}: {bad} are no scenario overrides (scenario.x=...)")
-        clash = sorted(set(self.arms) & set(map(str, self.baselines)))
-        if clash:
-            raise ConfigError(f"study.arms: {clash} name a baseline too")
+        for group, entries, prefixes in (
+            ("methods", self.methods, ("policy", "planner", "potential_field")),
+            ("planners", self.planners, ("planner.",)),
+        ):
+            for label, overrides in entries.items():
+                if not label or not all(c.isalnum() or c in "_-+." for c in label):
+                    raise ConfigError(f"study.{group}: {label!r} is no name for a method (letters, digits, _-+. only)")
+                if bad := [o for o in overrides if not o.lstrip("+~").startswith(prefixes)]:
+                    raise ConfigError(f"study.{group}.{label}: {bad} are not {' or '.join(prefixes)} overrides")
+        names = [*self.arms, *map(str, self.baselines), *self.methods]
+        names += [f"{arm}+{label}" for arm in self.arms for label in self.planners]
+        if clash := sorted({name for name in names if names.count(name) > 1}):
+            raise ConfigError(f"study: {clash} name more than one arm, baseline or method")
         if self.arms and not self.train_seeds:
             raise ConfigError("study.train_seeds: a learned arm needs at least one training seed")
         if len(set(self.train_seeds)) != len(self.train_seeds):

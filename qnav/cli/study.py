@@ -37,6 +37,7 @@ from qnav.sim.config import Task
 from qnav.tracking.sweeps import STUDY_PARENT_ENV
 
 CEILING = "oracle"  # the chase ceiling's row: a privileged planner (it reads the simulator's state)
+GOAL_PRESET = "scenario=office_goal_static"  # a planner is checked against a goal scenario when it is composed
 JOB_FILE = "study_job.json"  # a finished training job: its overrides, the commit that trained it, its run
 
 
@@ -185,16 +186,46 @@ def train_arms(cfg: StudyConfig, jobs: dict, train_dir: Path, uri: str, experime
     return finished
 
 
-def make_policy(artifact: Path, scenario: ScenarioConfig, device: str):
-    """The greedy policy of a brain folder or a Q-table folder, checked against the scenario."""
+def make_policy(artifact: Path, scenario: ScenarioConfig, device: str, planner=None):
+    """(policy, guide): the greedy policy of a brain folder or a Q-table folder, checked against the scenario, with
+    `planner`'s navigator on a goal scenario (the guide the rollout steps; None: no path)."""
     from qnav.agents.brain import load_brain
     from qnav.baselines.tabular import TabularQ
+    from qnav.planning import with_navigator
 
     if artifact.name == "tabular_q":
-        return TabularQ.load(artifact, scenario).act
+        return TabularQ.load(artifact, scenario).act, None
     brain = load_brain(artifact, device)
     brain.check_compatible(scenario)
-    return brain.act
+    if planner is None:
+        return brain.act, None
+    return with_navigator(planner, brain.act, brain.network)
+
+
+def fixed_method(label: str, overrides: list[str]):
+    """A `study.methods` entry composed as `qnav evaluate` composes it: (policy kind, planner config, gains)."""
+    from qnav.cli.schema import PolicyKind
+    from qnav.planning import PLANNERS
+
+    try:
+        composed = OmegaConf.to_object(compose("evaluate", overrides=[GOAL_PRESET, *overrides]))
+    except Exception as error:  # Hydra's and OmegaConf's errors, and our ConfigError
+        fail(f"study.methods.{label}: {' '.join(overrides)}: {error}".splitlines()[0])
+    acts_alone = composed.planner.mode in PLANNERS  # a planner that chooses the action itself: no policy
+    if composed.policy in (PolicyKind.brain, PolicyKind.tabular_q) and not acts_alone:
+        fail(f"study.methods.{label}: policy={composed.policy} is learned: a study's brains come from its arms")
+    return composed.policy, composed.planner, composed.potential_field
+
+
+def arm_planners(cfg: StudyConfig) -> dict[str, object]:
+    """`study.planners` composed: label -> planner config (exit 2 on a bad override)."""
+    planners = {}
+    for label, overrides in cfg.study.planners.items():
+        try:
+            planners[label] = OmegaConf.to_object(compose("evaluate", overrides=[GOAL_PRESET, *overrides])).planner
+        except Exception as error:
+            fail(f"study.planners.{label}: {' '.join(overrides)}: {error}".splitlines()[0])
+    return planners
 
 
 def evaluation_key(cfg: StudyConfig, scenario: ScenarioConfig, source: str) -> dict:
@@ -214,7 +245,7 @@ def evaluate_one(
     cfg, scenario, where, name, policy_factory, source, out_dir, tags, experiment_id, planner=None
 ) -> pd.DataFrame:
     """One method on one scenario (`where`: its label in the study) over the report seeds, as a child run;
-    reused when its key matches.
+    reused when its key matches. `policy_factory()` gives (policy, guide: a goal task's navigator or None);
     `planner(world)`: a privileged policy built on the evaluation's own worlds instead (the ceiling)."""
     import mlflow
 
@@ -227,15 +258,17 @@ def evaluate_one(
     if done.exists() and json.loads(done.read_text()) == key and (out_dir / "seeds.csv").exists():
         return pd.read_csv(out_dir / "seeds.csv")
     out_dir.mkdir(parents=True, exist_ok=True)
+    policy, guide = (None, None) if planner else policy_factory()
     result = evaluate(
         scenario,
-        None if planner else policy_factory(),
+        policy,
         cfg.num_envs,
         cfg.steps,
         tuple(cfg.seeds),
         cfg.device,
         burn_in=cfg.burn_in,
         compile=cfg.compile_sim,
+        guide=guide,
         min_ticks=cfg.min_ticks,
         progress=f"{name} on {where}" if cfg.progress else None,
         planner=planner,
@@ -248,37 +281,55 @@ def evaluate_one(
     return result.seed_table()
 
 
-def evaluate_all(cfg, scenarios, finished, study_dir, experiment_id, parent) -> list:
-    """Every brain and baseline on every judged scenario: the study's `Scenario` books."""
+def evaluate_all(cfg, scenarios, methods, planners, jobs, finished, study_dir, experiment_id, parent) -> list:
+    """Every brain (with its planners on goal scenarios), baseline and fixed method on every judged scenario: the
+    study's `Scenario` books."""
     from qnav.baselines import make_baseline
     from qnav.eval.study import Method, Scenario
+    from qnav.planning import PLANNERS, Mode, PlannerConfig, with_navigator
     from qnav.planning.chase_oracle import ChaseOracle
 
     books = []
     base = {"qnav.command": "evaluate", "qnav.study": cfg.study.name, "mlflow.parentRunId": parent}
     for scenario_name, scenario in scenarios.items():
-        book = Scenario(scenario_name)
+        book, goal = Scenario(scenario_name), scenario.task is Task.goal
         for arm, seeds in finished.items():
-            method = book.methods.setdefault(arm, Method(arm, learned=True))
             for seed, job_dir in sorted(seeds.items()):
                 artifact = trained_artifact(job_dir)
                 run = json.loads((job_dir / JOB_FILE).read_text())
-                tags = base | {"qnav.arm": arm, "qnav.train_seed": str(seed), "qnav.scenario": scenario_name}
-                tags |= {"qnav.policy": arm, "qnav.brain": str(artifact), "qnav.train_commit": run["commit"]}
-                out = study_dir / "eval" / scenario_name / arm / f"s{seed}"
-                factory = lambda artifact=artifact, scenario=scenario: make_policy(artifact, scenario, cfg.device)
-                source = f"{artifact} @ {run['commit']}"
-                method.runs[seed] = evaluate_one(
-                    cfg, scenario, scenario_name, f"{arm}-s{seed}", factory, source, out, tags, experiment_id
+                job = jobs[arm][seed][1]  # a goal brain reads the goal inputs it was trained with, steers its path
+                judged = (
+                    make_scenario(scenario, sensor={"goal_inputs": True})
+                    if job.scenario.sensor.goal_inputs
+                    else scenario
                 )
-        for baseline in cfg.study.baselines:
-            tags = base | {"qnav.arm": str(baseline), "qnav.policy": str(baseline), "qnav.scenario": scenario_name}
-            out = study_dir / "eval" / scenario_name / str(baseline)
-            factory = lambda b=baseline, scenario=scenario: make_baseline(b, scenario)
-            table = evaluate_one(
-                cfg, scenario, scenario_name, str(baseline), factory, str(baseline), out, tags, experiment_id
-            )
-            book.methods[str(baseline)] = Method(str(baseline), learned=False, runs={0: table})
+                ways = {arm: job.planner if goal else None}
+                ways |= {f"{arm}+{label}": planner for label, planner in planners.items()} if goal else {}
+                for name, planner in ways.items():
+                    method = book.methods.setdefault(name, Method(name, learned=True))
+                    tags = base | {"qnav.arm": arm, "qnav.train_seed": str(seed), "qnav.scenario": scenario_name}
+                    tags |= {"qnav.policy": name, "qnav.brain": str(artifact), "qnav.train_commit": run["commit"]}
+                    out = study_dir / "eval" / scenario_name / name / f"s{seed}"
+                    factory = lambda a=artifact, s=judged, p=planner: make_policy(a, s, cfg.device, p)
+                    source = f"{artifact} @ {run['commit']}" + (f" with {planner}" if planner else "")
+                    method.runs[seed] = evaluate_one(
+                        cfg, judged, scenario_name, f"{name}-s{seed}", factory, source, out, tags, experiment_id
+                    )
+        fixed = {str(b): (b, PlannerConfig(), None) for b in cfg.study.baselines} | methods
+        for name, (policy, planner, gains) in fixed.items():
+            if planner.mode is not Mode.none and not goal:
+                continue  # a path needs a goal
+            tags = base | {"qnav.arm": name, "qnav.policy": name, "qnav.scenario": scenario_name}
+            out = study_dir / "eval" / scenario_name / name
+            acts_alone = planner.mode in PLANNERS
+
+            def factory(policy=policy, planner=planner, gains=gains, scenario=scenario, acts_alone=acts_alone):
+                return with_navigator(planner, None if acts_alone else make_baseline(policy, scenario, gains=gains))
+
+            source = name if planner.mode is Mode.none and gains is None else f"{name}: {policy} {planner} {gains}"
+            table = evaluate_one(cfg, scenario, scenario_name, name, factory, source, out, tags, experiment_id)
+            privileged = planner.mode is Mode.oracle  # it plans on the simulator's state: an upper reference
+            book.methods[name] = Method(name, learned=False, runs={0: table}, privileged=privileged)
         if cfg.study.ceiling and scenario.task is Task.chase:  # an upper reference: it reads the true state
             tags = base | {"qnav.arm": CEILING, "qnav.policy": CEILING, "qnav.scenario": scenario_name}
             out = study_dir / "eval" / scenario_name / CEILING
@@ -313,19 +364,21 @@ def write_report(cfg, books, finished, study_dir: Path, command: str) -> tuple[P
     seeds, metrics = list(cfg.seeds), list(cfg.study.metrics)
     commit, dirty = code_state()
     arms = ", ".join(f"{arm} ({len(s)} training seeds)" for arm, s in finished.items()) or "none"
+    fixed = [*map(str, cfg.study.baselines), *cfg.study.methods]
+    privileged = sorted({m.name for book in books for m in book.methods.values() if m.privileged})
     lines = [
         f"# Study `{cfg.study.name}`",
         "",
         f"Made by `{command}` at commit {commit[:10]}{' (uncommitted changes)' if dirty else ''}, "
         f"{time.strftime('%Y-%m-%d')}.",
         "",
-        f"- Learned arms: {arms}; fixed policies: {', '.join(map(str, cfg.study.baselines)) or 'none'}.",
+        f"- Learned arms: {arms}; fixed policies: {', '.join(fixed) or 'none'}.",
         *(
             [
-                f"- `{CEILING}` (chase scenarios) is privileged: it plans on the simulator's true state (every "
-                "object's position and velocity), so it is an upper reference, not a robot method."
+                "- Privileged, an upper reference and not a robot method (it plans on the simulator's true state, "
+                f"every object's position and velocity): {', '.join(f'`{name}`' for name in privileged)}."
             ]
-            if any(CEILING in book.methods for book in books)
+            if privileged
             else []
         ),
         f"- Judged on {cfg.seed_set} seeds {seeds}, {cfg.num_envs} worlds x {cfg.steps} ticks each "
@@ -400,6 +453,8 @@ def main(cfg: StudyConfig) -> None:
     torch.set_num_threads(cfg.threads)
     jobs = arm_jobs(cfg)
     scenarios = judged_scenarios(cfg, jobs)
+    methods = {label: fixed_method(label, overrides) for label, overrides in cfg.study.methods.items()}
+    planners = arm_planners(cfg)
     study_dir = run_dir()
     command = " ".join(["qnav study", *sys.argv[1:]])
     uri = cfg.tracking.tracking_uri or tracking.default_tracking_uri()
@@ -410,7 +465,7 @@ def main(cfg: StudyConfig) -> None:
     try:
         trained_in = study_dir.parent / cfg.study.trained_in if cfg.study.trained_in else study_dir
         finished = train_arms(cfg, jobs, trained_in / "train", uri, experiment, parent)
-        books = evaluate_all(cfg, scenarios, finished, study_dir, experiment_id, parent)
+        books = evaluate_all(cfg, scenarios, methods, planners, jobs, finished, study_dir, experiment_id, parent)
         report, markdown = write_report(cfg, books, finished, study_dir, command)
         client.log_artifacts(parent, str(report), artifact_path="report")
         if cfg.output:
