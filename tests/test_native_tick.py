@@ -34,6 +34,11 @@ def _compare(world: World, kernel: native_tick.Advance, action: torch.Tensor) ->
     inputs = (world.robot_pos, world.robot_vel, action, *world._graph_state(), rand)
     (state, need, events), (state_c, need_c, events_c) = advance(world.physics, *inputs), kernel(*inputs)
     assert torch.equal(need, need_c)
+    listed = kernel.respawns()
+    if bool(need.any()):
+        assert all(torch.equal(a, b) for a, b in zip(need.view(torch.bool).nonzero(as_tuple=True), listed, strict=True))
+    else:
+        assert listed is None
     for eager, native in zip((*state, *events), (*state_c, *events_c), strict=True):
         assert eager.dtype == native.dtype and eager.shape == native.shape
         if eager.dtype.is_floating_point:  # float32 rounding: the eager norms accumulate differently
@@ -48,7 +53,7 @@ def _follow(world: World, state, need, events) -> None:
     """Continue `world` from the eager tick's results, respawns and resets included."""
     world._set_state(state[:4] + tuple(flags.view(torch.bool) for flags in state[4:6]) + state[6:])
     if bool(need.any()):
-        world._respawn(need.view(torch.bool))
+        world._respawn(need.view(torch.bool).nonzero(as_tuple=True))
     world.reset(events[1] | events[2])
 
 

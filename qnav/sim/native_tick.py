@@ -105,15 +105,17 @@ static inline void push_walls(const float* walls, int64_t S, const int32_t* cell
 
 #define MAX_OBJECTS 4096
 
-void qnav_advance(
+int64_t qnav_advance(
     int64_t B, int64_t N, int64_t S, const float* fp, const int64_t* ip, const float* walls, const int32_t* cells,
     const float* robot_pos, const float* robot_vel, const int64_t* action,
     const float* obj_pos, const float* obj_vel, const uint8_t* obj_target, const uint8_t* obj_alive,
     const int64_t* obj_age, const int64_t* steps_in, const int64_t* clock_in, const float* rand,
     float* o_robot_pos, float* o_robot_vel, float* o_obj_pos, float* o_obj_vel, uint8_t* o_alive, int64_t* o_age,
     int64_t* o_steps, int64_t* o_clock, uint8_t* o_need, float* o_reward, uint8_t* o_terminated,
-    uint8_t* o_truncated, int32_t* o_caught, int32_t* o_contacts, uint8_t* o_wall, float* o_clearance)
+    uint8_t* o_truncated, int32_t* o_caught, int32_t* o_contacts, uint8_t* o_wall, float* o_clearance,
+    int64_t* o_respawn_world, int64_t* o_respawn_slot)
 {
+    int64_t respawns = 0; /* the slots of o_need, listed in row-major order (as nonzero lists them) */
     const float rr = fp[F_RR], orad = fp[F_OR], damping = fp[F_DAMP];
     const int64_t substeps = ip[I_SUBSTEPS];
     const float touch = rr + orad;
@@ -245,11 +247,19 @@ void qnav_advance(
         }
         for (int64_t n = 0; n < N; n++) o_age[b * N + n] = obj_age[b * N + n] + (int64_t)(alive_in[n] != 0);
         if (!ip[I_WATERWORLD]) {
+            int32_t dead = 0;
             for (int64_t n = 0; n < N; n++) {
                 const uint8_t alive = now_alive[n] > 0.5f;
                 o_alive[b * N + n] = alive;
                 o_need[b * N + n] = 1 - alive;
+                dead += 1 - alive;
             }
+            if (dead)
+                for (int64_t n = 0; n < N; n++) {
+                    o_respawn_world[respawns] = b;
+                    o_respawn_slot[respawns] = n;
+                    respawns += o_need[b * N + n];
+                }
         } else { /* the demo's removal by age, then its trickle refill: the first dead slot */
             int64_t live = 0, first_dead = -1;
             const int64_t check_age = clock % ip[I_AGE_EVERY] == 0;
@@ -263,7 +273,12 @@ void qnav_advance(
                 if (!alive && first_dead < 0) first_dead = n;
             }
             const int refill = (live < N) & (clock % ip[I_REFILL_EVERY] == 0) & (rand[b * (N + 1)] < fp[F_REFILL_P]);
-            if (refill && first_dead >= 0) o_need[b * N + first_dead] = 1;
+            if (refill && first_dead >= 0) {
+                o_need[b * N + first_dead] = 1;
+                o_respawn_world[respawns] = b;
+                o_respawn_slot[respawns] = first_dead;
+                respawns++;
+            }
         }
         float reward = fp[F_TARGET] * (float)caught + fp[F_OBST] * (float)contacts + fp[F_STEP];
         reward = reward + fp[F_WALL] * (float)wall_contact;
@@ -282,6 +297,7 @@ void qnav_advance(
         o_clearance[b] = clearance;
         o_steps[b] = steps; o_clock[b] = clock;
     }
+    return respawns;
 }
 
 /* One round of spawn.free_pick (not exact: float32 clearances) for the positions still to place, merged into out
@@ -381,8 +397,8 @@ def load() -> ctypes.CDLL | None:
         library = ctypes.CDLL(str(path))
     except (OSError, subprocess.SubprocessError):
         return None
-    library.qnav_advance.restype = None
-    library.qnav_advance.argtypes = [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 31
+    library.qnav_advance.restype = ctypes.c_int64
+    library.qnav_advance.argtypes = [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 33
     library.qnav_pick.restype = ctypes.c_int64
     library.qnav_pick.argtypes = [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 3 + [ctypes.c_float, ctypes.c_void_p]
     library.qnav_pick.argtypes += [ctypes.c_int64, ctypes.c_float, ctypes.c_void_p] + [ctypes.c_int64] * 3
@@ -445,6 +461,16 @@ class Advance:
         self.N = p.num_objects
         self.library = load()
         self._constants = [x.data_ptr() for x in (self.floats, self.ints, self.walls, self.cells)]
+        # the kernel's list of the slots to respawn (`respawns`), grown as needed, and the last call's count
+        self._respawn_world, self._respawn_slot = torch.empty(0, dtype=torch.int64), torch.empty(0, dtype=torch.int64)
+        self._respawns = 0
+
+    def respawns(self) -> tuple[Tensor, Tensor] | None:
+        """The last call's slots to respawn as `need.nonzero(as_tuple=True)` gives them (worlds, slots), listed
+        by the kernel; None when there are none."""
+        if not self._respawns:
+            return None
+        return self._respawn_world[: self._respawns].clone(), self._respawn_slot[: self._respawns].clone()
 
     def outputs(self, B: int) -> list[Tensor]:
         """Fresh tensors for one call's results (the world keeps them as its state)."""
@@ -458,8 +484,13 @@ class Advance:
         inputs = [x.contiguous() for x in (robot_pos, robot_vel, action, obj_pos, obj_vel, target, alive, age)]
         inputs += [steps.contiguous(), clock.contiguous(), None if rand is None else rand.contiguous()]
         outs = self.outputs(obj_pos.shape[0])
+        B = obj_pos.shape[0]
+        if self._respawn_world.numel() < B * self.N:
+            self._respawn_world = torch.empty(B * self.N, dtype=torch.int64)
+            self._respawn_slot = torch.empty(B * self.N, dtype=torch.int64)
         pointers = [None if x is None else x.data_ptr() for x in inputs + outs]
-        self.library.qnav_advance(obj_pos.shape[0], self.N, self.S, *self._constants, *pointers)
+        pointers += [self._respawn_world.data_ptr(), self._respawn_slot.data_ptr()]
+        self._respawns = self.library.qnav_advance(B, self.N, self.S, *self._constants, *pointers)
         pos, vel, opos, ovel, alive, age, steps, clock, need, reward, term, trunc, caught, contacts, wall, clear = outs
         state = (pos, vel, opos, ovel, inputs[5], alive, age, steps, clock)
         events = (reward, term.view(torch.bool), trunc.view(torch.bool), caught, contacts, wall.view(torch.bool), clear)

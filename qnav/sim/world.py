@@ -387,9 +387,13 @@ class World:
         else:
             (state, need, events), obs, extras = self.graphs.advance(*inputs), None, None
         self._set_state(state[:4] + tuple(flags.view(torch.bool) for flags in state[4:6]) + state[6:])
-        need = need.view(torch.bool)
-        if self.num_objects and bool(need.any()):  # respawns are few per tick: placed eagerly, exactly
-            self._respawn(need)
+        if hasattr(self.graphs.advance, "respawns"):  # the C kernel lists the slots to respawn as it ticks
+            where = self.graphs.advance.respawns()
+        else:
+            need = need.view(torch.bool)
+            where = need.nonzero(as_tuple=True) if self.num_objects and bool(need.any()) else None
+        if where is not None:  # respawns are few per tick: placed eagerly, exactly
+            self._respawn(where)
             obs = None
         if self.goal_task:
             reached = goal_events(self.physics, before, self.robot_pos, self.goal, self.beacon, events)
@@ -404,10 +408,10 @@ class World:
         self.obs = self._with_extras(self._perceive(obs), extras=extras)
         return StepOutput(self.obs, *events, reached)
 
-    def _respawn(self, need: Tensor) -> None:
-        """New objects in the slots of `need` (B, N) at free positions, with fresh velocity and age."""
+    def _respawn(self, where: tuple[Tensor, Tensor]) -> None:
+        """New objects in the slots `where` (world and slot indices) at free positions, with fresh velocity and age."""
         c = self.config
-        world, slot = need.nonzero(as_tuple=True)
+        world, slot = where
         n = world.numel()
         where = (world, slot)
         plan = self.layout[world] if self.pool_size else None
@@ -461,8 +465,9 @@ class World:
         starts (`dynamic_batch`: one graph for every count). The rare worlds with more objects in reach than
         the casting loop's slots are read again eagerly."""
         n = state[0].shape[0]
-        # a single world reads with a static graph
-        overflow, obs = self.graphs.sense(*(dynamic_batch(*state) if self.num_worlds > 1 and self.compiled else state))
+        # a single world reads with a static graph, the C kernel (`native.sense`) takes any count as it is
+        graph = self.num_worlds > 1 and self.compiled and getattr(self.graphs.sense, "func", None) is not native.sense
+        overflow, obs = self.graphs.sense(*(dynamic_batch(*state) if graph else state))
         return self._read_again_if_crowded(None if overflow is None else overflow[:n], obs[:n], lambda: state)
 
     def _read_again_if_crowded(self, overflow: Tensor | None, obs: Tensor, state) -> Tensor:
