@@ -53,7 +53,7 @@ brains: $(STAMP)
 # (docs/metrics.md), its report copied into docs/results/studies/<study>. From a clean commit only, since each
 # report names the commit that made it. Hours on a 2-core machine; a study resumes where it stopped, so the
 # target may be run again in several sittings (STUDIES= picks some: make results STUDIES="dynamic ablation").
-STUDIES ?= dynamic robustness stationary waterworld ablation goal  # robustness judges dynamic's brains: after it
+STUDIES ?= dynamic robustness stationary waterworld ablation goal generalisation  # robustness judges dynamic's brains: after it
 results: $(STAMP)
 	@git diff --quiet HEAD || (echo "make results: commit or stash your changes first (a report names its commit)" >&2; exit 2)
 	for study in $(STUDIES); do \
