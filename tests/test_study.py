@@ -1,6 +1,8 @@
 """`qnav study` and its statistics: paired differences, the IQM's stratified bootstrap, the probability of
 improvement, and a whole study (train, reuse, evaluate on report seeds, report, MLflow tree)."""
 
+from pathlib import Path
+
 import mlflow
 import numpy as np
 import pandas as pd
@@ -8,6 +10,7 @@ import pytest
 from helpers.cli import TINY, Qnav
 from scipy import stats as scipy_stats
 
+from qnav.cli.schema import CONF_DIR
 from qnav.eval import stats
 from qnav.eval.study import Method, Scenario, comparisons, pairs
 
@@ -207,3 +210,25 @@ def test_a_killed_job_is_resumed_a_finished_one_reused_and_another_config_moved_
     assert job_state(job_dir, job, "abc", retrain=False) == "done"
     assert job_state(job_dir, job, "def", retrain=False) == "stale"  # the same config at another commit
     assert job_state(job_dir, job, "abc", retrain=True) == "stale"
+
+
+@pytest.mark.heavy  # composes every job of every study: seconds each
+@pytest.mark.parametrize("name", sorted(path.stem for path in (Path(CONF_DIR) / "study").glob("*.yaml")))
+def test_every_shipped_study_composes_its_arms_scenarios_and_methods(name):
+    """What `qnav study study=<name>` checks before anything runs, for each study `make results` may run."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from qnav.cli import schema
+    from qnav.cli.study import arm_jobs, arm_planners, fixed_method, judged_scenarios
+
+    schema.register("study")
+    with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
+        cfg = OmegaConf.to_object(compose("study", overrides=[f"study={name}"]))
+        jobs = arm_jobs(cfg)
+        scenarios = judged_scenarios(cfg, jobs)
+        methods = {label: fixed_method(label, overrides) for label, overrides in cfg.study.methods.items()}
+        planners = arm_planners(cfg)
+    assert cfg.study.name == name and scenarios
+    assert all(sorted(seeds) == sorted(cfg.study.train_seeds) for seeds in jobs.values())
+    assert methods.keys() == cfg.study.methods.keys() and planners.keys() == cfg.study.planners.keys()
