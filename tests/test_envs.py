@@ -1,5 +1,8 @@
 """The TorchRL and Gymnasium adapters pass their ecosystems' checkers and step the same simulator."""
 
+import types
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -10,6 +13,7 @@ from torchrl.envs.utils import check_env_specs
 import qnav
 from qnav.envs.gym_env import NavigationVectorEnv
 from qnav.envs.render import render_world
+from qnav.sim import native
 
 
 @pytest.mark.parametrize("name", ["stationary", "dynamic", "waterworld"])
@@ -197,13 +201,19 @@ def test_sb3_make_vec_env_from_the_id_is_one_batch_with_episode_records():
 def test_the_default_single_env_compiles_where_the_package_is_built_and_says_so(monkeypatch, tmp_path, capsys):
     from qnav.envs import gym_env
 
-    made = []
-    monkeypatch.setattr(gym_env, "World", lambda scenario, b, device, seed, compile, **_: made.append(compile))
     package = tmp_path / "tick.pt2"
     monkeypatch.setattr(gym_env.aot, "cache_path", lambda key: package)
     scenario = gym_env.make_scenario("dynamic")
-    with pytest.warns(UserWarning, match="steps its world uncompiled"):
-        gym_env.single_world(scenario, "cpu", None)  # no package: eager, and a warning names compile_sim=True
+    if native.available(torch.device("cpu"), 30):  # no package: uncompiled, the C kernels' tick, nothing to say
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            assert gym_env.ticks_natively(gym_env.single_world(scenario, "cpu", None))
+    made, torch_ops = [], types.SimpleNamespace(fused_reading=False)  # a world the kernels could not run
+    monkeypatch.setattr(
+        gym_env, "World", lambda scenario, b, device, seed, compile, **_: made.append(compile) or torch_ops
+    )
+    with pytest.warns(UserWarning, match="steps this world as eager torch ops"):
+        gym_env.single_world(scenario, "cpu", None)  # a warning names compile_sim=True
     gym_env.single_world(scenario, "cpu", True)  # builds it: the build says so, and how long it usually takes
     assert "building the compiled tick of scenario 'dynamic'" in capsys.readouterr().err
     package.write_bytes(b"")

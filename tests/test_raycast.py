@@ -232,27 +232,31 @@ def test_native_reading_matches_the_eager_reading(name):
     assert torch.allclose(got, want, rtol=0, atol=2.5e-7)
 
 
-@pytest.mark.parametrize(("name", "batch"), [("dynamic", 1), ("office_goal_dynamic", 4)])
-def test_an_eager_world_reading_with_the_kernel_moves_as_the_torch_reading_world(name, batch):
-    """`World(native_reading=True)`, the Gymnasium envs' path without a build: the same states bit for bit as
-    the eager torch world's (the reading steers nothing here), its readings within float32 rounding of the torch
-    ones, through catches, respawns and resets."""
+@pytest.mark.parametrize(("name", "batch"), [("dynamic", 1), ("office_goal_dynamic", 4), ("waterworld", 1)])
+def test_an_uncompiled_world_with_the_kernels_moves_as_the_torch_world(name, batch):
+    """`World(native_kernels=True)`, the Gymnasium envs' path without a build (the reading by `qnav.sim.native`,
+    the physics by `qnav.sim.native_tick`): the eager torch world's events, its states and readings within float32
+    rounding, through catches, respawns and resets."""
     if not native.available(torch.device("cpu"), 30):
         pytest.skip("no C compiler")
     scenario = make_scenario(name, max_steps=40)
-    torch_world, kernel_world = World(scenario, batch, seed=5), World(scenario, batch, seed=5, native_reading=True)
+    torch_world, kernel_world = World(scenario, batch, seed=5), World(scenario, batch, seed=5, native_kernels=True)
     assert kernel_world.fused_reading and not torch_world.fused_reading
     gen, ended, caught = torch.Generator().manual_seed(5), 0, 0
     for _ in range(120):
         action = torch.randint(0, 4, (batch,), generator=gen)
         want, got = torch_world.step(action), kernel_world.step(action)
-        assert torch.allclose(got.obs, want.obs, rtol=0, atol=2.5e-7)
-        assert all(torch.equal(getattr(kernel_world, f), getattr(torch_world, f)) for f in STATE_FIELDS)
+        assert torch.allclose(got.reward, want.reward, atol=1e-5)
+        for event in ("terminated", "truncated", "caught", "contacts", "wall_contact", "reached"):
+            assert torch.equal(getattr(got, event), getattr(want, event)), event
+        assert torch.allclose(got.obs, want.obs, rtol=0, atol=1e-5)
+        for field in STATE_FIELDS:
+            assert torch.allclose(getattr(kernel_world, field), getattr(torch_world, field), rtol=1e-5, atol=1e-4)
         done = want.terminated | want.truncated
         ended, caught = ended + int(done.sum()), caught + int(want.caught.sum())
         torch_world.reset(done)
         kernel_world.reset(done)
-        assert torch.allclose(kernel_world.obs, torch_world.obs, rtol=0, atol=2.5e-7)
+        assert torch.allclose(kernel_world.obs, torch_world.obs, rtol=0, atol=1e-5)
     assert ended >= batch and (caught > 0 or name != "dynamic")
 
 

@@ -123,7 +123,7 @@ def measure_clients(cfg: BenchConfig, scenario: str, batch: int) -> dict[str, fl
     steps = max(cfg.min_steps, min(cfg.max_steps, cfg.env_steps // batch))
     actions = torch.randint(0, 4, (steps, batch), generator=torch.Generator().manual_seed(0))
     # the simulator as the Gymnasium envs run it (eager: the C kernel's reading, as compiled worlds read)
-    world = World(make_scenario(scenario), batch, device=cfg.device, seed=0, compile=cfg.compile, native_reading=True)
+    world = World(make_scenario(scenario), batch, device=cfg.device, seed=0, compile=cfg.compile, native_kernels=True)
     paths = {"sim": (world, sim_bench.time_world), **client_paths(cfg, scenario, batch)}
     given = {
         name: actions if timer in (sim_bench.time_world, _time_tensordict) else actions.numpy()

@@ -18,7 +18,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from qnav.envs.render import render_world
-from qnav.sim import ScenarioConfig, StepOutput, World, aot, make_scenario
+from qnav.sim import ScenarioConfig, StepOutput, World, aot, make_scenario, native_tick
 from qnav.sim.config import CircleRange
 
 
@@ -92,10 +92,16 @@ def _info(out: StepOutput, i: int | slice) -> dict[str, Any]:
 
 
 EAGER = (
-    "qnav: gym.make('qnav/Navigation-v0') steps its world uncompiled, about 700-1,000 steps/s; compile_sim=True steps "
-    "about 7,600/s after a one-time build of 1-1.5 minutes (then cached, and used by default); compile_sim=False: no "
-    "warning"
+    "qnav: gym.make('qnav/Navigation-v0') steps this world as eager torch ops, about 700 steps/s: qnav's C kernels "
+    "need a C compiler (cc, gcc or $CC) and a scenario without object collisions or a layout pool; compile_sim=True "
+    "steps about 7,600/s after a one-time build of 1-1.5 minutes (then cached, and used by default); "
+    "compile_sim=False: no warning"
 )
+
+
+def ticks_natively(world: World) -> bool:
+    """Whether an uncompiled `world` ticks with the C kernels: the physics and the reading."""
+    return world.fused_reading and isinstance(world.graphs.advance, native_tick.Advance)
 
 
 COMPILING = (
@@ -106,17 +112,20 @@ COMPILING = (
 
 def single_world(scenario: ScenarioConfig, device: str, compile_sim: bool | None) -> World:
     """The single-robot env's world; `compile_sim=None` compiles where the scenario's package is already built.
-    Uncompiled, the physics runs as eager torch ops and the laser by the C kernel (`World(native_reading=True)`):
-    the reading's some seventy small ops would cost a quarter of the tick.
+    Uncompiled, it ticks with the C kernels (`World(native_kernels=True)`: the physics of `qnav.sim.native_tick`,
+    the reading of `qnav.sim.native`), some 900 small torch ops a tick fewer; where they cannot run (no C compiler,
+    object collisions, a layout pool), as eager torch ops, and the default says so once.
 
     A build says what it does and how long it usually takes, since it is silent for a minute or more."""
     package = aot.cache_path(repr(scenario)) if torch.device(device).type == "cpu" else None  # the key World uses
-    if compile_sim is None:
+    default = compile_sim is None
+    if default:
         compile_sim = package is not None and package.exists()
-        if not compile_sim:
-            warnings.warn(EAGER, UserWarning, stacklevel=4)
     if not compile_sim or package is None or package.exists():
-        return World(scenario, 1, device=device, seed=0, compile=compile_sim, native_reading=True)
+        world = World(scenario, 1, device=device, seed=0, compile=compile_sim, native_kernels=True)
+        if default and not compile_sim and not ticks_natively(world):
+            warnings.warn(EAGER, UserWarning, stacklevel=4)
+        return world
     print(
         f"qnav: building the compiled tick of scenario {scenario.name!r} for this CPU and torch (once per scenario "
         f"and simulator version; 1-1.5 minutes on an idle core, several on a busy one), cached as {package}",
@@ -227,18 +236,20 @@ class NavigationGymEnv(gym.Env):
       scenario, CPU, torch and simulator version: one to one and a half minutes on an idle core, then cached under
       inductor's cache directory, `/tmp/torchinductor_<user>`) and its resets as `torch.compile`d graphs.
       `None` (the default): compiled where this scenario's package is already built, else uncompiled (and a
-      warning says so once). `False`: uncompiled: the physics as eager torch ops, the laser's reading by the C
-      kernel of `qnav.sim.native` (built once per machine in about a second by the system's C compiler; without
-      one, the torch reading), within float32 rounding of the torch reading (tests/test_raycast.py).
+      warning says so once where the C kernels cannot run). `False`: uncompiled: the tick by the C kernels of
+      `qnav.sim.native_tick` (the physics) and `qnav.sim.native` (the reading), built once per machine in about a
+      second by the system's C compiler, within float32 rounding of the eager torch tick (tests/test_raycast.py);
+      without a C compiler, or with object collisions or a layout pool, eager torch ops (about 700 steps/s).
 
-    Which call gives which speed (one robot, `dynamic`, one CPU thread; BENCHMARKS.md, sessions 7 and 19):
+    Which call gives which speed (one robot, `dynamic`, one CPU thread; BENCHMARKS.md, sessions 7 and 19: the
+    5,000 on a loaded host, where the package's tick ran 7,200):
 
     | call | first start | later starts | steps/s |
     |---|---|---|---|
-    | `gym.make(id)`, no package built yet | about 1 s (the C kernel, once per machine) | instant | about 700-1,000 |
+    | `gym.make(id)`, no package built yet | about 1.5 s (the C kernels, once per machine) | instant | about 5,000 |
     | `gym.make(id, compile_sim=True)` | builds the package: 1-1.5 min | about 6 s | about 7,600 |
     | `gym.make(id)`, the package built | about 6 s | about 6 s | about 7,600 |
-    | `gym.make(id, compile_sim=False)` | about 1 s (the C kernel, once per machine) | instant | about 700-1,000 |
+    | `gym.make(id, compile_sim=False)` | about 1.5 s (the C kernels, once per machine) | instant | about 5,000 |
     - `**overrides`: scenario fields, e.g. `n_obstacles=40`, nested ones as dicts (`sensor={"n_rays": 16}`);
       a keyword that is no field raises `TypeError`.
 
@@ -295,8 +306,8 @@ class NavigationVectorEnv(VectorEnv):
     - `reset(options={"reset_mask": mask})`: only the worlds where the (B,) bool array is true start anew.
     - `max_episode_steps=N` sets the scenario's `max_steps`; `spec.max_episode_steps` reads the world's limit.
 
-    Uncompiled (the default), the physics runs as eager torch ops and the reading by the C kernel, as in the
-    single env; `compile_sim=True` compiles the tick with `torch.compile` (1-1.5 minutes with a cold inductor
+    Uncompiled (the default), the tick runs by the C kernels, as in the single env (eager torch ops where they
+    cannot run); `compile_sim=True` compiles the tick with `torch.compile` (1-1.5 minutes with a cold inductor
     cache, which it says, and how long it took).
     """
 
@@ -320,7 +331,7 @@ class NavigationVectorEnv(VectorEnv):
         if compile_sim:  # silent otherwise for a minute or more
             print(COMPILING.format(num_envs, self.scenario.name), file=sys.stderr, flush=True)
             self._compiling_since = time.perf_counter()
-        self.world = World(self.scenario, num_envs, device=device, seed=0, compile=compile_sim, native_reading=True)
+        self.world = World(self.scenario, num_envs, device=device, seed=0, compile=compile_sim, native_kernels=True)
         self.single_observation_space = observation_space(self.scenario)
         self.single_action_space = spaces.Discrete(4)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)

@@ -37,7 +37,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from qnav.sim import geometry, native
+from qnav.sim import aot, geometry, native
 
 SOURCE = r"""
 #include <math.h>
@@ -370,11 +370,10 @@ GROW = 8.0  # a cell lists the walls within a circle's radius + GROW of it: move
 
 
 def library_path(compiler: str) -> Path:
-    """Where the built kernels live: inductor's cache directory, named by their source, flags and machine."""
-    from torch._inductor.runtime.cache_dir_utils import cache_dir  # imported on use: inductor is slow to import
-
+    """Where the built kernels live: inductor's cache directory (found without importing inductor, `aot.cache_dir`),
+    named by their source, flags and machine."""
     key = "\n".join((SOURCE, compiler, *native._flags(), platform.machine(), platform.system()))
-    return Path(cache_dir()) / "qnav_native" / f"tick_{hashlib.sha256(key.encode()).hexdigest()[:32]}.so"
+    return aot.cache_dir() / "qnav_native" / f"tick_{hashlib.sha256(key.encode()).hexdigest()[:32]}.so"
 
 
 @cache

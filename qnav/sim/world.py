@@ -91,10 +91,11 @@ def compile_plan(
     space: FreeSpace,
     num_worlds: int,
     compile: bool,
-    native_reading: bool = False,
+    native_kernels: bool = False,
 ) -> Graphs:
     """How the tick runs: the pure functions of `physics`, `sensing` and `spawn`, as `torch.compile`d graphs
-    when `compile` (else eagerly, the same functions, and with `native_reading` the C kernel's reading).
+    when `compile` (else eagerly, the same functions; with `native_kernels`, the C kernels that compiled worlds on
+    the CPU use: the reading, and the physics where `native_tick` runs it).
 
     A tick is `physics.advance` (the robot, then events and objects), the respawns (eager: few per tick, placed
     exactly), then `sensing.sense` (casting, then reading). The goal inputs (`sensor.goal_inputs`) join the reading
@@ -131,7 +132,7 @@ def compile_plan(
         fn = partial(fn, *bound, **keywords)
         return torch.compile(fn, dynamic=False, options=options) if compile else fn
 
-    use_native = (compile or native_reading) and native.available(physics.action_deltas.device, laser.ray_dirs.shape[0])
+    use_native = (compile or native_kernels) and native.available(physics.action_deltas.device, laser.ray_dirs.shape[0])
     show_beacon = config.task is Task.goal and config.goal_visible
     diagonal = config.diagonal if config.sensor.goal_inputs else None
     if num_worlds <= FEW_WORLDS:  # the tick is overhead-bound: fewer, larger graphs
@@ -144,8 +145,11 @@ def compile_plan(
             whole_tick = aot.compile_tick(partial(tick, *bound), example, repr(config), strided)
         else:
             whole_tick = graph(tick, *bound, options=strided)
+        step = graph(advance, physics, options=strided)
+        if native_kernels and not compile and native_tick.supports(physics):  # uncompiled: the C kernel's physics
+            step = native_tick.Advance(physics)
         return Graphs(
-            advance=graph(advance, physics, options=strided),
+            advance=step,
             sense=partial(native.sense, laser) if use_native else graph(sensing.sense, laser, unroll=compile),
             tick=whole_tick,
             free_pick=graph(free_pick, space, options=gathers) if compile else None,
@@ -157,7 +161,7 @@ def compile_plan(
         return events(*move(robot_pos, robot_vel, action), *state)
 
     sense = partial(native.sense, laser) if use_native else graph(sensing.sense, laser, unroll=compile)
-    if compile and native_tick.supports(physics):  # on the CPU, one set of walls: the physics as a C kernel
+    if (compile or native_kernels) and native_tick.supports(physics):  # on the CPU, one set of walls: a C kernel
         advance_apart = native_tick.Advance(physics)
     return Graphs(advance_apart, sense, None, graph(free_pick, space, options=gathers) if compile else None)
 
@@ -174,9 +178,11 @@ class World:
     first (`NO_COMMAND` at an episode's start). With `layout_pool` P > 0, `layout` (B,) is each world's plan of
     the pool, drawn again at each reset (`walls_of` gives a world's walls).
 
-    `compile`: the tick and resets as graphs (`compile_plan`). `native_reading`: an eager world on the CPU reads
-    with the C kernel of `qnav.sim.native` as compiled ones do (within 1-2 float32 ulps of the torch reading; the
-    torch reading where no C compiler builds it), the single-robot Gymnasium env's path without a build.
+    `compile`: the tick and resets as graphs (`compile_plan`). `native_kernels`: an uncompiled world on the CPU
+    ticks with the C kernels that compiled ones use, the reading of `qnav.sim.native` (within 1-2 float32 ulps of
+    the torch reading) and, with one set of walls and no object collisions, the physics of `qnav.sim.native_tick`
+    (within float32 rounding of the eager tick), where a C compiler builds them: the Gymnasium envs' path
+    without a build.
     """
 
     ray_directions = staticmethod(sensing.ray_directions)
@@ -188,7 +194,7 @@ class World:
         device: str | torch.device = "cpu",
         seed: int | None = None,
         compile: bool = False,
-        native_reading: bool = False,
+        native_kernels: bool = False,
     ) -> None:
         if num_worlds <= 0:
             raise ConfigError(f"num_worlds: must be > 0, got {num_worlds}")
@@ -220,9 +226,9 @@ class World:
         self.laser = Laser.of(c, space.seg_a, space.seg_e)
         self.ray_dirs = self.laser.ray_dirs
         self.compiled = compile
-        self.graphs = compile_plan(c, self.physics, self.laser, space, num_worlds, compile, native_reading)
+        self.graphs = compile_plan(c, self.physics, self.laser, space, num_worlds, compile, native_kernels)
         # resets read as steps do: the compiled graphs, or the C kernel
-        self.fused_reading = compile or (native_reading and native.available(self.device, self.ray_dirs.shape[0]))
+        self.fused_reading = compile or (native_kernels and native.available(self.device, self.ray_dirs.shape[0]))
         self.spawn = Spawner(space, self.generator, self.graphs.free_pick)
 
         B, N = num_worlds, self.num_objects
