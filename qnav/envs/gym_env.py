@@ -242,14 +242,14 @@ class NavigationGymEnv(gym.Env):
       without a C compiler, or with object collisions or a layout pool, eager torch ops (about 700 steps/s).
 
     Which call gives which speed (one robot, `dynamic`, one CPU thread; BENCHMARKS.md, sessions 7 and 19: the
-    5,000 on a loaded host, where the package's tick ran 7,200):
+    uncompiled 5,100 at load 3.5 and 8,300 at load 1.1; the package's tick 7,200 at load 3):
 
     | call | first start | later starts | steps/s |
     |---|---|---|---|
-    | `gym.make(id)`, no package built yet | about 1.5 s (the C kernels, once per machine) | instant | about 5,000 |
+    | `gym.make(id)`, no package built yet | about 1.5 s (the C kernels, once per machine) | instant | 5,000-8,000 |
     | `gym.make(id, compile_sim=True)` | builds the package: 1-1.5 min | about 6 s | about 7,600 |
     | `gym.make(id)`, the package built | about 6 s | about 6 s | about 7,600 |
-    | `gym.make(id, compile_sim=False)` | about 1.5 s (the C kernels, once per machine) | instant | about 5,000 |
+    | `gym.make(id, compile_sim=False)` | about 1.5 s (the C kernels, once per machine) | instant | 5,000-8,000 |
     - `**overrides`: scenario fields, e.g. `n_obstacles=40`, nested ones as dicts (`sensor={"n_rays": 16}`);
       a keyword that is no field raises `TypeError`.
 
