@@ -50,7 +50,9 @@ def test_an_installed_wheel_has_its_configs_sweeps_and_brains(tmp_path):
     trained = qnav("train", *TINY, "hydra.run.dir=run")
     assert trained.returncode == 0, trained.stderr[-2000:]
     assert (elsewhere / "run" / "brain" / "brain.json").exists() and (elsewhere / "outputs" / "mlflow.db").exists()
-    swept = qnav("train", "-m", "+sweep=gamma_x_lr", *TINY, "algo.gamma=0.9", "algo.lr=0.001,0.002")
+    # a sweep's file comes after debug=tiny in the defaults list: its budget (1M frames) is overridden here
+    tiny_sweep = [*TINY, "algo.total_frames=3072", "algo.gamma=0.9", "algo.lr=0.001,0.002"]
+    swept = qnav("train", "-m", "+sweep=gamma_x_lr", *tiny_sweep)
     assert swept.returncode == 0 and "sweep" in swept.stdout, swept.stderr[-2000:]
     for brain in ("run/brain", "pretrained:dynamic"):  # its own, and the one the wheel ships
         evaluated = qnav("evaluate", f"brain={brain}", "num_envs=2", "steps=20", "seeds=[0]", "scenario.max_steps=40")
