@@ -106,7 +106,8 @@ def ticks_natively(world: World) -> bool:
 
 COMPILING = (
     "qnav: compiling the simulator for {} worlds of scenario {!r} (torch.compile: the resets' graphs now, the "
-    "tick's on the first step; 1-1.5 minutes on an idle core with a cold inductor cache, seconds from a warm one)"
+    "tick's on the first step; up to 1-1.5 minutes on an idle core with a cold inductor cache, seconds from a warm "
+    "one, or where C kernels tick the worlds)"
 )
 
 
@@ -307,8 +308,9 @@ class NavigationVectorEnv(VectorEnv):
     - `max_episode_steps=N` sets the scenario's `max_steps`; `spec.max_episode_steps` reads the world's limit.
 
     Uncompiled (the default), the tick runs by the C kernels, as in the single env (eager torch ops where they
-    cannot run); `compile_sim=True` compiles the tick with `torch.compile` (1-1.5 minutes with a cold inductor
-    cache, which it says, and how long it took).
+    cannot run); `compile_sim=True` compiles the rest with `torch.compile` (up to 1-1.5 minutes with a cold
+    inductor cache: 72 s for 4 worlds, 6 s for 64, whose physics and reading are C kernels; it says so, and how
+    long it took).
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.SAME_STEP}
