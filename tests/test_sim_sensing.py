@@ -15,16 +15,23 @@ from qnav.sim.physics import NO_COMMAND
 OFF = {"sensor": {"range_noise": 0.0, "drop_prob": 0.0}, "action_latency": 0}
 
 
-def _compare_with_recorded(case: str, **fields) -> None:
+def _compare_with_recorded(case: str, observation_ulps: int = 0, **fields) -> None:
     recorded = np.load(PATH)
     for key, value in rollout(*CASES[case], **fields).items():
-        assert np.array_equal(value, recorded[f"{case}/{key}"]), f"{case}: {key} differs from the recorded rollout"
+        expected = recorded[f"{case}/{key}"]
+        if key == "obs" and observation_ulps:
+            np.testing.assert_array_max_ulp(value, expected, maxulp=observation_ulps)
+        else:
+            assert np.array_equal(value, expected), f"{case}: {key} differs from the recorded rollout"
 
 
 @pytest.mark.parametrize("case", ["dynamic_eager", "waterworld_eager"])
-def test_with_the_options_off_the_eager_world_is_bit_identical_to_the_recorded_rollout(case):
-    _compare_with_recorded(case)
-    _compare_with_recorded(case, **OFF)
+def test_with_the_options_off_the_eager_world_is_the_recorded_rollout(case):
+    """Rewards and positions bit for bit; the observations within 2 ulps, since the recording was made on another
+    host: on an AVX-512 Xeon torch's eager kernels round a few of the reading's values (34 of 55,632 on dynamic,
+    288 of 37,088 on WaterWorld) the other way. Any change of the simulator's rules moves far more than that."""
+    _compare_with_recorded(case, observation_ulps=2)
+    _compare_with_recorded(case, observation_ulps=2, **OFF)
 
 
 @pytest.mark.slow
