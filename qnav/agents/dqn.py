@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Iterator
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -38,6 +38,9 @@ from qnav.agents.pipeline import PipelinedCollector
 from qnav.agents.replay import PrioritySampler
 from qnav.envs.torchrl_env import NavigationEnv
 from qnav.sim import ScenarioConfig
+
+if TYPE_CHECKING:
+    from qnav.planning import PlannerConfig
 
 # ====================================================================
 # Transitions
@@ -96,20 +99,21 @@ def make_env(
     device: str = "cpu",
     seed: int | None = None,
     compile_sim: bool = False,
-    waypoints: tuple[float, float, bool, float] | None = None,
+    guide: PlannerConfig | None = None,
     threads: int | None = None,
 ) -> NavigationEnv:
-    """The batched TorchRL env; `waypoints=(resolution, lookahead, map_obstacles, map_margin)` (`planner.*`)
-    attaches the goal task's guide (the robot chases its waypoints). Module-level and picklable through
-    `functools.partial`, so a collector process can build its own copy; `threads` sets its torch threads."""
+    """The batched TorchRL env; `guide` (a waypoint planner's config, `planner.*`) attaches the goal task's guide:
+    the robot chases its waypoints. Module-level and picklable through `functools.partial`, so a collector process
+    can build its own copy; `threads` sets its torch threads."""
     if threads is not None:
         torch.set_num_threads(threads)
     env = NavigationEnv(scenario, num_envs, device=device, seed=seed, compile_sim=compile_sim)
-    if waypoints is not None:
+    if guide is not None:
         from qnav.planning import Guide
 
-        resolution, lookahead, map_obstacles, map_margin = waypoints
-        env.world.attach(Guide(env.world, resolution, lookahead, True, map_obstacles, map_margin))
+        env.world.attach(
+            Guide(env.world, guide.resolution, guide.lookahead, True, guide.map_obstacles, guide.map_margin)
+        )
     return env
 
 
@@ -234,7 +238,7 @@ def make_collector(
     settings: CollectorConfig,
     total_frames: int,
     seed: int = 0,
-    waypoints: tuple[float, float, bool, float] | None = None,
+    guide: PlannerConfig | None = None,
     state: dict | None = None,
 ) -> Collector | PipelinedCollector:
     """Batches of `settings.frames_per_batch` frames on `env`'s device, `total_frames` in all.
@@ -263,7 +267,7 @@ def make_collector(
         env.device,
         seed=seed,
         compile_sim=settings.compile_sim,
-        waypoints=waypoints,
+        guide=guide,
         threads=1,
     )
     return PipelinedCollector(factories, policy, settings.frames_per_batch, total_frames, seed, state)

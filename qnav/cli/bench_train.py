@@ -98,7 +98,7 @@ class Pipeline:
         self.parts, self.egreedy, self.replay, self.learner = parts, parts.exploration, parts.replay, parts.learner
         self.loss, self.updater, self.optimizer = parts.loss_module, parts.target_updater, parts.optimizer
         frames = cfg.collector.frames_per_batch * (WARMUP + 1 + stretches * BATCHES)
-        self.collector = make_collector(parts.env, parts.behaviour, cfg.collector, frames, cfg.seed, parts.waypoints)
+        self.collector = make_collector(parts.env, parts.behaviour, cfg.collector, frames, cfg.seed, parts.guide)
         self.batches = iter(self.collector)
         self.transitions = make_transitions(cfg.algo)
         self.stretch(WARMUP, "learner")  # the worlds' and the update's graphs compile, the memory fills

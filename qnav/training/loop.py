@@ -91,19 +91,6 @@ class Parts:
         """The network the interim evaluations and the saved brain use."""
         return self.network if self.weight_average is None else self.weight_average.module
 
-    @property
-    def waypoints(self) -> tuple[float, float, bool, float] | None:
-        """`guide` as `make_env` and `make_collector` take it."""
-        return waypoints_of(self.guide)
-
-
-def waypoints_of(guide: PlannerConfig | None) -> tuple[float, float, bool, float] | None:
-    """A waypoint guide's settings as `qnav.agents.dqn`'s builders take them: (resolution, lookahead, map_obstacles,
-    map_margin); None without a guide."""
-    if guide is None:
-        return None
-    return guide.resolution, guide.lookahead, guide.map_obstacles, guide.map_margin
-
 
 def build(cfg: TrainConfig) -> Parts:
     """Every part of a DQN run, from its config: TorchRL's builders in `qnav.agents.dqn`, wired."""
@@ -111,7 +98,7 @@ def build(cfg: TrainConfig) -> Parts:
     guide = cfg.planner if cfg.planner.mode is Mode.waypoint else None
     trained_on = cfg.shaping.apply(cfg.scenario)  # shaped; the interim evaluations and the brain: cfg.scenario
     device, compile_here = torch.device(cfg.collector.device), cfg.collector.compile_sim and not workers
-    env = make_env(trained_on, cfg.collector.num_envs, device, cfg.seed, compile_here, waypoints_of(guide))
+    env = make_env(trained_on, cfg.collector.num_envs, device, cfg.seed, compile_here, guide)
     actor = make_actor(env, cfg.network)
     behaviour, exploration = make_exploration(actor, env, cfg.epsilon)
     loss_module, target_updater = make_loss(actor, algo)
@@ -172,7 +159,7 @@ def train(
         log.info("collecting in %d process(es) beside the learner", parts.workers)
     collector_state, frames_to_collect = checkpoint.collector_state(parts.workers), max(frames_to_go, frames_per_batch)
     collector = make_collector(
-        parts.env, parts.behaviour, cfg.collector, frames_to_collect, cfg.seed, parts.waypoints, collector_state
+        parts.env, parts.behaviour, cfg.collector, frames_to_collect, cfg.seed, parts.guide, collector_state
     )
     transitions = make_transitions(algo)
     checkpoint.resume_collection(parts, collector)
