@@ -60,6 +60,7 @@ def test_an_installed_wheel_has_its_configs_sweeps_and_brains(tmp_path):
     assert "qnav/brains/dynamic/brain.safetensors" in names
 
 
+@pytest.mark.subprocess  # a probe process: a fresh interpreter's imports
 def test_import_qnav_and_gym_make_import_none_of_the_platform(tmp_path):
     env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(tmp_path)}
     used = subprocess.run([sys.executable, "-c", LIGHT_USE], capture_output=True, text=True, timeout=300, env=env)
