@@ -167,32 +167,40 @@ def _flags() -> list[str]:
     return flags
 
 
-def library_path(compiler: str) -> Path:
-    """Where the built kernel lives: inductor's cache directory, named by its source, flags and machine."""
-    key = "\n".join((SOURCE, compiler, *_flags(), platform.machine(), platform.system()))
-    return aot.cache_dir() / "qnav_native" / f"sense_{hashlib.sha256(key.encode()).hexdigest()[:32]}.so"
+def library_path(compiler: str, source: str = SOURCE, name: str = "sense") -> Path:
+    """Where a built kernel lives: inductor's cache directory, named by its source, flags and machine."""
+    key = "\n".join((source, compiler, *_flags(), platform.machine(), platform.system()))
+    return aot.cache_dir() / "qnav_native" / f"{name}_{hashlib.sha256(key.encode()).hexdigest()[:32]}.so"
 
 
-@cache
-def load() -> ctypes.CDLL | None:
-    """The kernel's library, built on first use; None where no C compiler is found, the build fails or the
-    library cannot be written or loaded (the worlds then read with the torch graphs)."""
+def build(source: str, name: str) -> ctypes.CDLL | None:
+    """The C `source` as a library, built with the system's C compiler on first use and kept at `library_path`;
+    None where no C compiler is found, the build fails or the library cannot be written or loaded."""
     compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         return None
-    path = library_path(compiler)
+    path = library_path(compiler, source, name)
     try:
         if not path.exists():
             path.parent.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory(dir=path.parent) as work:
-                source, built = Path(work) / "sense.c", Path(work) / "sense.so"
-                source.write_text(SOURCE)
-                command = [compiler, *_flags(), str(source), "-o", str(built), "-lm"]
+                code, built = Path(work) / f"{name}.c", Path(work) / f"{name}.so"
+                code.write_text(source)
+                command = [compiler, *_flags(), str(code), "-o", str(built), "-lm"]
                 if subprocess.run(command, capture_output=True).returncode != 0:
                     return None
                 os.replace(built, path)  # whole or not at all: another process may be loading it
-        library = ctypes.CDLL(str(path))
+        return ctypes.CDLL(str(path))
     except (OSError, subprocess.SubprocessError):
+        return None
+
+
+@cache
+def load() -> ctypes.CDLL | None:
+    """The kernel's library (`build`); None where it cannot be built or loaded (the worlds then read with the torch
+    graphs)."""
+    library = build(SOURCE, "sense")
+    if library is None:
         return None
     library.qnav_sense.restype = None
     library.qnav_sense.argtypes = [ctypes.c_int64] * 4 + [ctypes.c_void_p] * 12 + [ctypes.c_float] * 2

@@ -24,20 +24,13 @@ ctypes): torch alone. Without a C compiler `load` returns None and the worlds ti
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import math
-import os
-import platform
-import shutil
-import subprocess
-import tempfile
 from functools import cache
-from pathlib import Path
 
 import torch
 from torch import Tensor
 
-from qnav.sim import aot, geometry, native
+from qnav.sim import geometry, native
 
 SOURCE = r"""
 #include <math.h>
@@ -369,32 +362,11 @@ CELL = 10.0  # the broad phase's grid cell side, world units
 GROW = 8.0  # a cell lists the walls within a circle's radius + GROW of it: moves up to about GROW - 1 per tick
 
 
-def library_path(compiler: str) -> Path:
-    """Where the built kernels live: inductor's cache directory (found without importing inductor, `aot.cache_dir`),
-    named by their source, flags and machine."""
-    key = "\n".join((SOURCE, compiler, *native._flags(), platform.machine(), platform.system()))
-    return aot.cache_dir() / "qnav_native" / f"tick_{hashlib.sha256(key.encode()).hexdigest()[:32]}.so"
-
-
 @cache
 def load() -> ctypes.CDLL | None:
-    """The kernels' library, built on first use; None where no C compiler is found or the build fails."""
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        return None
-    path = library_path(compiler)
-    try:
-        if not path.exists():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=path.parent) as work:
-                source, built = Path(work) / "tick.c", Path(work) / "tick.so"
-                source.write_text(SOURCE)
-                command = [compiler, *native._flags(), str(source), "-o", str(built), "-lm"]
-                if subprocess.run(command, capture_output=True).returncode != 0:
-                    return None
-                os.replace(built, path)  # whole or not at all: another process may be loading it
-        library = ctypes.CDLL(str(path))
-    except (OSError, subprocess.SubprocessError):
+    """The kernels' library (`native.build`); None where no C compiler is found or the build fails."""
+    library = native.build(SOURCE, "tick")
+    if library is None:
         return None
     library.qnav_advance.restype = ctypes.c_int64
     library.qnav_advance.argtypes = [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 33
