@@ -174,7 +174,7 @@ def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):
     ("override", "says"),
     [
         ("study.arms.a=['algo.lrr=1']", "study.arms.a: debug=tiny collector.workers=0 algo.lrr=1: Could not override"),
-        ("+study.variants.x=['algo.lr=1']", "study.variants.x: ['algo.lr=1'] are no scenario overrides"),
+        ("+study.variants.x=['algo.lr=1']", "study.variants.x: ['algo.lr=1'] are not scenario overrides"),
         ("+study.variants.x=['scenario.n_obstacles=-1']", "study.variants.x: scenario.n_obstacles=-1: n_obstacles"),
         ("+study.methods.x=['algo.lr=1']", "study.methods.x: ['algo.lr=1'] are not policy or planner or potential"),
         ("+study.methods.x=['planner.mode=fly']", "study.methods.x: planner.mode=fly:"),

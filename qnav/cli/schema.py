@@ -345,23 +345,21 @@ class StudySpec:
         self.baselines = [choice(Baseline, b, f"study.baselines[{i}]") for i, b in enumerate(self.baselines)]
         if not self.arms and not self.baselines:
             raise ConfigError("study.arms: a study needs at least one arm or baseline")
-        for label in [*self.arms, *map(str, self.baselines)]:
-            if not label or not all(c.isalnum() or c in "_-+." for c in label):
-                raise ConfigError(f"study.arms: {label!r} is no name for an arm (letters, digits, _-+. only)")
-        for label, overrides in self.variants.items():
-            if not label or not all(c.isalnum() or c in "_-+." for c in label) or label in self.scenarios:
-                raise ConfigError(f"study.variants: {label!r} is no new name for a scenario (letters, digits, _-+.)")
-            if bad := [o for o in overrides if not o.lstrip("+~").startswith("scenario")]:
-                raise ConfigError(f"study.variants.{label}: {bad} are no scenario overrides (scenario.x=...)")
+        named = lambda label: bool(label) and all(c.isalnum() or c in "_-+." for c in label)
+        if bad := [label for label in [*self.arms, *map(str, self.baselines)] if not named(label)]:
+            raise ConfigError(f"study.arms: {bad[0]!r} is no name for an arm (letters, digits, _-+. only)")
         for group, entries, prefixes in (
+            ("variants", self.variants, ("scenario",)),
             ("methods", self.methods, ("policy", "planner", "potential_field")),
             ("planners", self.planners, ("planner.",)),
         ):
             for label, overrides in entries.items():
-                if not label or not all(c.isalnum() or c in "_-+." for c in label):
-                    raise ConfigError(f"study.{group}: {label!r} is no name for a method (letters, digits, _-+. only)")
+                if not named(label):
+                    raise ConfigError(f"study.{group}: {label!r} is no name (letters, digits, _-+. only)")
                 if bad := [o for o in overrides if not o.lstrip("+~").startswith(prefixes)]:
                     raise ConfigError(f"study.{group}.{label}: {bad} are not {' or '.join(prefixes)} overrides")
+        if clash := sorted(set(self.variants) & set(self.scenarios)):
+            raise ConfigError(f"study.variants: {clash} name a preset of study.scenarios")
         names = [*self.arms, *map(str, self.baselines), *self.methods]
         names += [f"{arm}+{label}" for arm in self.arms for label in self.planners]
         if clash := sorted({name for name in names if names.count(name) > 1}):

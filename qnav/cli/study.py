@@ -41,6 +41,16 @@ GOAL_PRESET = "scenario=office_goal_static"  # a planner is checked against a go
 JOB_FILE = "study_job.json"  # a finished training job: its overrides, the commit that trained it, its run
 
 
+def checked(config_name: str, overrides: list[str], where: str, shown: list[str] | None = None):
+    """`config_name` composed with `overrides` and checked, as the command would compose it; exit 2 with one line
+    naming `where` and the overrides (`shown`, if given) when it fails."""
+    try:
+        return OmegaConf.to_object(compose(config_name, overrides=list(overrides)))
+    except Exception as error:  # Hydra's and OmegaConf's errors, and our ConfigError
+        shown = list(overrides) if shown is None else shown
+        fail(f"{where}: {' '.join(shown) or '(defaults)'}: {error}".splitlines()[0])
+
+
 def arm_jobs(cfg: StudyConfig) -> dict[str, dict[int, tuple[list[str], TrainConfig]]]:
     """Every arm's training job per seed: its overrides and its composed, checked config (exit 2 if one fails)."""
     jobs: dict[str, dict[int, tuple[list[str], TrainConfig]]] = {}
@@ -48,10 +58,7 @@ def arm_jobs(cfg: StudyConfig) -> dict[str, dict[int, tuple[list[str], TrainConf
         jobs[arm] = {}
         overrides = [*cfg.study.train, *own]
         for seed in cfg.study.train_seeds:
-            try:
-                job = OmegaConf.to_object(compose("train", overrides=[*overrides, f"seed={seed}"]))
-            except Exception as error:  # Hydra's and OmegaConf's errors, and our ConfigError
-                fail(f"study.arms.{arm}: {' '.join(overrides) or '(defaults)'}: {error}".splitlines()[0])
+            job = checked("train", [*overrides, f"seed={seed}"], f"study.arms.{arm}", shown=overrides)
             jobs[arm][seed] = (overrides, job)
     return jobs
 
@@ -65,11 +72,7 @@ def judged_scenarios(cfg: StudyConfig, jobs: dict) -> dict[str, ScenarioConfig]:
     except (ConfigError, KeyError, ValueError) as error:
         fail(f"study.scenarios: {error}")
     for label, overrides in cfg.study.variants.items():
-        try:
-            scenario = OmegaConf.to_object(compose("train", overrides=list(overrides))).scenario
-        except Exception as error:  # Hydra's and OmegaConf's errors, and our ConfigError
-            fail(f"study.variants.{label}: {' '.join(overrides)}: {error}".splitlines()[0])
-        scenarios[label] = scenario
+        scenarios[label] = checked("train", overrides, f"study.variants.{label}").scenario
     if scenarios:
         return scenarios
     if not jobs:
@@ -207,10 +210,7 @@ def fixed_method(label: str, overrides: list[str]):
     from qnav.cli.schema import PolicyKind
     from qnav.planning import PLANNERS
 
-    try:
-        composed = OmegaConf.to_object(compose("evaluate", overrides=[GOAL_PRESET, *overrides]))
-    except Exception as error:  # Hydra's and OmegaConf's errors, and our ConfigError
-        fail(f"study.methods.{label}: {' '.join(overrides)}: {error}".splitlines()[0])
+    composed = checked("evaluate", [GOAL_PRESET, *overrides], f"study.methods.{label}", shown=overrides)
     acts_alone = composed.planner.mode in PLANNERS  # a planner that chooses the action itself: no policy
     if composed.policy in (PolicyKind.brain, PolicyKind.tabular_q) and not acts_alone:
         fail(f"study.methods.{label}: policy={composed.policy} is learned: a study's brains come from its arms")
@@ -219,13 +219,10 @@ def fixed_method(label: str, overrides: list[str]):
 
 def arm_planners(cfg: StudyConfig) -> dict[str, object]:
     """`study.planners` composed: label -> planner config (exit 2 on a bad override)."""
-    planners = {}
-    for label, overrides in cfg.study.planners.items():
-        try:
-            planners[label] = OmegaConf.to_object(compose("evaluate", overrides=[GOAL_PRESET, *overrides])).planner
-        except Exception as error:
-            fail(f"study.planners.{label}: {' '.join(overrides)}: {error}".splitlines()[0])
-    return planners
+    return {
+        label: checked("evaluate", [GOAL_PRESET, *overrides], f"study.planners.{label}", shown=overrides).planner
+        for label, overrides in cfg.study.planners.items()
+    }
 
 
 def evaluation_key(cfg: StudyConfig, scenario: ScenarioConfig, source: str) -> dict:
