@@ -378,23 +378,23 @@ def load() -> ctypes.CDLL | None:
 
 
 def cell_lists(walls: geometry.Walls, width: float, height: float, grow: float) -> tuple[Tensor, int, int, int]:
-    """Per cell of the grid (rows x cols, row-major), the walls whose bounding box grown by `grow` meets the cell:
-    (cells, M + 1) int32 rows of the count, then the walls' indices; and cols, rows, M."""
+    """Per cell of the grid (rows x cols, row-major), the walls that meet the cell grown by `grow`
+    (`geometry.segments_near_boxes`): (cells, M + 1) int32 rows of the count, then the walls' indices in order; and
+    cols, rows, M."""
     cols, rows = max(1, math.ceil(width / CELL)), max(1, math.ceil(height / CELL))
     a, e = walls.seg_a.cpu().double(), walls.seg_e.cpu().double()
-    b = a + e
-    x0, x1 = torch.minimum(a[:, 0], b[:, 0]) - grow, torch.maximum(a[:, 0], b[:, 0]) + grow
-    y0, y1 = torch.minimum(a[:, 1], b[:, 1]) - grow, torch.maximum(a[:, 1], b[:, 1]) + grow
     cx = torch.arange(cols, dtype=torch.float64).repeat(rows) * CELL  # (C,) the cells' corners
     cy = torch.arange(rows, dtype=torch.float64).repeat_interleave(cols) * CELL
-    near = (x0 <= cx[:, None] + CELL) & (x1 >= cx[:, None]) & (y0 <= cy[:, None] + CELL) & (y1 >= cy[:, None])
-    most = max(1, int(near.sum(-1).max()))
-    table = torch.zeros(cols * rows, most + 1, dtype=torch.int32)
-    for c in range(cols * rows):
-        index = near[c].nonzero().squeeze(-1)
-        table[c, 0] = index.numel()
-        table[c, 1 : 1 + index.numel()] = index.to(torch.int32)
-    return table, cols, rows, most
+    near = geometry.segments_near_boxes(
+        torch.cat((a, a + e), -1), cx - grow, cy - grow, cx + CELL + grow, cy + CELL + grow
+    )
+    counts = near.sum(-1)
+    if not near.shape[-1]:  # no walls (the clamp rule): every cell lists none
+        return torch.zeros(len(cx), 2, dtype=torch.int32), cols, rows, 1
+    most = max(1, int(counts.max()))
+    listed = torch.sort((~near).to(torch.uint8), dim=-1, stable=True).indices[:, :most]  # the near ones first, in order
+    listed = torch.where(torch.arange(most) < counts[:, None], listed, 0)
+    return torch.cat((counts[:, None], listed), -1).to(torch.int32), cols, rows, most
 
 
 def supports(physics) -> bool:

@@ -393,7 +393,7 @@ class World:
         else:
             (state, need, events), obs, extras = self.graphs.advance(*inputs), None, None
         self._set_state(state[:4] + tuple(flags.view(torch.bool) for flags in state[4:6]) + state[6:])
-        if hasattr(self.graphs.advance, "respawns"):  # the C kernel lists the slots to respawn as it ticks
+        if isinstance(self.graphs.advance, native_tick.Advance):  # the C kernel lists the slots to respawn as it ticks
             where = self.graphs.advance.respawns()
         else:
             need = need.view(torch.bool)
@@ -417,9 +417,8 @@ class World:
     def _respawn(self, where: tuple[Tensor, Tensor]) -> None:
         """New objects in the slots `where` (world and slot indices) at free positions, with fresh velocity and age."""
         c = self.config
-        world, slot = where
+        world = where[0]
         n = world.numel()
-        where = (world, slot)
         plan = self.layout[world] if self.pool_size else None
         self.obj_pos.index_put_(
             where, self.spawn.free(n, 1, self.spawn.space.object_reach, self.robot_pos[world], layout=plan).squeeze(1)
