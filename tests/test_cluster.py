@@ -13,6 +13,7 @@ import urllib.error
 from pathlib import Path
 
 import pytest
+from helpers.cli import TINY_TRIAL
 from slurm_cluster import Cluster, missing
 
 pytestmark = pytest.mark.cluster
@@ -154,7 +155,7 @@ def test_a_cancelled_or_killed_job_ends_its_run_and_the_parent_says_so(cluster, 
 
 def test_tune_workers_as_slurm_jobs_share_one_study(cluster, tmp_path):
     """Two workers, each a SLURM job, on Optuna's journal file: the study's trials, each a child of its parent."""
-    train = ",".join(f"'{o}'" for o in TINY)
+    train = ",".join(f"'{o}'" for o in TINY_TRIAL)  # the space's 1M frames otherwise: ten minutes a trial
     args = ["tune", "-m", *SLURM, "worker=range(2)", "n_trials=4", "interim_every=0", f"train=[{train}]"]
     args += [f"storage=journal:{tmp_path / 'study.journal'}", "tracking.experiment=c-tune", "progress=false"]
     done = cluster.qnav(*args, cwd=tmp_path)

@@ -12,7 +12,7 @@ from pathlib import Path
 import mlflow
 import pandas as pd
 import pytest
-from helpers.cli import EVALUATE_TINY, TINY
+from helpers.cli import EVALUATE_TINY, TINY, TINY_TRIAL
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
@@ -225,7 +225,7 @@ def test_submitit_local_training_sweep_with_the_default_collector(tmp_path, run_
 
 @pytest.mark.slow  # three trials and a resume: over two minutes (make test-cluster runs `qnav tune` by default)
 def test_tune_runs_trials_as_child_runs_prunes_and_resumes(tmp_path, run_qnav):
-    train = ",".join(f"'{o}'" for o in [TINY, "eval.interim_envs=4", "eval.interim_steps=40"])
+    train = ",".join(f"'{o}'" for o in [*TINY_TRIAL, "eval.interim_envs=4", "eval.interim_steps=40"])
     args = [
         "tune",
         "interim_every=1024",
@@ -268,7 +268,7 @@ def test_tune_runs_trials_as_child_runs_prunes_and_resumes(tmp_path, run_qnav):
 @pytest.mark.slow  # two workers' trials: about a minute and a half (the cluster test runs them as SLURM jobs)
 def test_tune_workers_share_one_study_on_a_journal_file(tmp_path, run_qnav):
     """Two workers as joblib jobs: one study, its n_trials (not more), every trial a child of one parent run."""
-    train = f"'{TINY}'"
+    train = ",".join(f"'{o}'" for o in TINY_TRIAL)
     args = ["tune", "-m", "hydra/launcher=joblib", "worker=range(2)", "n_trials=4", "interim_every=0"]
     args += [f"train=[{train}]", f"tracking.tracking_uri={run_qnav.store}", f"hydra.sweep.dir={tmp_path / 'tune'}"]
     refused = run_qnav(*args, f"storage=sqlite:///{tmp_path / 'optuna.db'}")

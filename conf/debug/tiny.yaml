@@ -2,7 +2,8 @@
 # A tiny run: `qnav train debug=tiny` goes through every stage of a real one (the collector process, updates,
 # checkpoints, MLflow, the brain and its final evaluation) in seconds. It shows that everything works, not what
 # qnav learns. `make smoke` and every test that trains through the command use it; a test that needs other values
-# overrides them after it and says why.
+# overrides them after it and says why. A value override wins over any config group, this one too: under
+# `qnav tune`, whose space fixes algo.total_frames, name the frames again: train=[debug=tiny,algo.total_frames=3072].
 algo:
   total_frames: 3072
   warmup_frames: 512

@@ -9,6 +9,9 @@ import sys
 from pathlib import Path
 
 TINY = "debug=tiny"  # conf/debug/tiny.yaml: a training run through every stage in seconds
+# A tune space fixes algo.total_frames by a value override, which wins over any config group, tiny's too: its
+# trials are tiny with the frames named again after the space's
+TINY_TRIAL = [TINY, "algo.total_frames=3072"]
 # a tiny `qnav evaluate`; scenario.max_steps: whole episodes, so the run-on past the window is short
 EVALUATE_TINY = ["num_envs=4", "steps=40", "seeds=[0,1]", "record_steps=20", "gif_every=10", "scenario.max_steps=100"]
 EVALUATE_TINY.append("progress=false")
