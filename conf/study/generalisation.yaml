@@ -10,6 +10,7 @@ arms:
 reference: procedural  # the question: does training on many plans carry over where the office brain does not
 baselines: [potential_field, greedy]
 train_seeds: [0, 1, 2]
+ceiling: false  # the privileged planner's eager ticks on six rooms; its row on the office is in the dynamic study
 scenarios: [dynamic]
 variants:
   unseen_plans: [scenario.layout=procedural, scenario.layout_seed=10000, scenario.layout_pool=64]  # 64 new plans
