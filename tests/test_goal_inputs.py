@@ -24,16 +24,27 @@ WITH_INPUTS = {"sensor": {"goal_inputs": True}}
 def test_the_inputs_give_the_bearing_and_distance_of_the_beacon():
     world = World(make_scenario("office_goal_static", **WITH_INPUTS), 3, seed=0)
     assert world.obs.shape == (3, 155)
+    length = world.config.sensor.goal_range  # the office's diagonal, about
+    assert length == pytest.approx(math.hypot(700, 500), abs=1)
     offset = world.goal - world.robot_pos  # at a reset the beacon is the goal
     bearing = torch.atan2(offset[:, 1], offset[:, 0])
-    expected = torch.stack((bearing.cos(), bearing.sin(), offset.norm(dim=-1) / math.hypot(700, 500)), -1)
+    expected = torch.stack((bearing.cos(), bearing.sin(), offset.norm(dim=-1) / length), -1)
     assert torch.allclose(world.obs[:, 152:], expected, atol=1e-6)
     # by hand: a 3-4-5 triangle (y grows downwards: sin > 0 points down), and a robot on the beacon itself
     world.robot_pos[0], world.beacon[0] = torch.tensor([100.0, 50.0]), torch.tensor([400.0, 450.0])
     world.robot_pos[1] = world.beacon[1]
     inputs = world.sense()[:, 152:]
-    assert inputs[0].tolist() == pytest.approx([0.6, 0.8, 500 / math.hypot(700, 500)])
+    assert inputs[0].tolist() == pytest.approx([0.6, 0.8, 500 / length])
     assert inputs[1].tolist() == [0.0, 0.0, 0.0]
+
+
+def test_the_distance_is_one_length_in_every_world_and_capped_at_one():
+    large = World(make_scenario("office_goal_static", width=1400.0, height=1000.0, **WITH_INPUTS), 2, seed=0)
+    large.robot_pos[0], large.beacon[0] = torch.tensor([100.0, 100.0]), torch.tensor([400.0, 500.0])
+    large.robot_pos[1], large.beacon[1] = torch.tensor([50.0, 50.0]), torch.tensor([1350.0, 950.0])
+    inputs = large.sense()[:, 152:]
+    assert inputs[0, 2].item() == pytest.approx(500 / large.config.sensor.goal_range)  # as in the office
+    assert inputs[1, 2].item() == 1.0  # 1,581 px away: farther than the length reads as it
 
 
 def test_with_a_guide_the_inputs_point_at_the_waypoint():
@@ -45,7 +56,7 @@ def test_with_a_guide_the_inputs_point_at_the_waypoint():
         offset = guide.waypoint - world.robot_pos
         distance = offset.norm(dim=-1, keepdim=True)
         assert torch.allclose(world.obs[:, 152:154], offset / distance, atol=1e-5)
-        assert torch.allclose(world.obs[:, 154:], distance / math.hypot(700, 500), atol=1e-6)
+        assert torch.allclose(world.obs[:, 154:], distance / world.config.sensor.goal_range, atol=1e-6)
         assert (distance <= guide.lookahead + guide.grid.resolution).all()  # the waypoint, not the far goal
 
 
@@ -103,8 +114,10 @@ def test_a_brain_records_its_inputs_and_refuses_a_scenario_without_them(tmp_path
     with pytest.raises(BrainMismatchError, match=r"trained with scenario\.sensor\.goal_inputs=true") as refused:
         brain.check_compatible(make_scenario("office_goal_static"))
     assert "obs_dim: brain 155 vs scenario 152" in str(refused.value) and "distance_scale" not in str(refused.value)
+    brain.check_compatible(make_scenario("office_goal_static", width=800.0, **WITH_INPUTS))  # same length
+    other = {"sensor": {"goal_inputs": True, "goal_range": 1000.0}}
     with pytest.raises(BrainMismatchError, match="distance_scale"):  # the distance means another length
-        brain.check_compatible(make_scenario("office_goal_static", width=800.0, **WITH_INPUTS))
+        brain.check_compatible(make_scenario("office_goal_static", **other))
 
 
 def test_a_brain_without_the_inputs_refuses_a_scenario_with_them(tmp_path):
@@ -131,6 +144,11 @@ def test_a_brain_trained_with_the_inputs_evaluates_with_them_and_is_refused_with
     fits = run_qnav("evaluate", "scenario=office_goal_dynamic", *inputs, f"brain={brain}", *tiny)
     assert fits.returncode == 0, fits.stderr[-3000:]
     assert (tmp_path / "fits" / "episodes.csv").exists()
+    # the goal task on a robot's map of another size (the apartment's): the office brain, shielded by the window
+    apartment = ("scenario.layout=map", "scenario.map=apartment", "planner.mode=shield", inputs[0])
+    mapped = run_qnav("evaluate", "scenario=office_goal_dynamic", *apartment, f"brain={brain}", *tiny)
+    assert mapped.returncode == 0, mapped.stderr[-3000:]
+    assert "brain+shield" in mapped.stdout and "| success_rate |" in mapped.stdout
     mlflow.set_tracking_uri(run_qnav.store)
     before = len(mlflow.search_runs(search_all_experiments=True, output_format="list"))
     refused = run_qnav(

@@ -37,7 +37,7 @@ class BrainFormatError(BrainError):
 
 def observation_layout(scenario: ScenarioConfig) -> dict[str, Any]:
     """What each input of the network means: the sensor settings that shape the observation, and the extras after
-    the laser's values (with the goal inputs, the diagonal their distance is divided by)."""
+    the laser's values (with the goal inputs, the length their distance is divided by)."""
     sensor = scenario.sensor
     layout = {
         "obs_dim": sensor.obs_dim,
@@ -52,7 +52,7 @@ def observation_layout(scenario: ScenarioConfig) -> dict[str, Any]:
         "extras": list(sensor.extras),
     }
     if sensor.goal_inputs:
-        layout["distance_scale"] = round(scenario.diagonal, 6)
+        layout["distance_scale"] = sensor.goal_range
     return layout
 
 

@@ -183,7 +183,7 @@ class NavigationGymEnv(gym.Env):
     | 151    | robot vy        | -1  | 1   | the robot's vy / terminal speed                                |
     | 152    | beacon_cos      | -1  | 1   | goal inputs only: cos of the bearing to the goal (or waypoint) |
     | 153    | beacon_sin      | -1  | 1   | goal inputs only: sin of that bearing (from +x towards +y)     |
-    | 154    | beacon_distance | 0   | 1   | goal inputs only: the distance to it / the world's diagonal    |
+    | 154    | beacon_distance | 0   | 1   | goal inputs only: the distance to it / goal_range (860), <= 1  |
 
     The velocities are scaled so with `sensor.normalize_velocity=True` (the default): an object's components
     start within [-1, 1], and a bounce off a corner can turn one up to √2; still objects (`object_speed=0`)

@@ -89,6 +89,8 @@ class SensorConfig:
     circle_range: CircleRange = CircleRange.surface
     normalize_velocity: bool = True  # sensed object velocity / object_speed, own velocity / terminal speed
     goal_inputs: bool = False  # goal task: append GOAL_INPUTS, the bearing and distance of the goal (or waypoint)
+    goal_range: float = 860.0  # the goal inputs' distance is divided by it and capped at 1: one length in every
+    # world, so a brain trained in the office (whose diagonal is about 860) reads a larger map's goal alike
     # a robot's laser (off by default; drawn from the world's generator): see `qnav.sim.sensing.perceive`
     range_noise: float = 0.0  # std of Gaussian noise on each ray's range, world units (one draw per ray and reading)
     drop_prob: float = 0.0  # probability that a ray returns nothing (reads as max range, no velocity)
@@ -99,6 +101,7 @@ class SensorConfig:
         _check(0 <= self.drop_prob <= 1, "sensor.drop_prob", f"must be in [0, 1], got {self.drop_prob}")
         _check(0 < self.fov <= 360, "sensor.fov", f"must be in (0, 360], got {self.fov}")
         _check(self.max_range > 0, "sensor.max_range", f"must be > 0, got {self.max_range}")
+        _check(self.goal_range > 0, "sensor.goal_range", f"must be > 0, got {self.goal_range}")
         if self.angle_step is not None:
             _check(self.angle_step > 0, "sensor.angle_step", f"must be > 0, got {self.angle_step}")
 
@@ -364,7 +367,7 @@ class ScenarioConfig:
 
     @property
     def diagonal(self) -> float:
-        """The world's diagonal: the goal inputs' distance is divided by it (within [0, 1])."""
+        """The world's diagonal."""
         return math.hypot(self.width, self.height)
 
     @property

@@ -208,9 +208,9 @@ def perceive(reading: Tensor, noise: Tensor | None, dropped: Tensor | None) -> T
     return torch.cat((torch.cat((ranges, velocities), -1).reshape(n, 5 * K), reading[:, 5 * K :]), -1)
 
 
-def goal_inputs(robot_pos: Tensor, beacon: Tensor, diagonal: float) -> Tensor:
+def goal_inputs(robot_pos: Tensor, beacon: Tensor, goal_range: float) -> Tensor:
     """(B, 3) `GOAL_INPUTS`: cos and sin of the bearing from the robot to the beacon (from +x towards +y, as the
-    rays; 0, 0 on the beacon itself) and the distance between them / the world's `diagonal`."""
+    rays; 0, 0 on the beacon itself) and the distance between them / `goal_range` (`sensor.goal_range`), at most 1."""
     offset = beacon - robot_pos
     distance = offset.norm(dim=-1, keepdim=True)
-    return torch.cat((offset / distance.clamp_min(1e-6), distance / diagonal), -1)
+    return torch.cat((offset / distance.clamp_min(1e-6), (distance / goal_range).clamp_max(1.0)), -1)

@@ -58,18 +58,18 @@ def tick(
     physics: Physics,
     laser: Laser,
     show_beacon: bool,
-    diagonal: float | None,
+    goal_range: float | None,
     robot_pos,
     robot_vel,
     action,
     *state_and_beacon,
 ):
-    """`advance`, then the reading of the new state (before any respawn) and, with `diagonal` (the goal inputs
+    """`advance`, then the reading of the new state (before any respawn) and, with `goal_range` (the goal inputs
     on), the goal inputs toward the beacon (else None): a few worlds' whole tick."""
     *state, beacon = state_and_beacon
     state, need, events = advance(physics, robot_pos, robot_vel, action, *state)
     sensed = state[:6] if not show_beacon else (*state[:6], beacon)
-    extras = None if diagonal is None else sensing.goal_inputs(state[0], beacon, diagonal)
+    extras = None if goal_range is None else sensing.goal_inputs(state[0], beacon, goal_range)
     return state, need, events, *sensing.sense(laser, *sensed, unroll=True), extras
 
 
@@ -134,9 +134,9 @@ def compile_plan(
 
     use_native = (compile or native_kernels) and native.available(physics.action_deltas.device, laser.ray_dirs.shape[0])
     show_beacon = config.task is Task.goal and config.goal_visible
-    diagonal = config.diagonal if config.sensor.goal_inputs else None
+    goal_range = config.sensor.goal_range if config.sensor.goal_inputs else None
     if num_worlds <= FEW_WORLDS:  # the tick is overhead-bound: fewer, larger graphs
-        bound = (physics, laser, show_beacon, diagonal)
+        bound = (physics, laser, show_beacon, goal_range)
         # the advance graph, then the C kernel's reading; a pool's worlds' walls change, which a package would bake
         if not compile or (use_native and num_worlds > 1) or config.layout_pool:
             whole_tick = None
@@ -459,7 +459,7 @@ class World:
             robot, beacon = self.robot_pos, self.beacon
             if index is not None:
                 robot, beacon = robot.index_select(0, index), beacon.index_select(0, index)
-            extras = sensing.goal_inputs(robot, beacon, self.config.diagonal)
+            extras = sensing.goal_inputs(robot, beacon, self.config.sensor.goal_range)
         return torch.cat((reading, extras), -1)
 
     def _sense_eager(self, *state: Tensor) -> Tensor:
