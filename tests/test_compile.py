@@ -11,10 +11,12 @@ from qnav.sim.world import STATE_FIELDS
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["dynamic", "waterworld"])
-def test_compiled_world_matches_eager(name):
-    eager = World(make_scenario(name), 16, seed=0)
-    fused = World(make_scenario(name), 16, seed=0, compile=True)
+@pytest.mark.parametrize(
+    ("name", "overrides"), [("dynamic", {}), ("waterworld", {}), ("dynamic", {"obstacle_motion": "social_force"})]
+)
+def test_compiled_world_matches_eager(name, overrides):
+    eager = World(make_scenario(name, **overrides), 16, seed=0)
+    fused = World(make_scenario(name, **overrides), 16, seed=0, compile=True)
     gen = torch.Generator().manual_seed(0)
     for _ in range(30):
         action = torch.randint(0, 4, (16,), generator=gen)

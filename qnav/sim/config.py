@@ -65,6 +65,13 @@ class RayDirection(StrEnum):
 GOAL_INPUTS = ("beacon_cos", "beacon_sin", "beacon_distance")  # `sensor.goal_inputs`: after the laser's values
 
 
+class ObstacleMotion(StrEnum):
+    """How the moving obstacles move (targets always move straight)."""
+
+    straight = "straight"  # the paper's: a constant velocity, reflected by walls
+    social_force = "social_force"  # as people walk: steered off each other, the walls and the robot (`social_force`)
+
+
 class ObjectCounts(StrEnum):
     """What the object counts mean in a layout other than the presets' office."""
 
@@ -162,6 +169,30 @@ class FloorPlanConfig:
         _check(self.clutter_size > 0, "floorplan.clutter_size", f"must be > 0, got {self.clutter_size}")
 
 
+@dataclass
+class SocialForceConfig:
+    """Obstacles that walk like people (`obstacle_motion: social_force`), after Helbing and Molnar's social force
+    model (1995): each obstacle relaxes toward its preferred velocity, `object_speed` along its heading, and is
+    pushed away from every other object, from the walls and from the robot by forces that fall off exponentially
+    with the gap between their surfaces, weaker from behind. A push turns its heading, so a crowd wanders rather
+    than crossing on rails. Units: world units and ticks; each force is a velocity change per tick."""
+
+    relax: float = 10.0  # ticks in which an obstacle regains its preferred velocity (the model's tau)
+    strength: float = 1.0  # the push of another object (or the robot) at touching distance
+    range: float = 10.0  # the gap over which a push falls by a factor e
+    wall_strength: float = 0.5  # the push of a wall at touching distance
+    wall_range: float = 30.0  # walls farther from an obstacle's surface do not push it
+    anisotropy: float = 0.5  # the weight of what is behind against what is ahead (1: all around alike)
+    avoid_robot: bool = True  # False: the robot is invisible to the crowd (CrowdNav's test of a robot that must yield)
+
+    def __post_init__(self) -> None:
+        for name in ("relax", "range", "wall_range"):
+            _check(getattr(self, name) > 0, f"social_force.{name}", f"must be > 0, got {getattr(self, name)}")
+        for name in ("strength", "wall_strength"):
+            _check(getattr(self, name) >= 0, f"social_force.{name}", f"must be >= 0, got {getattr(self, name)}")
+        _check(0 <= self.anisotropy <= 1, "social_force.anisotropy", f"must be in [0, 1], got {self.anisotropy}")
+
+
 def _coordinates(name: str, value: Any) -> list[float]:
     """`value` as a list of floats (ints accepted), or a ConfigError naming `name`."""
     numbers = isinstance(value, list | tuple) and all(
@@ -198,6 +229,8 @@ class ScenarioConfig:
     object_radius: float = 10.0
     object_speed: float = 2.5  # max per-axis speed; 0 = stationary
     object_collisions: bool = False
+    obstacle_motion: ObstacleMotion = ObstacleMotion.straight  # social_force: obstacles that walk like people
+    social_force: SocialForceConfig = field(default_factory=SocialForceConfig)  # obstacle_motion: social_force
     spawn_margin: float = 10.0  # free space keeps this much clearance from walls and the robot
     # robot
     robot_radius: float = 10.0
@@ -236,6 +269,9 @@ class ScenarioConfig:
         self.respawn = Respawn(self.respawn)
         self.task = Task(self.task)
         self.object_counts = ObjectCounts(self.object_counts)
+        self.obstacle_motion = ObstacleMotion(self.obstacle_motion)
+        if isinstance(self.social_force, dict):
+            self.social_force = SocialForceConfig(**self.social_force)
         if isinstance(self.floorplan, dict):
             self.floorplan = FloorPlanConfig(**self.floorplan)
         if isinstance(self.sensor, dict):
@@ -337,6 +373,8 @@ class ScenarioConfig:
             _check(bool((~grid_of(self).blocked).any()), where, "leaves no free space that the robot fits in")
         if self.boundary is Boundary.clamp:
             _check(self.layout is Layout.open, "boundary", "clamp (the WaterWorld rule) needs layout open")
+        if self.obstacle_motion is ObstacleMotion.social_force:
+            _check(self.object_speed > 0, "obstacle_motion", "social_force needs moving objects (object_speed > 0)")
         capacity = object_capacity(self)
         _check(
             self.total_objects <= capacity,

@@ -18,7 +18,8 @@ each graph's call costs dynamo's guards and the Python wrapper (about a tenth of
 
 Built and cached as `qnav.sim.native`'s reading kernel (the system's C compiler, inductor's cache directory,
 ctypes): torch alone. Without a C compiler `load` returns None and the worlds tick with the graphs. Not for
-`object_collisions` nor `layout_pool` (every world its own walls): those keep the graphs.
+`object_collisions`, `obstacle_motion: social_force` nor `layout_pool` (every world its own walls): those keep
+the graphs.
 """
 
 from __future__ import annotations
@@ -398,10 +399,12 @@ def cell_lists(walls: geometry.Walls, width: float, height: float, grow: float) 
 
 
 def supports(physics) -> bool:
-    """Whether `advance` runs `physics`: one fixed set of walls (or the clamp rule), no object collisions."""
+    """Whether `advance` runs `physics`: one fixed set of walls (or the clamp rule), no object collisions, no
+    social force."""
     return (
         physics.action_deltas.device.type == "cpu"
         and not physics.object_collisions
+        and physics.social_force is None
         and isinstance(physics.walls, geometry.Walls)
         and 0 < physics.num_objects <= MAX_OBJECTS
         and load() is not None

@@ -16,7 +16,16 @@ import torch
 from torch import Tensor
 
 from qnav.sim import geometry
-from qnav.sim.config import Boundary, ObstacleContact, Respawn, RewardConfig, ScenarioConfig, WallContact
+from qnav.sim.config import (
+    Boundary,
+    ObstacleContact,
+    ObstacleMotion,
+    Respawn,
+    RewardConfig,
+    ScenarioConfig,
+    SocialForceConfig,
+    WallContact,
+)
 from qnav.sim.graphs import as_flags
 
 ACTION_NAMES = ("left", "right", "forward", "backward")
@@ -41,6 +50,7 @@ class Physics:
     slide: bool  # on wall contact the robot keeps its tangential velocity (`wall_contact: slide`), else stops
     object_speed: float
     object_collisions: bool
+    social_force: SocialForceConfig | None  # the obstacles walk like people (`obstacle_motion: social_force`)
     num_objects: int
     terminate_on_contact: bool  # an obstacle contact ends the episode (`obstacle_contact: terminate`)
     waterworld_respawn: bool  # the demo's trickle refill and ageing (`respawn: waterworld`)
@@ -71,6 +81,7 @@ class Physics:
             slide=c.wall_contact is WallContact.slide,
             object_speed=c.object_speed,
             object_collisions=c.object_collisions,
+            social_force=replace(c.social_force) if c.obstacle_motion is ObstacleMotion.social_force else None,
             num_objects=c.total_objects,
             terminate_on_contact=c.obstacle_contact is ObstacleContact.terminate,
             waterworld_respawn=c.respawn is Respawn.waterworld,
@@ -98,7 +109,10 @@ def wall_reach(config: ScenarioConfig) -> float:
     if config.object_collisions:
         return math.inf
     robot = config.robot_radius + math.sqrt(2) * config.terminal_speed / substeps_of(config)
-    return max(robot, config.object_radius + 2 * math.sqrt(2) * config.object_speed) + 2.0
+    reach = max(robot, config.object_radius + 2 * math.sqrt(2) * config.object_speed)
+    if config.obstacle_motion is ObstacleMotion.social_force:  # the walls that steer an obstacle
+        reach = max(reach, config.object_radius + config.social_force.wall_range)
+    return reach + 2.0
 
 
 def advance(p: Physics, robot_pos, robot_vel, action, *state):
@@ -162,8 +176,10 @@ def events_and_objects(
     alive = alive * (1 - removed)
     obj_alive = alive > 0.5
 
-    # the objects move and bounce
+    # the objects move and bounce (the obstacles steered first, where they walk like people)
     if p.object_speed > 0:
+        if p.social_force is not None:
+            obj_vel = steer_obstacles(p, robot_pos, obj_pos, obj_vel, alive, alive * (1 - is_target))
         obj_pos, obj_vel = move_objects(p, obj_pos, obj_vel, obj_alive)
 
     # removal by age; the slots that respawn this tick
@@ -222,6 +238,51 @@ def move_objects(p: Physics, pos: Tensor, vel: Tensor, alive: Tensor) -> tuple[T
     mx, my = torch.where(alive, mx, px), torch.where(alive, my, py)
     vx, vy = torch.where(alive, vx, vel[..., 0]), torch.where(alive, vy, vel[..., 1])
     return torch.stack((mx, my), dim=-1), torch.stack((vx, vy), dim=-1)
+
+
+def steer_obstacles(p: Physics, robot_pos: Tensor, pos: Tensor, vel: Tensor, alive: Tensor, steered: Tensor) -> Tensor:
+    """The social force model's velocities (B, N, 2) of the `steered` objects (the live obstacles; `alive` and
+    `steered` (B, N) are 0/1 floats); the others' stay `vel`. A steered obstacle relaxes toward `object_speed`
+    along its heading and is pushed off every other live object, the robot (`avoid_robot`) and the walls within
+    `wall_range`, each push `strength * exp(-gap / range)` along the line between them (the gap between the
+    surfaces), weighted 1 ahead down to `anisotropy` behind; its speed stays within sqrt(2) * object_speed, the
+    bound of a straight obstacle's (and of what the laser senses)."""
+    sf, radius = p.social_force, p.object_radius
+    (px, py), (vx, vy) = pos.unbind(-1), vel.unbind(-1)  # x and y apart, as in `move_objects`: loops that vectorise
+    speed = torch.sqrt(vx * vx + vy * vy).clamp_min(1e-6)
+    hx, hy = vx / speed, vy / speed  # the heading; a still obstacle has none, and no pull, until something pushes it
+    fx, fy = (p.object_speed * hx - vx) / sf.relax, (p.object_speed * hy - vy) / sf.relax
+
+    def pushes(ax: Tensor, ay: Tensor, touching: float, hx: Tensor, hy: Tensor) -> tuple[Tensor, Tensor]:
+        """The pushes along (ax, ay), the offsets from the pushers, at a centre distance `touching` when touching."""
+        dist = torch.sqrt(ax * ax + ay * ay)
+        nx, ny = ax / dist.clamp_min(1e-6), ay / dist.clamp_min(1e-6)
+        behind = nx * hx + ny * hy  # -1: the pusher is straight ahead, 1: straight behind
+        size = sf.strength * torch.exp((touching - dist) / sf.range) * (1 - (1 - sf.anisotropy) * (1 + behind) / 2)
+        return size * nx, size * ny
+
+    # every live object j on object i: (B, N, N). An object's offset from itself is 0, and so is its push: no
+    # mask of the pairs i != j, which inside the graph would cost 5x the pairs' own loop
+    # one buffer, each row contiguous, so the pairs' loop reads one value after another (the state's interleaved x
+    # and y would cost it 3x)
+    jx, jy, ix, iy = torch.stack((px, py, hx, hy)).unbind(0)
+    ox, oy = pushes(
+        jx[..., None] - jx[:, None, :], jy[..., None] - jy[:, None, :], 2 * radius, ix[..., None], iy[..., None]
+    )
+    fx, fy = fx + (ox * alive[:, None, :]).sum(-1), fy + (oy * alive[:, None, :]).sum(-1)
+    if sf.avoid_robot:
+        rx, ry = pushes(px - robot_pos[:, :1], py - robot_pos[:, 1:], radius + p.robot_radius, hx, hy)
+        fx, fy = fx + rx, fy + ry
+    if not p.clamp:  # the walls: the push out of them of a circle radius + wall_range wide is (wall_range - gap) n
+        out_x, out_y = geometry.segment_push_walls(px, py, px, py, radius + sf.wall_range, p.walls)
+        depth = torch.sqrt(out_x * out_x + out_y * out_y)
+        size = torch.where(depth > 0, sf.wall_strength * torch.exp((depth - sf.wall_range) / sf.range), 0.0)
+        fx, fy = fx + size * out_x / depth.clamp_min(1e-6), fy + size * out_y / depth.clamp_min(1e-6)
+    sx, sy = vx + fx, vy + fy
+    top = math.sqrt(2) * p.object_speed
+    cap = top / torch.sqrt(sx * sx + sy * sy).clamp_min(top)
+    steer = steered > 0.5
+    return torch.stack((torch.where(steer, sx * cap, vx), torch.where(steer, sy * cap, vy)), -1)
 
 
 def collide_objects(p: Physics, pos: Tensor, vel: Tensor, alive: Tensor) -> tuple[Tensor, Tensor]:
