@@ -21,6 +21,7 @@ SCENARIOS = {
     ),
     "respawn on contact, continuing": ("dynamic", {"obstacle_contact": "respawn", "max_steps": None}),
     "a procedural plan": ("dynamic", {"layout": "procedural", "layout_seed": 3}),
+    "a pool of plans, one per world and episode": ("dynamic", {"layout": "procedural", "layout_pool": 8}),
     "a custom layout, slanted walls": (
         "dynamic",
         {"layout": "custom", "walls": [[120.0, 130.0, 310.0, 215.0], [455.5, 60.25, 530.75, 390.5]]},
@@ -92,19 +93,30 @@ def test_the_broad_phase_misses_no_wall(name):
         _compare(world, kernel, torch.randint(0, 4, (32,), generator=gen))
 
 
-@pytest.mark.parametrize("name", ["dynamic", "office_goal_dynamic", "waterworld"])
+SPAWNS = {
+    "dynamic": ("dynamic", {}),
+    "office_goal_dynamic": ("office_goal_dynamic", {}),
+    "waterworld": ("waterworld", {}),
+    "a procedural plan (a reachable grid)": ("dynamic", {"layout": "procedural", "layout_seed": 3}),
+    "a pool of plans": ("dynamic", {"layout": "procedural", "layout_pool": 8}),
+}
+
+
+@pytest.mark.parametrize("name", list(SPAWNS))
 def test_the_kernels_spawn_rounds_give_the_exact_answers(name):
     """The same draws and positions as the exact eager rounds, robots, objects and respawns, close calls included."""
-    world = World(make_scenario(name), 4, seed=0)
+    preset, overrides = SPAWNS[name]
+    world = World(make_scenario(preset, **overrides), 4, seed=0)
     space = world.spawn.space
     eager = Spawner(space, torch.Generator().manual_seed(9))
     native = Spawner(space, torch.Generator().manual_seed(9), pick_graph=partial(free_pick, space))
     assert native.native is not None
     for n in (1, 7, 64):
-        robots = eager.free(n, 1, space.robot_reach, None).squeeze(1)
-        assert torch.equal(robots, native.free(n, 1, space.robot_reach, None).squeeze(1))
+        layout = torch.randint(0, world.pool_size, (n,)) if world.pool_size else None
+        robots = eager.free(n, 1, space.robot_reach, None, layout=layout).squeeze(1)
+        assert torch.equal(robots, native.free(n, 1, space.robot_reach, None, layout=layout).squeeze(1))
         keep_out = torch.stack((robots, robots.flip(-1)), 1)
         for robot in (robots, keep_out):
-            objects = eager.free(n, 50, space.object_reach, robot)
-            assert torch.equal(objects, native.free(n, 50, space.object_reach, robot))
+            objects = eager.free(n, 50, space.object_reach, robot, layout=layout)
+            assert torch.equal(objects, native.free(n, 50, space.object_reach, robot, layout=layout))
         assert torch.equal(eager.generator.get_state(), native.generator.get_state())

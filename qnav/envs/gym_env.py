@@ -93,7 +93,7 @@ def _info(out: StepOutput, i: int | slice) -> dict[str, Any]:
 
 EAGER = (
     "qnav: gym.make('qnav/Navigation-v0') steps this world as eager torch ops, about 700 steps/s: qnav's C kernels "
-    "need a C compiler (cc, gcc or $CC) and a scenario without object collisions, social force or a layout pool; "
+    "need a C compiler (cc, gcc or $CC) and a scenario without object collisions or social force; "
     "compile_sim=True steps about 7,600/s after a one-time build of 1-1.5 minutes (then cached, and used by default); "
     "compile_sim=False: no warning"
 )
@@ -115,7 +115,7 @@ def single_world(scenario: ScenarioConfig, device: str, compile_sim: bool | None
     """The single-robot env's world; `compile_sim=None` compiles where the scenario's package is already built.
     Uncompiled, it ticks with the C kernels (`World(native_kernels=True)`: the physics of `qnav.sim.native_tick`,
     the reading of `qnav.sim.native`), some 900 small torch ops a tick fewer; where they cannot run (no C compiler,
-    object collisions, social force, a layout pool), as eager torch ops, and the default says so once.
+    object collisions, social force), as eager torch ops, and the default says so once.
 
     A build says what it does and how long it usually takes, since it is silent for a minute or more."""
     package = aot.cache_path(repr(scenario)) if torch.device(device).type == "cpu" else None  # the key World uses
@@ -240,7 +240,7 @@ class NavigationGymEnv(gym.Env):
       warning says so once where the C kernels cannot run). `False`: uncompiled: the tick by the C kernels of
       `qnav.sim.native_tick` (the physics) and `qnav.sim.native` (the reading), built once per machine in about a
       second by the system's C compiler, within float32 rounding of the eager torch tick (tests/test_raycast.py);
-      without a C compiler, or with object collisions or a layout pool, eager torch ops (about 700 steps/s).
+      without a C compiler, or with object collisions or social force, eager torch ops (about 700 steps/s).
 
     Which call gives which speed (one robot, `dynamic`, one CPU thread; BENCHMARKS.md, sessions 7 and 19: the
     uncompiled 5,100 at load 3.5 and 8,300 at load 1.1; the package's tick 7,200 at load 3):

@@ -245,6 +245,7 @@ class WorldWalls:
         self, pool: Tensor, num_worlds: int, width: float, height: float, reach: float, padding: tuple[float, ...]
     ) -> None:
         P, S = pool.shape[:2]
+        self.pool = pool  # (P, S, 4) the plans' segments
         self.cols, self.rows = math.ceil(width / self.CELL), math.ceil(height / self.CELL)
         cols = torch.arange(self.cols, device=pool.device).repeat(self.rows) * self.CELL
         rows = torch.arange(self.rows, device=pool.device).repeat_interleave(self.cols) * self.CELL

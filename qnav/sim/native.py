@@ -59,6 +59,7 @@ void qnav_sense(
        to 2 radii off the ray, so 3 radii (see sensing.slot_count and docs/world.md) */
     const float reach = max_range + (waterworld ? 3.0f : 1.0f) * radius + 1.0f;
     const float reach2 = reach * reach;
+    const float far2 = (max_range + 1.0f) * (max_range + 1.0f);
     float wall[MAX_RAYS], best[MAX_RAYS], range[MAX_RAYS], tgt[MAX_RAYS], svx[MAX_RAYS], svy[MAX_RAYS];
     for (int64_t b = 0; b < B; b++) {
         const float ox = robot_pos[2 * b], oy = robot_pos[2 * b + 1];
@@ -73,6 +74,12 @@ void qnav_sense(
         for (int64_t s = 0; s < S; s++) {
             const float rx = walls[4 * s] - ox, ry = walls[4 * s + 1] - oy;
             const float ex = walls[4 * s + 2], ey = walls[4 * s + 3];
+            /* broad phase: a wall farther from the robot than the laser's range (+ 1 against rounding) meets no
+               ray within it, so it would leave every wall[k] as it is */
+            float c = -(rx * ex + ry * ey) / (ex * ex + ey * ey);
+            c = c < 0.0f ? 0.0f : (c > 1.0f ? 1.0f : c);
+            const float dx = rx + c * ex, dy = ry + c * ey;
+            if (dx * dx + dy * dy > far2) continue;
             const float num = rx * ey - ry * ex;
             const float* inv = inv_walls + s * K;
             if (waterworld) {

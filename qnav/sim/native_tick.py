@@ -18,8 +18,8 @@ each graph's call costs dynamo's guards and the Python wrapper (about a tenth of
 
 Built and cached as `qnav.sim.native`'s reading kernel (the system's C compiler, inductor's cache directory,
 ctypes): torch alone. Without a C compiler `load` returns None and the worlds tick with the graphs. Not for
-`object_collisions`, `obstacle_motion: social_force` nor `layout_pool` (every world its own walls): those keep
-the graphs.
+`object_collisions` nor `obstacle_motion: social_force`: those keep the graphs. With a `layout_pool` every world
+reads its own plan's walls and cell lists.
 """
 
 from __future__ import annotations
@@ -100,8 +100,9 @@ static inline void push_walls(const float* walls, int64_t S, const int32_t* cell
 #define MAX_OBJECTS 4096
 
 int64_t qnav_advance(
-    int64_t B, int64_t N, int64_t S, const float* fp, const int64_t* ip, const float* walls, const int32_t* cells,
-    const float* robot_pos, const float* robot_vel, const int64_t* action,
+    int64_t B, int64_t N, int64_t S, const float* fp, const int64_t* ip, const float* plan_walls,
+    const int32_t* plan_cells, const int64_t* plan, const float* robot_pos, const float* robot_vel,
+    const int64_t* action,
     const float* obj_pos, const float* obj_vel, const uint8_t* obj_target, const uint8_t* obj_alive,
     const int64_t* obj_age, const int64_t* steps_in, const int64_t* clock_in, const float* rand,
     float* o_robot_pos, float* o_robot_vel, float* o_obj_pos, float* o_obj_vel, uint8_t* o_alive, int64_t* o_age,
@@ -117,7 +118,12 @@ int64_t qnav_advance(
     float now_alive[MAX_OBJECTS], seen[MAX_OBJECTS];
     int32_t where[MAX_OBJECTS];
     int64_t near[MAX_OBJECTS];
+    const int64_t plan_cell_ints = ip[I_COLS] * ip[I_ROWS] * (ip[I_M] + 1);
     for (int64_t b = 0; b < B; b++) {
+        /* the world's walls and cell lists: its plan's of a layout pool (`plan`), else the one set */
+        const int64_t k = plan ? plan[b] : 0;
+        const float* walls = plan_walls + k * S * 7;
+        const int32_t* cells = plan_cells + k * plan_cell_ints;
         /* physics.move_robot */
         const int64_t a = action[b];
         float vx = (robot_vel[2 * b] + fp[F_DELTAS + 2 * a]) * damping;
@@ -301,21 +307,28 @@ int64_t qnav_advance(
 int64_t qnav_pick(
     int64_t n, int64_t count, int64_t tries, const float* unit, const float* lo, const float* span,
     float reach, const float* places, int64_t P, float clear, const float* seg, int64_t S, int64_t every_point,
-    int64_t first_round, float* out, uint8_t* todo, float* scratch, uint8_t* scratch_found)
+    int64_t first_round, float* out, uint8_t* todo, float* scratch, uint8_t* scratch_found,
+    const int64_t* layout, const uint8_t* blocked, int64_t grid_rows, int64_t grid_cols, float cell,
+    int64_t* close)
 {
     const int64_t positions = n * count;
+    int64_t closes = 0;
     for (int64_t j = 0; j < positions; j++) {
         if (!first_round && !todo[j]) continue;
         const int64_t w = j / count;
-        int64_t first = -1;
-        for (int64_t k = 0; k < tries; k++) {
+        /* the world's layout of a pool (`layout`), else the one: its walls and its reachable grid (if any) */
+        const int64_t plan = layout ? layout[w] : 0;
+        const float* walls = seg + plan * 4 * S;
+        const uint8_t* grid = blocked ? blocked + plan * grid_rows * grid_cols : 0;
+        int64_t first = -1, too_close = 0;
+        for (int64_t k = 0; k < tries && !too_close; k++) {
             const float* u = unit + 2 * (j * tries + k);
             const float cx = lo[0] + u[0] * span[0], cy = lo[1] + u[1] * span[1];
             int ok = 1;
             if (!every_point) {
                 float best = INFINITY;
                 for (int64_t s = 0; s < S; s++) {
-                    const float ax = seg[4 * s], ay = seg[4 * s + 1], ex = seg[4 * s + 2], ey = seg[4 * s + 3];
+                    const float ax = walls[4 * s], ay = walls[4 * s + 1], ex = walls[4 * s + 2], ey = walls[4 * s + 3];
                     const float rx = cx - ax, ry = cy - ay;
                     float t = (rx * ex + ry * ey) / (ex * ex + ey * ey);
                     t = t < 0.0f ? 0.0f : (t > 1.0f ? 1.0f : t);
@@ -324,8 +337,14 @@ int64_t qnav_pick(
                     best = d2 < best ? d2 : best;
                 }
                 const float wall = sqrtf(best);
-                if (fabsf(wall - reach) < 2e-3f) return -1;
+                too_close |= fabsf(wall - reach) < 2e-3f;
                 ok = wall >= reach;
+                if (grid) { /* spawn.on_reachable_cells */
+                    int64_t row = (int64_t)(cy / cell), col = (int64_t)(cx / cell);
+                    row = row < 0 ? 0 : (row > grid_rows - 1 ? grid_rows - 1 : row);
+                    col = col < 0 ? 0 : (col > grid_cols - 1 ? grid_cols - 1 : col);
+                    ok &= !grid[row * grid_cols + col];
+                }
                 if (P > 0) {
                     float near = INFINITY;
                     for (int64_t p = 0; p < P; p++) {
@@ -334,17 +353,20 @@ int64_t qnav_pick(
                         near = d2 < near ? d2 : near;
                     }
                     const float gap = sqrtf(near);
-                    if (fabsf(gap - clear) < 2e-3f) return -1;
+                    too_close |= fabsf(gap - clear) < 2e-3f;
                     ok &= gap >= clear;
                 }
             }
             if (k == 0) { scratch[2 * j] = cx; scratch[2 * j + 1] = cy; }
             if (ok && first < 0) { first = k; scratch[2 * j] = cx; scratch[2 * j + 1] = cy; }
         }
-        scratch_found[j] = first >= 0;
+        scratch_found[j] = too_close ? 2 : first >= 0;
+        if (too_close) close[1 + closes++] = j;
     }
+    close[0] = closes;
     int64_t left = 0;
     for (int64_t j = 0; j < positions; j++) {
+        if (scratch_found[j] == 2) continue; /* a clearance within float32 rounding of its bound: the caller's */
         if (first_round) {
             out[2 * j] = scratch[2 * j]; out[2 * j + 1] = scratch[2 * j + 1];
             todo[j] = !scratch_found[j];
@@ -370,11 +392,11 @@ def load() -> ctypes.CDLL | None:
     if library is None:
         return None
     library.qnav_advance.restype = ctypes.c_int64
-    library.qnav_advance.argtypes = [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 33
+    library.qnav_advance.argtypes = [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 34
     library.qnav_pick.restype = ctypes.c_int64
     library.qnav_pick.argtypes = [ctypes.c_int64] * 3 + [ctypes.c_void_p] * 3 + [ctypes.c_float, ctypes.c_void_p]
     library.qnav_pick.argtypes += [ctypes.c_int64, ctypes.c_float, ctypes.c_void_p] + [ctypes.c_int64] * 3
-    library.qnav_pick.argtypes += [ctypes.c_void_p] * 4
+    library.qnav_pick.argtypes += [ctypes.c_void_p] * 6 + [ctypes.c_int64] * 2 + [ctypes.c_float, ctypes.c_void_p]
     return library
 
 
@@ -399,13 +421,11 @@ def cell_lists(walls: geometry.Walls, width: float, height: float, grow: float) 
 
 
 def supports(physics) -> bool:
-    """Whether `advance` runs `physics`: one fixed set of walls (or the clamp rule), no object collisions, no
-    social force."""
+    """Whether `advance` runs `physics`: on the CPU, no object collisions, no social force."""
     return (
         physics.action_deltas.device.type == "cpu"
         and not physics.object_collisions
         and physics.social_force is None
-        and isinstance(physics.walls, geometry.Walls)
         and 0 < physics.num_objects <= MAX_OBJECTS
         and load() is not None
     )
@@ -416,13 +436,20 @@ class Advance:
 
     def __init__(self, physics) -> None:
         p, r = physics, physics.reward
-        walls = p.walls
-        self.S = len(walls.kinds)
-        rows = [(*c[:4], float(walls.len2[s]), *c[4:]) for s, c in enumerate(walls.consts)]
-        self.walls = torch.tensor(rows if rows else [[0.0] * 7], dtype=torch.float32).contiguous()
+        if isinstance(p.walls, geometry.WorldWalls):  # a layout pool: every plan's walls and cell lists, in turn
+            plans = [geometry.Walls(seg[:, :2], seg[:, 2:] - seg[:, :2]) for seg in p.walls.pool.cpu()]
+            self.plan = p.walls.plan  # each world's plan, which `WorldWalls.assign` changes in place
+        else:
+            plans, self.plan = [p.walls], None
+        self.S = len(plans[0].kinds)
+        rows = [[(*c[:4], float(w.len2[s]), *c[4:]) for s, c in enumerate(w.consts)] or [[0.0] * 7] for w in plans]
+        self.walls = torch.tensor(rows, dtype=torch.float32).contiguous()  # (plans, S, 7)
         # a circle tests its cell's list when its radius + move + 1 is at most the cells' growth
         grow = GROW + max(p.robot_radius, p.object_radius)
-        self.cells, cols, grid_rows, most = cell_lists(walls, p.width, p.height, grow)
+        lists = [cell_lists(w, p.width, p.height, grow) for w in plans]
+        cols, grid_rows, most = lists[0][1], lists[0][2], max(m for *_, m in lists)
+        padded = [torch.nn.functional.pad(cells, (0, most + 1 - cells.shape[1])) for cells, *_ in lists]
+        self.cells = torch.stack(padded).contiguous()  # (plans, cells, most + 1)
         safety = (r.safety_penalty > 0 or r.safety_step > 0) and p.safety_distance > 0
         floats = [p.width, p.height, p.robot_radius, p.object_radius, p.damping, p.refill_prob, p.age_removal_prob]
         floats += [p.safety_distance, r.target, r.obstacle, r.step, r.wall, r.idle, r.idle_speed, r.safety_penalty]
@@ -435,6 +462,7 @@ class Advance:
         self.N = p.num_objects
         self.library = load()
         self._constants = [x.data_ptr() for x in (self.floats, self.ints, self.walls, self.cells)]
+        self._constants.append(None if self.plan is None else self.plan.data_ptr())
         # the kernel's list of the slots to respawn (`respawns`), grown as needed, and the last call's count
         self._respawn_world, self._respawn_slot = torch.empty(0, dtype=torch.int64), torch.empty(0, dtype=torch.int64)
         self._respawns = 0
@@ -472,27 +500,47 @@ class Advance:
 
 
 class Pick:
-    """`Spawner.free`'s rounds by the C kernel, for a scenario without a reachable grid nor a layout pool."""
+    """`Spawner.free`'s rounds by the C kernel: in one layout or a pool's (`layout_pool`), with or without a
+    reachable grid."""
 
     def __init__(self, space) -> None:
         self.space = space
-        self.segments = torch.cat((space.seg_a, space.seg_e), -1).contiguous()
+        self.segments = torch.cat((space.seg_a, space.seg_e), -1).contiguous()  # (S, 4) or a pool's (P, S, 4)
+        blocked = space.blocked
+        self.blocked = None if blocked is None else blocked.to(torch.uint8).contiguous()  # (rows, cols) or (P, ...)
+        self.grid = (0, 0) if blocked is None else tuple(blocked.shape[-2:])
         self.library = load()
         self._scratch = torch.empty(0)  # the kernel's own buffers, grown as needed: (positions, 2) float32, then
         self._found = torch.empty(0, dtype=torch.uint8)  # (positions,) uint8
+        self._close = torch.empty(1, dtype=torch.int64)  # (1 + positions,): how many positions are close, which
 
     def round(
-        self, unit: Tensor, lo: Tensor, span: Tensor, reach: float, places: Tensor | None, first: bool, out, todo
-    ) -> int:
-        """One round merged into `out`, `todo`: how many positions are left, or -1 (a clearance too close to call:
-        nothing written)."""
+        self,
+        unit: Tensor,
+        lo: Tensor,
+        span: Tensor,
+        reach: float,
+        places: Tensor | None,
+        first: bool,
+        out,
+        todo,
+        layout: Tensor | None = None,
+    ) -> tuple[int, Tensor]:
+        """One round merged into `out`, `todo` (n, count): how many positions are left of those merged, and the
+        positions (flat indices) left out, where a clearance came within float32 rounding of its bound (the caller
+        decides them exactly). `layout` (n,): each world's layout of the pool."""
         n, count, tries = unit.shape[:3]
         if self._found.numel() < n * count:
             self._scratch, self._found = torch.empty(2 * n * count), torch.empty(n * count, dtype=torch.uint8)
+            self._close = torch.empty(1 + n * count, dtype=torch.int64)
         P = 0 if places is None else places.shape[1]
-        return self.library.qnav_pick(
+        left = self.library.qnav_pick(
             n, count, tries, unit.data_ptr(), lo.data_ptr(), span.data_ptr(), reach,
             None if places is None else places.data_ptr(), P, self.space.robot_radius + reach,
-            self.segments.data_ptr(), self.segments.shape[0], int(self.space.clamp), int(first),
+            self.segments.data_ptr(), self.segments.shape[-2], int(self.space.clamp), int(first),
             out.data_ptr(), todo.data_ptr(), self._scratch.data_ptr(), self._found.data_ptr(),
+            None if layout is None else layout.contiguous().data_ptr(),
+            None if self.blocked is None else self.blocked.data_ptr(), *self.grid, self.space.cell,
+            self._close.data_ptr(),
         )  # fmt: skip
+        return left, self._close[1 : 1 + int(self._close[0])].clone()

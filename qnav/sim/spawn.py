@@ -145,9 +145,9 @@ class Spawner:
         self.space, self.generator, self.pick_graph = space, generator, pick_graph
         self.device = space.seg_a.device
         self._boxes: dict[float, tuple[Tensor, Tensor]] = {}
-        # with the graph, on the CPU in one layout without a grid: the rounds by the C kernel (no graph call's cost)
-        native = pick_graph is not None and self.device.type == "cpu" and space.blocked is None
-        self.native = native_tick.Pick(space) if native and space.seg_a.dim() == 2 and native_tick.load() else None
+        # with the graph, on the CPU: the rounds by the C kernel (no graph call's cost)
+        native = pick_graph is not None and self.device.type == "cpu" and native_tick.load() is not None
+        self.native = native_tick.Pick(space) if native else None
 
     def uniform(self, *shape: int) -> Tensor:
         return torch.rand(*shape, generator=self.generator, device=self.device)
@@ -167,8 +167,8 @@ class Spawner:
         """`count` free positions in each of `n` worlds (of the pool's layouts `layout` (n,), if given): `tries`
         candidates per position at once, the first free one taken, the rare remainder drawn again until every
         position is free."""
-        if self.native is not None and layout is None:
-            return self._free_native(n, count, reach, robot, tries)
+        if self.native is not None:
+            return self._free_native(n, count, reach, robot, tries, layout)
         out = todo = None
         for _ in range(250):
             pick, found = self._pick(self.uniform(n, count, tries, 2), *self.box(reach), reach, robot, layout)
@@ -182,26 +182,38 @@ class Spawner:
                 return out
         raise ConfigError("spawn: no free position found in 1000 tries; the layout leaves too little free space")
 
-    def _free_native(self, n: int, count: int, reach: float, robot: Tensor | None, tries: int) -> Tensor:
-        """`free` by the C kernel's rounds (`native_tick.Pick`): the same draws and answers, merged in place; a round
-        too close to call in float32 is done exactly, eagerly, as `_pick` does."""
+    def _free_native(
+        self, n: int, count: int, reach: float, robot: Tensor | None, tries: int, layout: Tensor | None
+    ) -> Tensor:
+        """`free` by the C kernel's rounds (`native_tick.Pick`): the same draws and answers, merged in place; the
+        positions of a round too close to call in float32 are done exactly, eagerly, as `_pick` does."""
         out = torch.empty(n, count, 2)
         todo = torch.empty(n, count, dtype=torch.uint8)
         places = None if robot is None else (robot if robot.dim() == 3 else robot[:, None, :]).contiguous()
         lo, span = self.box(reach)
         for round in range(250):
             unit = self.uniform(n, count, tries, 2)
-            left = self.native.round(unit, lo, span, reach, places, round == 0, out, todo)
-            if left < 0:  # a clearance within float32 rounding of its bound: this round exactly
-                pick, found = free_pick(self.space, unit, lo, span, reach, robot, exact=True)[:2]
-                if round == 0:
-                    out.copy_(pick)
-                    todo.copy_(~found)
-                else:
-                    found &= todo.bool()
-                    out.copy_(torch.where(found[..., None], pick, out))
-                    todo &= (~found).to(torch.uint8)
-                left = int(todo.sum())
+            left, close = self.native.round(unit, lo, span, reach, places, round == 0, out, todo, layout)
+            if len(close):  # a clearance within float32 rounding of its bound: these positions exactly
+                world = close // count
+                pick, found = free_pick(
+                    self.space,
+                    unit.reshape(n * count, 1, tries, 2)[close],
+                    lo,
+                    span,
+                    reach,
+                    None if places is None else places[world],
+                    exact=True,
+                    layout=None if layout is None else layout[world],
+                )[:2]
+                pick, found = pick[:, 0], found[:, 0]
+                flat_out, flat_todo = out.view(-1, 2), todo.view(-1)
+                if round > 0:  # a later round settles only what is still to place, where it found a place
+                    found &= flat_todo[close].bool()
+                    pick = torch.where(found[:, None], pick, flat_out[close])
+                flat_out[close] = pick
+                flat_todo[close] = (~found).to(torch.uint8) if round == 0 else flat_todo[close] & ~found
+                left += int(flat_todo[close].sum())
             if left == 0:
                 return out
         raise ConfigError("spawn: no free position found in 1000 tries; the layout leaves too little free space")

@@ -107,9 +107,9 @@ def compile_plan(
     there each graph's call costs more than its loops; they are read again (`sense`) only after respawns or with a
     guide, which moves the beacon between the move and the reading. With the C kernel, a few worlds (two or more)
     tick as the advance graph and the kernel's reading, whose call costs less than the reading inside the graph.
-    On the CPU with one set of walls and no object collisions, many worlds' physics is instead the C kernel of
+    On the CPU without object collisions or social force, many worlds' physics is instead the C kernel of
     `qnav.sim.native_tick` (each circle tests only the walls near it; 3-4x the two graphs at B = 1024), and the
-    spawn rounds of a layout without a grid are its kernel too (`spawn.Spawner`).
+    spawn rounds are its kernel too (`spawn.Spawner`), in one layout or a pool's.
     Resets read with `sense` and spawn rounds run `free_pick`; as graphs, both take their batch dimension dynamic
     (one graph for any count; see `graphs.dynamic_batch`). The robot and object graphs read the (B, N, 2) state on x and
     y apart (stride 2): inductor's tiling heuristic would leave such loops scalar, without it they vectorise
@@ -161,7 +161,7 @@ def compile_plan(
         return events(*move(robot_pos, robot_vel, action), *state)
 
     sense = partial(native.sense, laser) if use_native else graph(sensing.sense, laser, unroll=compile)
-    if (compile or native_kernels) and native_tick.supports(physics):  # on the CPU, one set of walls: a C kernel
+    if (compile or native_kernels) and native_tick.supports(physics):  # on the CPU: a C kernel
         advance_apart = native_tick.Advance(physics)
     return Graphs(advance_apart, sense, None, graph(free_pick, space, options=gathers) if compile else None)
 
@@ -180,7 +180,7 @@ class World:
 
     `compile`: the tick and resets as graphs (`compile_plan`). `native_kernels`: an uncompiled world on the CPU
     ticks with the C kernels that compiled ones use, the reading of `qnav.sim.native` (within 1-2 float32 ulps of
-    the torch reading) and, with one set of walls and no object collisions, the physics of `qnav.sim.native_tick`
+    the torch reading) and, without object collisions or social force, the physics of `qnav.sim.native_tick`
     (within float32 rounding of the eager tick), where a C compiler builds them: the Gymnasium envs' path
     without a build.
     """
