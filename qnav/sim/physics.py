@@ -261,10 +261,9 @@ def steer_obstacles(p: Physics, robot_pos: Tensor, pos: Tensor, vel: Tensor, ali
         size = sf.strength * torch.exp((touching - dist) / sf.range) * (1 - (1 - sf.anisotropy) * (1 + behind) / 2)
         return size * nx, size * ny
 
-    # every live object j on object i: (B, N, N). An object's offset from itself is 0, and so is its push: no
-    # mask of the pairs i != j, which inside the graph would cost 5x the pairs' own loop
-    # one buffer, each row contiguous, so the pairs' loop reads one value after another (the state's interleaved x
-    # and y would cost it 3x)
+    # every live object j on object i: (B, N, N), read from one buffer of contiguous rows (the state's interleaved
+    # x and y would cost the pairs' loop 3x). An object's offset from itself is 0, and so is its push: no mask of
+    # the pairs i != j, which inside the graph would cost the loop 5x
     jx, jy, ix, iy = torch.stack((px, py, hx, hy)).unbind(0)
     ox, oy = pushes(
         jx[..., None] - jx[:, None, :], jy[..., None] - jy[:, None, :], 2 * radius, ix[..., None], iy[..., None]
