@@ -1,7 +1,7 @@
 """Layouts as data (docs/world.md, Layouts): the presets, the procedural floor plan, spawning on the reachable grid,
 worlds of any size, integer coordinates from the command line, and the demo's picture of any layout."""
 
-import subprocess
+import json
 import sys
 from pathlib import Path
 
@@ -161,15 +161,13 @@ def test_the_demo_draws_a_generated_or_loaded_layout(tmp_path, monkeypatch, layo
 
 
 @pytest.mark.slow
-def test_train_on_a_procedural_layout_end_to_end(tmp_path):
-    tiny = ["algo.total_frames=1024", "algo.warmup_frames=256", "algo.batch_size=32", "collector.num_envs=4"]
-    tiny += ["collector.frames_per_batch=256", "collector.compile_sim=false", "collector.workers=0"]
-    tiny += ["eval.steps=30", "eval.num_envs=2", "eval.seeds=[0]", "scenario.max_steps=60", "progress=false"]
-    args = [sys.executable, "-m", "qnav.cli", "train", *tiny, "scenario.layout=procedural", "scenario.layout_seed=5"]
-    args += [f"tracking.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}", f"hydra.run.dir={tmp_path / 'run'}"]
-    result = subprocess.run(args, capture_output=True, text=True, timeout=900)
+def test_train_across_a_pool_of_generated_plans_end_to_end(tmp_path, run_qnav):
+    """`qnav train scenario.layout=procedural scenario.layout_pool=4`: a fresh plan per episode, a brain."""
+    pool = ["scenario.layout=procedural", "scenario.layout_pool=4", "scenario.max_steps=60"]
+    result = run_qnav.train(*pool, f"hydra.run.dir={tmp_path / 'run'}")
     assert result.returncode == 0, result.stderr[-3000:]
-    assert (tmp_path / "run" / "brain" / "brain.safetensors").exists()
+    brain = json.loads((tmp_path / "run" / "brain" / "brain.json").read_text())
+    assert brain["scenario"]["layout"] == "procedural" and brain["scenario"]["layout_pool"] == 4
 
 
 @pytest.mark.slow
