@@ -118,6 +118,8 @@ def test_a_brain_records_its_inputs_and_refuses_a_scenario_without_them(tmp_path
     other = {"sensor": {"goal_inputs": True, "goal_range": 1000.0}}
     with pytest.raises(BrainMismatchError, match="distance_scale"):  # the distance means another length
         brain.check_compatible(make_scenario("office_goal_static", **other))
+    with pytest.raises(BrainMismatchError, match=r"trained with scenario\.sensor\.goal_range=860\.0\)"):
+        brain.check_compatible(make_scenario("office_goal_static", **other))
 
 
 def test_a_brain_without_the_inputs_refuses_a_scenario_with_them(tmp_path):

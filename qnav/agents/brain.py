@@ -77,6 +77,8 @@ class Brain:
         if "extras" in diffs:  # name the setting the brain needs; the distance's scale goes with it
             diffs.pop("distance_scale", None)
             diffs["extras"] += f" (trained with scenario.sensor.goal_inputs={str(bool(mine['extras'])).lower()})"
+        elif "distance_scale" in diffs and mine.get("distance_scale") is not None:  # the goal inputs' length
+            diffs["distance_scale"] += f" (trained with scenario.sensor.goal_range={mine['distance_scale']})"
         if diffs:
             trained = self.spec.get("scenario", {}).get("name", "?")
             raise BrainMismatchError(
