@@ -1,6 +1,7 @@
 """`qnav study` and its statistics: paired differences, the IQM's stratified bootstrap, the probability of
 improvement, and a whole study (train, reuse, evaluate on report seeds, report, MLflow tree)."""
 
+import json
 from pathlib import Path
 
 import mlflow
@@ -10,6 +11,7 @@ import pytest
 from helpers.cli import TINY, Qnav
 from scipy import stats as scipy_stats
 
+from qnav import tracking
 from qnav.cli.schema import CONF_DIR
 from qnav.eval import stats
 from qnav.eval.study import Method, Scenario, comparisons, pairs
@@ -209,6 +211,11 @@ def test_a_killed_job_is_resumed_a_finished_one_reused_and_another_config_moved_
     (job_dir / JOB_FILE).write_text('{"commit": "abc"}')
     assert job_state(job_dir, job, "abc", retrain=False) == "done"
     assert job_state(job_dir, job, "def", retrain=False) == "stale"  # the same config at another commit
+    version = tracking.code_version()  # ... unless that commit changed no code (docs only), trained clean
+    (job_dir / JOB_FILE).write_text(json.dumps({"commit": "abc", "code": version, "dirty": False}))
+    assert job_state(job_dir, job, "def", retrain=False) == "done"
+    (job_dir / JOB_FILE).write_text(json.dumps({"commit": "abc", "code": version, "dirty": True}))
+    assert job_state(job_dir, job, "def", retrain=False) == "stale"
     assert job_state(job_dir, job, "abc", retrain=True) == "stale"
 
 

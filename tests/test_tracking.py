@@ -13,9 +13,30 @@ def test_code_tags_read_qnavs_checkout_from_any_directory(tmp_path, monkeypatch)
     monkeypatch.chdir(tmp_path)
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
     status = subprocess.run(
-        ["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO, capture_output=True, text=True
+        ["git", "status", "--porcelain", "--untracked-files=no", "--", *tracking.CODE_PATHS],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
     ).stdout
     assert tracking.code_tags() == {
         "mlflow.source.git.commit": head,
         "qnav.git_dirty": "true" if status.strip() else "false",
     }
+
+
+def test_only_code_makes_a_checkout_dirty_and_a_docs_commit_keeps_the_code_version(tmp_path, monkeypatch):
+    """A study's reports copied into docs/ leave the code clean; a commit of them keeps its trained runs."""
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", "--depth", "1", f"file://{REPO}", str(clone)], check=True)
+    git = lambda *args: subprocess.run(["git", "-C", str(clone), *args], check=True, capture_output=True)
+    monkeypatch.setattr(tracking, "__file__", str(clone / "qnav/tracking/__init__.py"))
+    version = tracking.code_version()
+    assert not tracking.git_dirty() and len(version) == 12
+    (clone / "README.md").write_text("reports\n")
+    assert not tracking.git_dirty()
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qam", "docs")
+    assert tracking.code_version() == version
+    (clone / "conf/train.yaml").write_text((clone / "conf/train.yaml").read_text() + "\n# changed\n")
+    assert tracking.git_dirty()
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qam", "conf")
+    assert tracking.code_version() != version

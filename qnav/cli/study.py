@@ -88,6 +88,19 @@ def code_state() -> tuple[str, bool]:
     return tracking.git_commit(), tracking.git_dirty()
 
 
+def code_version() -> str:
+    from qnav import tracking
+
+    return tracking.code_version()
+
+
+def same_code(marker: dict, commit: str) -> bool:
+    """Whether a finished job's code is today's: the same code version, trained from a clean tree (a commit that
+    changed only docs keeps its runs), or the same commit."""
+    clean = not marker.get("dirty", True)
+    return (clean and marker.get("code") == code_version()) or marker["commit"] == commit
+
+
 UNTRAINED = ("tracking", "resume")  # where a run logs and whether it resumed: no part of what it learns
 
 
@@ -112,7 +125,7 @@ def job_state(job_dir: Path, job: TrainConfig, commit: str, retrain: bool) -> st
         return "new"
     same_config = saved_config(job_dir) == as_dict(job)
     marker = job_dir / JOB_FILE
-    if same_config and not retrain and marker.exists() and json.loads(marker.read_text())["commit"] == commit:
+    if same_config and not retrain and marker.exists() and same_code(json.loads(marker.read_text()), commit):
         return "done"
     if same_config and not retrain and (job_dir / "checkpoint.pt").exists() and not marker.exists():
         return "resume"
@@ -132,7 +145,7 @@ def train_arms(cfg: StudyConfig, jobs: dict, train_dir: Path, uri: str, experime
     job. Exits 1 if a job failed."""
     commit, dirty = code_state()
     if dirty:
-        log.warning("the working tree has uncommitted changes: runs are matched by commit %s alone", commit[:10])
+        log.warning("qnav's code has uncommitted changes: its runs are matched by commit %s alone", commit[:10])
     qnav = [sys.executable, "-m", "qnav.cli"]
     env = {**os.environ, STUDY_PARENT_ENV: parent}
     tracking = [f"tracking.tracking_uri={uri}", f"tracking.experiment={experiment}"]
@@ -181,6 +194,7 @@ def train_arms(cfg: StudyConfig, jobs: dict, train_dir: Path, uri: str, experime
                 continue
             if not (job_dir / JOB_FILE).exists():
                 marker = {"arm": arm, "seed": seed, "overrides": seeds[seed][0], "commit": commit, "dirty": dirty}
+                marker["code"] = code_version()
                 (job_dir / JOB_FILE).write_text(json.dumps(marker, indent=1) + "\n")
             finished.setdefault(arm, {})[seed] = job_dir
     if failed:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import subprocess
 import sys
@@ -239,9 +240,22 @@ def git_commit() -> str:
     return _git("rev-parse", "HEAD") or "unknown"
 
 
+# What decides a run's result: the package, its configs and sweeps, its build. Documentation and tests do not, so
+# a study's reports copied into docs/ leave the code clean and a docs-only commit keeps its trained runs.
+CODE_PATHS = ("qnav", "conf", "sweeps", "pyproject.toml")
+
+
 def git_dirty() -> bool:
-    """Whether qnav's tracked files differ from that commit (the run's code is then not the commit's)."""
-    return bool(_git("status", "--porcelain", "--untracked-files=no"))
+    """Whether qnav's tracked code (`CODE_PATHS`) differs from that commit (the run's code is then not the
+    commit's)."""
+    return bool(_git("status", "--porcelain", "--untracked-files=no", "--", *(f":/{p}" for p in CODE_PATHS)))
+
+
+def code_version() -> str:
+    """The git objects of `CODE_PATHS` at HEAD, hashed: the same for two commits that differ only outside the code
+    ("unknown" outside a checkout)."""
+    trees = _git("rev-parse", *(f"HEAD:{p}" for p in CODE_PATHS))
+    return hashlib.sha1(trees.encode()).hexdigest()[:12] if trees else "unknown"
 
 
 def code_tags() -> dict[str, str]:
