@@ -10,7 +10,7 @@ TORCH ?= $(shell nvidia-smi -L 2>/dev/null | grep -q '^GPU' && echo torch==2.14.
 
 SMOKE := debug=tiny tracking.experiment=qnav-smoke hydra.run.dir=outputs/smoke
 
-.PHONY: setup train smoke demo bench brains results paper paper-report goal goal-report test test-fast test-slow test-cluster lint clean
+.PHONY: setup train smoke demo bench brains results headline paper paper-report goal goal-report test test-fast test-slow test-cluster lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -53,12 +53,21 @@ brains: $(STAMP)
 # (docs/metrics.md), its report copied into docs/results/studies/<study>. From a clean commit only, since each
 # report names the commit that made it. Hours on a 2-core machine; a study resumes where it stopped, so the
 # target may be run again in several sittings (STUDIES= picks some: make results STUDIES="dynamic ablation").
+# Clean means the code (qnav.tracking.CODE_PATHS): reports written into docs/ and a commit of them alone keep a
+# study's finished runs, which are matched by that code's version.
+CODE := qnav conf sweeps pyproject.toml
 STUDIES ?= dynamic robustness stationary waterworld ablation goal generalisation  # robustness judges dynamic's brains: after it
 results: $(STAMP)
-	@git diff --quiet HEAD || (echo "make results: commit or stash your changes first (a report names its commit)" >&2; exit 2)
+	@git diff --quiet HEAD -- $(CODE) || (echo "make results: commit or stash your changes to $(CODE) first (a report names its commit)" >&2; exit 2)
 	for study in $(STUDIES); do \
 		$(BIN)/qnav study study=$$study output=docs/results/studies/$$study $(ARGS) || exit 1; \
 	done
+	$(MAKE) headline
+
+# The README's headline tables, rendered from the reports in docs/results/studies (docs/results/headline.yaml says
+# which cell comes from where); tests/test_headline.py fails if the README differs from them.
+headline: $(STAMP)
+	$(BIN)/python -m qnav.eval.headline
 
 # The paper's two experiments (its literal settings), then the report of brains vs baselines in docs/results.
 paper: $(STAMP)
