@@ -119,6 +119,7 @@ def test_a_study_trains_evaluates_reports_and_reuses_its_runs(tmp_path):
     compared = pd.read_csv(report / "comparisons.csv")
     assert set(compared["verdict"]) <= {"a beats random", "random beats a", "no difference shown"}
     assert (report / "reward_vs_contacts.png").exists() and (report / "learning_curves.png").exists()
+    assert "train: " not in first.stderr  # progress=false reaches the training jobs: no bar fills the log
 
     mlflow.set_tracking_uri(f"sqlite:///{tmp_path / 'mlflow.db'}")
     runs = mlflow.search_runs(experiment_names=["qnav-study-tiny"])
@@ -200,7 +201,10 @@ def test_a_killed_job_is_resumed_a_finished_one_reused_and_another_config_moved_
 
     schema.register("study")
     with initialize_config_dir(config_dir=schema.CONF_DIR, version_base="1.3"):
-        job, other = (OmegaConf.to_object(compose("train", overrides=[f"seed={s}"])) for s in (3, 4))
+        job, other, quiet = (
+            OmegaConf.to_object(compose("train", overrides=overrides))
+            for overrides in (["seed=3"], ["seed=4"], ["seed=3", "progress=false"])
+        )
     job_dir = tmp_path / "s3"
     assert job_state(job_dir, job, "abc", retrain=False) == "new"
     job_dir.mkdir()
@@ -210,6 +214,7 @@ def test_a_killed_job_is_resumed_a_finished_one_reused_and_another_config_moved_
     assert job_state(job_dir, other, "abc", retrain=False) == "stale"  # another config was trained there
     (job_dir / JOB_FILE).write_text('{"commit": "abc"}')
     assert job_state(job_dir, job, "abc", retrain=False) == "done"
+    assert job_state(job_dir, quiet, "abc", retrain=False) == "done"  # a progress bar is not part of the recipe
     assert job_state(job_dir, job, "def", retrain=False) == "stale"  # the same config at another commit
     version = tracking.code_version()  # ... unless that commit changed no code (docs only), trained clean
     (job_dir / JOB_FILE).write_text(json.dumps({"commit": "abc", "code": version, "dirty": False}))

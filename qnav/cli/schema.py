@@ -395,7 +395,7 @@ class StudyConfig:
     threads: int = 1
     output: str | None = None  # also copy the report into this folder (e.g. docs/results/studies/<name>)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
-    progress: bool = True  # progress bars over the evaluations
+    progress: bool = True  # progress bars over the training jobs and the evaluations
 
     def __post_init__(self) -> None:
         self.launcher = choice(LauncherKind, self.launcher, "launcher")

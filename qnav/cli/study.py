@@ -101,7 +101,7 @@ def same_code(marker: dict, commit: str) -> bool:
     return (clean and marker.get("code") == code_version()) or marker["commit"] == commit
 
 
-UNTRAINED = ("tracking", "resume")  # where a run logs and whether it resumed: no part of what it learns
+UNTRAINED = ("tracking", "resume", "progress")  # where a run logs, whether it resumed or drew a bar: not what it learns
 
 
 def recipe(config: dict) -> dict:
@@ -183,6 +183,8 @@ def train_arms(cfg: StudyConfig, jobs: dict, train_dir: Path, uri: str, experime
                 f"hydra.sweep.dir={arm_dir}",
                 "hydra.sweep.subdir=s${seed}",
             ]
+            if not cfg.progress:
+                command.append("progress=false")
             if cfg.launcher != "basic":
                 command += [f"hydra/launcher={cfg.launcher}", *cfg.launcher_overrides]
             print(f"qnav: training {arm}, seeds {todo}: {shlex.join(command[2:])}")
