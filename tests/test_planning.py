@@ -63,6 +63,20 @@ def test_no_path_into_a_closed_room():
     assert torch.isinf(field[outside[0], outside[1]]) and field[inside[0, 0], inside[0, 1]] == 0
 
 
+def test_nearest_free_keeps_free_cells_and_moves_each_occupied_one_to_its_nearest_free_cell():
+    grid = occupancy_grid(OFFICE, resolution=10.0)
+    free = grid.free.nonzero()
+    cells = torch.cartesian_prod(torch.arange(grid.shape[0]), torch.arange(grid.shape[1]))[::7]  # free and not
+    occupied = ~grid.free[cells[:, 0], cells[:, 1]]
+    assert occupied.any() and not occupied.all()
+    moved = grid.nearest_free(cells)
+    assert torch.equal(moved[~occupied], cells[~occupied])
+    assert grid.free[moved[:, 0], moved[:, 1]].all()
+    nearest = (cells[:, None] - free[None]).abs().sum(-1).amin(-1)  # city-block distance to the nearest free cell
+    assert torch.equal((moved - cells).abs().sum(-1), nearest)
+    assert torch.equal(grid.nearest_free(cells[~occupied]), cells[~occupied])  # none occupied: as given
+
+
 def test_distance_field_agrees_with_astar():
     grid = occupancy_grid(OFFICE, resolution=10.0)
     start, goal = torch.tensor([650.0, 450.0]), torch.tensor([250.0, 200.0])

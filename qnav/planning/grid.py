@@ -48,11 +48,14 @@ class Grid:
         return torch.stack([cells[..., 1], cells[..., 0]], -1).float().add(0.5).mul(self.resolution)
 
     def nearest_free(self, cells: Tensor) -> Tensor:
-        """Each (row, col) of (N, 2), or the nearest free cell to it when it is occupied."""
+        """Each (row, col) of (N, 2), or the nearest free cell to it (city-block distance, the first of a tie in
+        row-major order) when it is occupied."""
+        occupied = (~self.free[cells[:, 0], cells[:, 1]]).nonzero().squeeze(1)
+        if not len(occupied):  # most calls (a robot's own cell, every tick): no search over the free cells
+            return cells
         free = self.free.nonzero()  # (F, 2)
-        inside = self.free[cells[:, 0], cells[:, 1]]
-        distance = (cells[:, None, :] - free[None]).abs().sum(-1)
-        return torch.where(inside[:, None], cells, free[distance.argmin(-1)])
+        distance = (cells[occupied, None, :] - free[None]).abs().sum(-1)
+        return cells.index_put((occupied,), free[distance.argmin(-1)])
 
 
 def occupancy_grid(
