@@ -38,6 +38,9 @@ def test_a_typed_cell_or_an_unsourced_figure_fails_the_check(repo, capsys):
     assert "README.md: table dynamic differs" in capsys.readouterr().out
     headline.main(["--root", str(repo)])  # regenerating puts the study's figure back
     assert readme.read_text() == text
+    readme.write_text(headline.block("dynamic").sub(r"\1\3", text))  # an empty block (a new table) is filled
+    headline.main(["--root", str(repo)])
+    assert readme.read_text() == text
     readme.write_text(text.replace("## Headline\n", "## Headline\n\nThe DQN earns 0.0999 ± 0.0001 per step.\n"))
     assert headline.main(["--root", str(repo), "--check"]) == 1
     assert "a figure no study holds: 0.0999 ± 0.0001" in capsys.readouterr().out

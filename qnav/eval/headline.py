@@ -113,7 +113,8 @@ def render(spec: dict, studies: dict[str, Study]) -> str:
 
 
 def block(name: str) -> re.Pattern:
-    return re.compile(rf"(<!-- headline:{name} -->\n)(.*?)(\n<!-- /headline:{name} -->)", re.S)
+    """A table's block: its opening line, its body (empty, or lines each ending in a newline) and its closing line."""
+    return re.compile(rf"(<!-- headline:{name} -->\n)((?:.*?\n)?)(<!-- /headline:{name} -->)", re.S)
 
 
 def update(text: str, tables: list[dict], studies: dict[str, Study], name: str = "README.md") -> tuple[str, list[str]]:
@@ -124,7 +125,7 @@ def update(text: str, tables: list[dict], studies: dict[str, Study], name: str =
         found = pattern.search(text)
         if found is None:
             raise ValueError(f"{name} has no <!-- headline:{table['id']} --> block")
-        made = render(table, studies)
+        made = render(table, studies) + "\n"
         if found.group(2) != made:
             changed.append(table["id"])
             text = text[: found.start(2)] + made + text[found.end(2) :]
