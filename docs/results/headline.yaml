@@ -86,3 +86,22 @@ tables:
       - {scenario: rays_dropped_20pct, label: 20% of rays dropped}
       - {scenario: latency_2, label: 2 ticks of action latency}
       - {scenario: crowd, label: "obstacles that walk like people (`crowd`)"}
+  - id: ablation
+    study: ablation
+    scenario: dynamic
+    title: "ablation: one lever of the defaults off (`dynamic`, 2M frames, 3 training seeds each)"
+    note: Bold, a paired difference from the defaults that excludes 0 (95%).
+    columns:
+      - {metric: reward_per_step, label: reward / step}
+      - {metric: contacts_per_1k, label: contacts / 1k}
+      - {metric: safety_rate, label: safety rate}
+      - {metric: reward_per_step, vs: defaults, label: reward vs the defaults}
+      - {metric: contacts_per_1k, vs: defaults, label: contacts vs the defaults}
+    rows:
+      - {method: defaults, label: the defaults}
+      - {method: paper_network, label: "the paper's network (`network=paper_linear`)"}
+      - {method: unshaped, label: "no safety shaping (`shaping=none`)"}
+      - {method: one_step, label: "1-step returns (`algo.n_step=1`)"}
+      - {method: replay_ratio_1, label: "1 sample a frame, not 3 (`algo.updates_per_batch=4`)"}
+      - {method: potential_field, label: tuned potential field}
+      - {method: oracle, label: "*oracle (privileged)*", italic: true}
