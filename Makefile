@@ -51,7 +51,8 @@ brains: $(STAMP)
 
 # Every published comparison, regenerated: each study of conf/study/ trained and judged on the report seeds
 # (docs/metrics.md), its report copied into docs/results/studies/<study>. From a clean commit only, since each
-# report names the commit that made it. Hours on a 2-core machine; a study resumes where it stopped, so the
+# report names the commit that made it. About 5-6 hours on this 2-core machine (docs/results/README.md says
+# how long each took); a study resumes where it stopped, so the
 # target may be run again in several sittings (STUDIES= picks some: make results STUDIES="dynamic ablation").
 # Clean means the code (qnav.tracking.CODE_PATHS): reports written into docs/ and a commit of them alone keep a
 # study's finished runs, which are matched by that code's version.
@@ -64,8 +65,8 @@ results: $(STAMP)
 	done
 	$(MAKE) headline
 
-# The README's headline tables, rendered from the reports in docs/results/studies (docs/results/headline.yaml says
-# which cell comes from where); tests/test_headline.py fails if the README differs from them.
+# The published tables (the README's headline, docs/results' index), rendered from the reports in docs/results/studies
+# (docs/results/headline.yaml says which cell comes from where); tests/test_headline.py fails if a file differs from them.
 headline: $(STAMP)
 	$(BIN)/python -m qnav.eval.headline
 
