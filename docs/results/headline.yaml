@@ -1,7 +1,8 @@
-# The README's headline tables: what each shows of which study (qnav/eval/headline.py renders them from
+# The published tables: what each shows of which study, and where (`file:`, README.md by default), between
+# <!-- headline:<id> --> and <!-- /headline:<id> --> (qnav/eval/headline.py renders them from
 # docs/results/studies/<study>/summary.csv and comparisons.csv; `make results` ends with it, and
-# tests/test_headline.py fails when the README's tables or its ± figures differ from the studies').
-# A cell's scenario, method and metric come from the table, its row or its column.
+# tests/test_headline.py fails when a table or a ± figure of the README's headline or docs/results' index differs
+# from the studies'). A cell's scenario, method and metric come from the table, its row or its column.
 chase_columns: &chase_columns
   - {metric: reward_per_step, label: reward / step}
   - {metric: targets_per_1k, label: targets / 1k}
@@ -104,4 +105,27 @@ tables:
       - {method: one_step, label: "1-step returns (`algo.n_step=1`)"}
       - {method: replay_ratio_1, label: "1 sample a frame, not 3 (`algo.updates_per_batch=4`)"}
       - {method: potential_field, label: tuned potential field}
+      - {method: oracle, label: "*oracle (privileged)*", italic: true}
+  - id: goal
+    study: goal
+    file: docs/results/README.md
+    title: goal task (`qnav study study=goal`)
+    bold_against: astar+dwa
+    note: "Bold, a figure on which the method beats A* + DWA (paired, 95%). The goal brain: 3 training seeds of `experiment=goal_local`; the oracle is privileged (it plans on the simulator's state): an upper reference, not a robot method."
+    columns:
+      - {scenario: office_goal_static, metric: success_rate, label: "static: success"}
+      - {scenario: office_goal_static, metric: collision_rate, label: collision}
+      - {scenario: office_goal_static, metric: spl, label: SPL}
+      - {scenario: office_goal_dynamic, metric: success_rate, label: "dynamic: success"}
+      - {scenario: office_goal_dynamic, metric: collision_rate, label: collision}
+      - {scenario: office_goal_dynamic, metric: spl, label: SPL}
+    rows:
+      - {method: goal_local, label: "goal brain on the waypoint (3 training seeds)"}
+      - {method: goal_local+shield, label: "goal brain + shield (`planner.mode=shield`)"}
+      - {method: goal_local+shield+map, label: "goal brain + shield + map (`planner.map_obstacles=true`)"}
+      - {method: astar+dwa, label: "A* + DWA (`planner.mode=dwa`)"}
+      - {method: astar+dwa+map, label: "A* + DWA + map"}
+      - {method: potential_field+shield, label: potential field + shield}
+      - {method: potential_field+waypoint, label: potential field on the waypoint}
+      - {method: path_follow, label: "path following (`planner.mode=follow`)"}
       - {method: oracle, label: "*oracle (privileged)*", italic: true}
