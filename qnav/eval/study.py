@@ -77,7 +77,13 @@ def comparisons(
 ) -> pd.DataFrame:
     """The paired difference (t interval, n, verdict), the IQM of each side with its stratified bootstrap interval,
     and the probability of improvement with its interval, per pair and metric."""
-    rows = []
+    rows, iqms = [], {}  # each method's IQM interval once per metric (the bootstrap is seeded: the same every pair)
+
+    def iqm_of(name: str, metric: str, scores) -> tuple[float, float, float]:
+        if (name, metric) not in iqms:
+            iqms[name, metric] = stats.stratified_bootstrap(stats.iqm, scores, reps=reps)
+        return iqms[name, metric]
+
     for a, b in pairs(scenario, reference):
         for metric in metrics:
             scores_a = scenario.methods[a].matrix(metric, eval_seeds)
@@ -87,8 +93,7 @@ def comparisons(
             poi, poi_low, poi_high = stats.stratified_bootstrap(
                 lambda x, y, lower=lower: stats.probability_of_improvement(x, y, lower), scores_a, scores_b, reps=reps
             )
-            iqm_a = stats.stratified_bootstrap(stats.iqm, scores_a, reps=reps)
-            iqm_b = stats.stratified_bootstrap(stats.iqm, scores_b, reps=reps)
+            iqm_a, iqm_b = iqm_of(a, metric, scores_a), iqm_of(b, metric, scores_b)
             rows.append(
                 {
                     "a": a,
