@@ -94,11 +94,11 @@ def code_version() -> str:
     return tracking.code_version()
 
 
-def same_code(marker: dict, commit: str) -> bool:
-    """Whether a finished job's code is today's: the same code version, trained from a clean tree (a commit that
-    changed only docs keeps its runs), or the same commit."""
+def same_code(marker: dict, commit: str, code: str) -> bool:
+    """Whether a finished job's code is today's (`commit`, whose code version is `code`): the same code version,
+    trained from a clean tree (a commit that changed only docs keeps its runs), or the same commit."""
     clean = not marker.get("dirty", True)
-    return (clean and marker.get("code") == code_version()) or marker["commit"] == commit
+    return (clean and marker.get("code") == code) or marker["commit"] == commit
 
 
 UNTRAINED = ("tracking", "resume", "progress")  # where a run logs, whether it resumed or drew a bar: not what it learns
@@ -118,14 +118,15 @@ def as_dict(job: TrainConfig) -> dict:
     return recipe(OmegaConf.to_container(OmegaConf.structured(job), resolve=True))
 
 
-def job_state(job_dir: Path, job: TrainConfig, commit: str, retrain: bool) -> str:
-    """`done` (reusable: the same config and commit, finished), `resume` (a checkpoint of the same config),
-    `stale` (something else is there), or `new`."""
+def job_state(job_dir: Path, job: TrainConfig, commit: str, retrain: bool, code: str | None = None) -> str:
+    """`done` (reusable: the same config and code, `same_code`, finished), `resume` (a checkpoint of the same
+    config), `stale` (something else is there), or `new`. `code`: this checkout's code version, if known."""
     if not job_dir.exists():
         return "new"
     same_config = saved_config(job_dir) == as_dict(job)
     marker = job_dir / JOB_FILE
-    if same_config and not retrain and marker.exists() and same_code(json.loads(marker.read_text()), commit):
+    finished = marker.exists() and same_code(json.loads(marker.read_text()), commit, code or code_version())
+    if same_config and not retrain and finished:
         return "done"
     if same_config and not retrain and (job_dir / "checkpoint.pt").exists() and not marker.exists():
         return "resume"
@@ -143,7 +144,7 @@ def trained_artifact(job_dir: Path) -> Path | None:
 def train_arms(cfg: StudyConfig, jobs: dict, train_dir: Path, uri: str, experiment: str, parent: str) -> dict:
     """Train what is missing into `train_dir/<arm>/s<seed>`; returns {arm: {seed: job dir}} of every finished
     job. Exits 1 if a job failed."""
-    commit, dirty = code_state()
+    (commit, dirty), code = code_state(), code_version()
     if dirty:
         log.warning("qnav's code has uncommitted changes: its runs are matched by commit %s alone", commit[:10])
     qnav = [sys.executable, "-m", "qnav.cli"]
@@ -156,7 +157,7 @@ def train_arms(cfg: StudyConfig, jobs: dict, train_dir: Path, uri: str, experime
         todo = []
         for seed, (_, job) in seeds.items():
             job_dir = arm_dir / f"s{seed}"
-            state = job_state(job_dir, job, commit, cfg.retrain)
+            state = job_state(job_dir, job, commit, cfg.retrain, code)
             if state == "done":
                 print(f"qnav: {arm} seed {seed}: reused ({job_dir})")
                 continue
@@ -196,7 +197,7 @@ def train_arms(cfg: StudyConfig, jobs: dict, train_dir: Path, uri: str, experime
                 continue
             if not (job_dir / JOB_FILE).exists():
                 marker = {"arm": arm, "seed": seed, "overrides": seeds[seed][0], "commit": commit, "dirty": dirty}
-                marker["code"] = code_version()
+                marker["code"] = code
                 (job_dir / JOB_FILE).write_text(json.dumps(marker, indent=1) + "\n")
             finished.setdefault(arm, {})[seed] = job_dir
     if failed:

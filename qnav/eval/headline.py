@@ -91,6 +91,8 @@ def render(spec: dict, studies: dict[str, Study]) -> str:
                     cells.append("")
                     continue
                 paired = study.paired(key["scenario"], key["method"], column["vs"], key["metric"])
+                if paired is None:
+                    raise KeyError(f"study {study.name}: {key['method']} and {column['vs']} not compared on {key}")
                 value, half, _, verdict = paired
                 text = figure(value, half, digits, sign=True)
                 bold = verdict != "no difference shown"

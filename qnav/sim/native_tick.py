@@ -387,6 +387,7 @@ int64_t qnav_pick(
 """
 
 MAX_OBJECTS = 4096  # the kernel's per-world buffers
+MAX_WALLS = 65535  # the cell lists' uint16 wall indices
 CELL = 10.0  # the broad phase's grid cell side, world units
 GROW = 8.0  # a cell lists the walls within a circle's radius + GROW of it: moves up to about GROW - 1 per tick
 
@@ -426,9 +427,13 @@ def cell_lists(walls: geometry.Walls, width: float, height: float, grow: float) 
 
 
 def supports(physics) -> bool:
-    """Whether `advance` runs `physics`: on the CPU, no object collisions, no social force."""
+    """Whether `advance` runs `physics`: on the CPU, no object collisions, no social force, at most `MAX_WALLS`
+    walls (its cell lists hold wall indices as uint16)."""
+    walls = physics.walls
+    count = walls.pool.shape[1] if isinstance(walls, geometry.WorldWalls) else len(walls.kinds)
     return (
         physics.action_deltas.device.type == "cpu"
+        and count <= MAX_WALLS
         and not physics.object_collisions
         and physics.social_force is None
         and 0 < physics.num_objects <= MAX_OBJECTS
@@ -451,8 +456,6 @@ class Advance:
         self.walls = torch.tensor(rows, dtype=torch.float32).contiguous()  # (plans, S, 7)
         # a circle tests its cell's list when its radius + move + 1 is at most the cells' growth
         grow = GROW + max(p.robot_radius, p.object_radius)
-        if self.S > 65535:
-            raise ValueError(f"the C tick lists walls as uint16: {self.S} walls is too many")
         lists = [cell_lists(w, p.width, p.height, grow) for w in plans]
         cols, grid_rows = lists[0][2], lists[0][3]
         base = torch.tensor([0] + [len(entries) for _, entries, *_ in lists]).cumsum(0)
