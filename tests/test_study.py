@@ -56,6 +56,13 @@ def test_iqm_bootstrap_and_probability_of_improvement():
     assert stats.probability_of_improvement(better, worse) == 1.0
     assert stats.probability_of_improvement(better, worse, lower_is_better=True) == 0.0
     assert stats.probability_of_improvement(scores, scores) == pytest.approx(0.5)
+    # a stack of matrices (the bootstrap's resamples) gives each one's statistic, as one at a time would
+    rng = np.random.default_rng(0)
+    stack_a, stack_b = rng.normal(size=(6, 3, 5)), rng.integers(0, 2, size=(6, 2, 5)).astype(float)
+    assert np.array_equal(stats.iqm(stack_a), [stats.iqm(m) for m in stack_a])
+    for lower in (False, True):
+        one_by_one = [stats.probability_of_improvement(a, b, lower) for a, b in zip(stack_a, stack_b)]
+        assert np.array_equal(stats.probability_of_improvement(stack_a, stack_b, lower), one_by_one)
 
 
 def book():

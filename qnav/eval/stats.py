@@ -105,38 +105,43 @@ def paired_difference(metric: str, a: str, scores_a: np.ndarray, b: str, scores_
     return PairedDifference(metric, a, b, mean, half, n, over)
 
 
-def iqm(scores: np.ndarray) -> float:
-    """The interquartile mean: the mean of the middle 50% of all scores (rliable's aggregate)."""
-    flat = np.sort(np.asarray(scores, dtype=np.float64).ravel())
-    return float(scipy_stats.trim_mean(flat, 0.25))
+def iqm(scores: np.ndarray) -> float | np.ndarray:
+    """The interquartile mean: the mean of the middle 50% of all scores (rliable's aggregate). A stack of score
+    matrices (..., runs, tasks) gives one IQM per matrix."""
+    scores = np.asarray(scores, dtype=np.float64)
+    flat = np.sort(scores.reshape(*scores.shape[:-2], -1) if scores.ndim > 2 else scores.ravel(), axis=-1)
+    value = scipy_stats.trim_mean(flat, 0.25, axis=-1)
+    return float(value) if np.ndim(value) == 0 else value
 
 
 def stratified_bootstrap(
     statistic, *matrices: np.ndarray, reps: int = 2000, level: float = 0.95, seed: int = 0
 ) -> tuple[float, float, float]:
     """(statistic, low, high) of `statistic(*matrices)`: a percentile interval from resampling each matrix's runs
-    with replacement within each task (rliable's stratified bootstrap); one run per matrix gives no spread."""
+    with replacement within each task (rliable's stratified bootstrap); one run per matrix gives no spread.
+
+    `statistic` takes stacks of matrices (reps, runs, tasks) as well as single ones (iqm and
+    probability_of_improvement do), so all resamples are judged in one call."""
     matrices = tuple(np.atleast_2d(np.asarray(m, dtype=np.float64)) for m in matrices)
     rng = np.random.default_rng(seed)
-    values = []
-    for _ in range(reps):
-        sample = []
-        for m in matrices:
-            picks = rng.integers(0, m.shape[0], size=m.shape)
-            sample.append(np.take_along_axis(m, picks, axis=0))
-        values.append(statistic(*sample))
+    picks = [np.empty((reps, *m.shape), dtype=np.int64) for m in matrices]
+    for rep in range(reps):  # the draws in the order of one resample at a time: the same intervals as ever
+        for m, pick in zip(matrices, picks):
+            pick[rep] = rng.integers(0, m.shape[0], size=m.shape)
+    samples = [np.take_along_axis(np.broadcast_to(m, pick.shape), pick, axis=1) for m, pick in zip(matrices, picks)]
     tail = (1 - level) / 2 * 100
-    low, high = np.percentile(values, [tail, 100 - tail])
+    low, high = np.percentile(statistic(*samples), [tail, 100 - tail])
     return float(statistic(*matrices)), float(low), float(high)
 
 
-def probability_of_improvement(scores_a: np.ndarray, scores_b: np.ndarray, lower_is_better: bool = False) -> float:
-    """P(a run of A scores better than a run of B on a task), averaged over tasks (rliable's, ties count half)."""
+def probability_of_improvement(
+    scores_a: np.ndarray, scores_b: np.ndarray, lower_is_better: bool = False
+) -> float | np.ndarray:
+    """P(a run of A scores better than a run of B on a task), averaged over tasks (rliable's, ties count half).
+    Stacks of matrices (..., runs, tasks) give one probability per pair of matrices."""
     scores_a, scores_b = np.atleast_2d(scores_a), np.atleast_2d(scores_b)
     if lower_is_better:
         scores_a, scores_b = -scores_a, -scores_b
-    per_task = []
-    for task in range(scores_a.shape[1]):
-        x, y = scores_a[:, task][:, None], scores_b[:, task][None, :]
-        per_task.append(float(((x > y) + 0.5 * (x == y)).mean()))
-    return float(np.mean(per_task))
+    x, y = scores_a[..., :, None, :], scores_b[..., None, :, :]  # (..., runs of A, runs of B, tasks)
+    value = ((x > y) + 0.5 * (x == y)).mean(axis=(-3, -2)).mean(axis=-1)
+    return float(value) if np.ndim(value) == 0 else value
