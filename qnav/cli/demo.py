@@ -11,6 +11,7 @@ from qnav.agents.brain import BrainError, load_brain
 from qnav.cli.app import fail, hydra_app, run_dir
 from qnav.cli.schema import DemoConfig
 from qnav.envs.render import render_world
+from qnav.eval.plots import animation
 from qnav.sim import World
 
 
@@ -26,7 +27,7 @@ def main(cfg: DemoConfig) -> None:
     world = World(cfg.scenario, cfg.num_worlds, device=cfg.device, seed=cfg.seed)
     generator = torch.Generator(device=world.device).manual_seed(cfg.seed + 1)
     path = [world.robot_pos[0].tolist()]  # world 0's positions since its episode began
-    frames, caught, contacts = [Image.fromarray(render_world(world, path=path))], 0, 0
+    frames, caught, contacts = [render_world(world, path=path)], 0, 0
     for step in tqdm(range(cfg.steps), desc="demo", unit="step"):
         if brain is not None:
             action = brain.act(world.obs)
@@ -42,10 +43,10 @@ def main(cfg: DemoConfig) -> None:
             path = []
         path.append(world.robot_pos[0].tolist())
         if (step + 1) % cfg.gif_every == 0:
-            frames.append(Image.fromarray(render_world(world, path=path)))
+            frames.append(render_world(world, path=path))
     out_dir = run_dir()
-    frames[-1].save(out_dir / "demo.png")
-    frames[0].save(out_dir / "demo.gif", save_all=True, append_images=frames[1:], duration=40, loop=0)
+    Image.fromarray(frames[-1]).save(out_dir / "demo.png")
+    animation(frames, out_dir / "demo.gif", fps=25)
     steps = cfg.steps * cfg.num_worlds
     who = f"brain {cfg.brain}" if brain is not None else "random policy"
     print(f"{steps} env-steps: {caught} targets caught, {contacts} obstacle contacts ({who})")

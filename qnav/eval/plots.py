@@ -97,10 +97,23 @@ def trajectory(recording, width: float, height: float, radius: float, path: str 
 
 
 def animation(frames, path: str | Path, fps: int = 20) -> Path:
-    """An animated GIF of rendered frames."""
+    """An animated GIF of rendered frames (RGB uint8 arrays). The simulator's frames hold few colours, so each is
+    written with its exact palette (a tenth of the time of PIL's quantiser); a frame of more than 256 colours is
+    quantised."""
+    import numpy as np
     from PIL import Image
 
-    images = [Image.fromarray(frame) for frame in frames]
+    images = []
+    for frame in frames:
+        rgb = np.ascontiguousarray(frame[..., :3], dtype=np.uint8)
+        codes = (rgb[..., 0].astype(np.uint32) << 16) | (rgb[..., 1].astype(np.uint32) << 8) | rgb[..., 2]
+        colours, indices = np.unique(codes, return_inverse=True)
+        if len(colours) > 256:
+            images.append(Image.fromarray(rgb).quantize())
+            continue
+        image = Image.fromarray(indices.reshape(codes.shape).astype(np.uint8), mode="P")
+        image.putpalette(np.stack([colours >> 16, (colours >> 8) & 255, colours & 255], axis=1).astype(np.uint8).tobytes())
+        images.append(image)
     path = Path(path)
     images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
     return path
