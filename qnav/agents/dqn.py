@@ -214,7 +214,10 @@ def replay_state(replay: TensorDictReplayBuffer) -> dict:
     """The filled part of the replay memory, its write position and (prioritised) its priorities, for a
     checkpoint (a state_dict of the buffer would hold the whole preallocated capacity)."""
     n = len(replay)
-    state = {"data": replay.storage[:n].clone().to_dict() if n else {}, "cursor": replay.writer._cursor, "n": n}
+    data = replay.storage[:n] if n else None
+    if data is not None and n < replay.storage.max_size:  # torch.save writes a view's whole storage: copy a part
+        data = data.clone()
+    state = {"data": data.to_dict() if n else {}, "cursor": replay.writer._cursor, "n": n}
     if isinstance(replay.sampler, PrioritySampler):
         state["sampler"] = replay.sampler.state_dict()
     return state

@@ -56,7 +56,7 @@ class TrackingConfig(StoreConfig):
     experiment: str | None = None  # null: qnav-<scenario name>
     run_name: str | None = None  # null: <scenario>-<network>-<epsilon>-s<seed>
     log_every: int = 1  # collector batches per logged metric row
-    checkpoint_every: int = 500_000  # frames between checkpoints (also one at the end)
+    checkpoint_every: int = 2_000_000  # frames between checkpoints (also one at the end): 4 in `make train`'s 8M
     checkpoint_replay: bool = True  # the replay memory in checkpoint.pt (its cost: BENCHMARKS.md); false: refilled
     sweep_metric: str = "reward_per_step"  # a multirun's parent run names the job best at this final metric
     sweep_goal: Direction = Direction.maximize

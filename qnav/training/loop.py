@@ -167,7 +167,7 @@ def train(
 
     total, shown = progress.frames + max(frames_to_go, 0), cfg.progress
     bar = tqdm(total=total, initial=progress.frames, unit="frame", unit_scale=True, disable=not shown, desc="train")
-    next_checkpoint = progress.frames + cfg.tracking.checkpoint_every
+    next_checkpoint, saved_at = progress.frames + cfg.tracking.checkpoint_every, None
     interim_every = cfg.eval.interim_every
     next_interim = progress.frames + interim_every
     started_at, frames_at_start, first_batch = time.perf_counter(), progress.frames, progress.batches + 1
@@ -214,8 +214,9 @@ def train(
                     on_eval(progress.frames, figures)
             if progress.frames >= next_checkpoint:
                 checkpoint.save(parts, collector, progress)
-                next_checkpoint += cfg.tracking.checkpoint_every
-        checkpoint.save(parts, collector, progress)
+                next_checkpoint, saved_at = next_checkpoint + cfg.tracking.checkpoint_every, progress.frames
+        if saved_at != progress.frames:  # the end's checkpoint, unless the last batch wrote it
+            checkpoint.save(parts, collector, progress)
     finally:
         bar.close()
         collector.shutdown()
