@@ -169,6 +169,34 @@ def last_step(run_id: str, metric: str) -> int:
     return max((m.step for m in MlflowClient().get_metric_history(run_id, metric)), default=-1)
 
 
+class MetricRows:
+    """Rows of a run's metrics (one per step), sent to the store together every `every_s` seconds and on `flush`,
+    each row with the time it was made: a SQLite store spends about 10 ms of CPU on a row logged alone, which at
+    one row a collector batch was a tenth of a training run, and under 2 ms a row in batches."""
+
+    def __init__(self, run_id: str, prefix: str, every_s: float = 10.0) -> None:
+        self.run_id, self.prefix, self.every_s = run_id, prefix, every_s
+        self.pending: list[Any] = []
+        self.sent_at = time.monotonic()
+
+    def add(self, step: int, row: Mapping[str, float]) -> None:
+        from mlflow.entities import Metric
+
+        now = int(time.time() * 1000)
+        self.pending += [Metric(f"{self.prefix}{k}", float(v), now, step) for k, v in row.items()]
+        if time.monotonic() - self.sent_at >= self.every_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send the pending rows (asynchronously: training goes on while the store writes them)."""
+        from mlflow import MlflowClient
+
+        client = MlflowClient()
+        for start in range(0, len(self.pending), 1000):  # MLflow's most metrics in one batch
+            client.log_batch(self.run_id, metrics=self.pending[start : start + 1000], synchronous=False)
+        self.pending, self.sent_at = [], time.monotonic()
+
+
 def catch_up(run_id: str, history: list[dict[str, float]], prefix: str) -> int:
     """Log the rows of a run's metric history (one per step, `frames` its step) whose step the store lacks: those
     lost while the store was away, after MLflow's bounded retries. Returns how many rows were logged."""

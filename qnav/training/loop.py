@@ -171,6 +171,7 @@ def train(
     interim_every = cfg.eval.interim_every
     next_interim = progress.frames + interim_every
     started_at, frames_at_start, first_batch = time.perf_counter(), progress.frames, progress.batches + 1
+    rows = tracking.MetricRows(run_id, "train.")  # the learning curve, in batches of rows
     try:  # the collector's processes end with the run, whatever ends it (Ctrl-C included)
         for progress.batches, batch in enumerate(collector if frames_to_go > 0 else [], start=first_batch):
             # collect: a batch of frames_per_batch frames from the behaviour policy, which explores less with each
@@ -198,8 +199,7 @@ def train(
                 row = batch_row(batch, parts, batch_losses, frames_per_s)
                 progress.history.append({"frames": progress.frames, **row})
                 if progress.frames > logged_until:
-                    metrics = {f"train.{k}": v for k, v in row.items()}
-                    mlflow.log_metrics(metrics, step=progress.frames, synchronous=False)
+                    rows.add(progress.frames, row)
                 bar.set_postfix(bar_postfix(row), refresh=False)
             bar.update(frames_in_batch)
 
@@ -220,6 +220,7 @@ def train(
     finally:
         bar.close()
         collector.shutdown()
+        rows.flush()
     elapsed = time.perf_counter() - started_at
     if run_id is not None:  # what a store that went away missed (its retries spent) is logged now, from the history
         tracking.catch_up(run_id, progress.history, "train.")
