@@ -61,7 +61,7 @@ def test_iqm_bootstrap_and_probability_of_improvement():
     stack_a, stack_b = rng.normal(size=(6, 3, 5)), rng.integers(0, 2, size=(6, 2, 5)).astype(float)
     assert np.array_equal(stats.iqm(stack_a), [stats.iqm(m) for m in stack_a])
     for lower in (False, True):
-        one_by_one = [stats.probability_of_improvement(a, b, lower) for a, b in zip(stack_a, stack_b)]
+        one_by_one = [stats.probability_of_improvement(a, b, lower) for a, b in zip(stack_a, stack_b, strict=True)]
         assert np.array_equal(stats.probability_of_improvement(stack_a, stack_b, lower), one_by_one)
 
 

@@ -112,7 +112,8 @@ def animation(frames, path: str | Path, fps: int = 20) -> Path:
             images.append(Image.fromarray(rgb).quantize())
             continue
         image = Image.fromarray(indices.reshape(codes.shape).astype(np.uint8), mode="P")
-        image.putpalette(np.stack([colours >> 16, (colours >> 8) & 255, colours & 255], axis=1).astype(np.uint8).tobytes())
+        palette = np.stack([colours >> 16, (colours >> 8) & 255, colours & 255], axis=1).astype(np.uint8)
+        image.putpalette(palette.tobytes())
         images.append(image)
     path = Path(path)
     images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)

@@ -126,9 +126,10 @@ def stratified_bootstrap(
     rng = np.random.default_rng(seed)
     picks = [np.empty((reps, *m.shape), dtype=np.int64) for m in matrices]
     for rep in range(reps):  # the draws in the order of one resample at a time: the same intervals as ever
-        for m, pick in zip(matrices, picks):
+        for m, pick in zip(matrices, picks, strict=True):
             pick[rep] = rng.integers(0, m.shape[0], size=m.shape)
-    samples = [np.take_along_axis(np.broadcast_to(m, pick.shape), pick, axis=1) for m, pick in zip(matrices, picks)]
+    pairs = zip(matrices, picks, strict=True)
+    samples = [np.take_along_axis(np.broadcast_to(m, pick.shape), pick, axis=1) for m, pick in pairs]
     tail = (1 - level) / 2 * 100
     low, high = np.percentile(statistic(*samples), [tail, 100 - tail])
     return float(statistic(*matrices)), float(low), float(high)
