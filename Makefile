@@ -4,6 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+DEV_STAMP := $(VENV)/.installed-dev
 # torch: where nvidia-smi lists a GPU, PyPI's torch 2.14.1 (a CUDA build on Linux), the version torchrl 0.14.1's C++
 # extension is built against; elsewhere the CPU build of 2.13.0. `make setup TORCH=...` picks another.
 TORCH ?= $(shell nvidia-smi -L 2>/dev/null | grep -q '^GPU' && echo torch==2.14.1 || echo torch==2.13.0)
@@ -12,14 +13,20 @@ SMOKE := debug=tiny tracking.experiment=qnav-smoke hydra.run.dir=outputs/smoke
 
 .PHONY: setup train smoke demo bench brains results headline paper paper-report goal goal-report test test-fast test-slow test-cluster lint clean
 
+# Two stamps: the platform (what `make train` and the other commands need), then the extras the tests also use
+# (SB3, ONNX export, pytest, ruff). The light core alone is `pip install qnav`.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q $(TORCH)
-	$(BIN)/pip install -q -e ".[platform,sb3,export,dev]"  # every extra: the light core alone is `pip install qnav`
+	$(BIN)/pip install -q -e ".[platform]"
 	touch $(STAMP)
 
-setup: $(STAMP)
+$(DEV_STAMP): $(STAMP)
+	$(BIN)/pip install -q -e ".[platform,sb3,export,dev]"
+	touch $(DEV_STAMP)
+
+setup: $(DEV_STAMP)
 
 train: $(STAMP)
 	$(BIN)/qnav train $(ARGS)
@@ -140,26 +147,26 @@ goal-report: $(STAMP)
 	done; done
 
 # Two test processes (pytest-xdist), one per core; a worker takes the next test when it is free (worksteal).
-test: $(STAMP)
+test: $(DEV_STAMP)
 	$(BIN)/python -m pytest -q -n auto --dist worksteal $(ARGS)
 
 # The fast tier, in one process: every test that neither starts a process of its own (`subprocess`: the qnav command,
 # a probe) nor evaluates or trains at size (`heavy`), nor is slow or cluster.
-test-fast: $(STAMP)
+test-fast: $(DEV_STAMP)
 	$(BIN)/python -m pytest -q -m 'not slow and not cluster and not subprocess and not heavy' $(ARGS)
 
-test-slow: $(STAMP)
+test-slow: $(DEV_STAMP)
 	$(BIN)/python -m pytest -q -m slow $(ARGS)
 
 # Sweeps and tuning through a real SLURM cluster (tests/test_cluster.py): munge, slurmctld and slurmd from a
 # scratch configuration and an MLflow server, all started on this machine and stopped after. As root; installs
 # Debian's slurm-wlm and munge when they are missing.
-test-cluster: $(STAMP)
+test-cluster: $(DEV_STAMP)
 	@PATH="$$PATH:/usr/sbin:/sbin" command -v slurmctld >/dev/null || \
 		(apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q slurm-wlm munge)
 	$(BIN)/python -m pytest -q -m cluster $(ARGS)
 
-lint: $(STAMP)
+lint: $(DEV_STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
 
 clean:
