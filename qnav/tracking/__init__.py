@@ -174,7 +174,7 @@ class MetricRows:
     each row with the time it was made: a SQLite store spends about 10 ms of CPU on a row logged alone, which at
     one row a collector batch was a tenth of a training run, and under 2 ms a row in batches."""
 
-    def __init__(self, run_id: str, prefix: str, every_s: float = 10.0) -> None:
+    def __init__(self, run_id: str | None, prefix: str, every_s: float = 10.0) -> None:
         self.run_id, self.prefix, self.every_s = run_id, prefix, every_s
         self.pending: list[Any] = []
         self.sent_at = time.monotonic()
@@ -182,6 +182,8 @@ class MetricRows:
     def add(self, step: int, row: Mapping[str, float]) -> None:
         from mlflow.entities import Metric
 
+        if self.run_id is None:  # no run: nothing to send
+            return
         now = int(time.time() * 1000)
         self.pending += [Metric(f"{self.prefix}{k}", float(v), now, step) for k, v in row.items()]
         if time.monotonic() - self.sent_at >= self.every_s:
@@ -189,12 +191,18 @@ class MetricRows:
 
     def flush(self) -> None:
         """Send the pending rows (asynchronously: training goes on while the store writes them)."""
-        from mlflow import MlflowClient
-
-        client = MlflowClient()
-        for start in range(0, len(self.pending), 1000):  # MLflow's most metrics in one batch
-            client.log_batch(self.run_id, metrics=self.pending[start : start + 1000], synchronous=False)
+        if self.pending:
+            log_batches(self.run_id, self.pending, synchronous=False)
         self.pending, self.sent_at = [], time.monotonic()
+
+
+def log_batches(run_id: str, metrics: list[Any], synchronous: bool = True) -> None:
+    """Log MLflow `Metric`s to run `run_id` in batches of MLflow's most metrics in one call (1000)."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient()
+    for start in range(0, len(metrics), 1000):
+        client.log_batch(run_id, metrics=metrics[start : start + 1000], synchronous=synchronous)
 
 
 def catch_up(run_id: str, history: list[dict[str, float]], prefix: str) -> int:
@@ -209,9 +217,7 @@ def catch_up(run_id: str, history: list[dict[str, float]], prefix: str) -> int:
     have = {m.step for m in client.get_metric_history(run_id, f"{prefix}frames_per_s")}
     missing = [row for row in history if int(row["frames"]) not in have]
     metrics = [Metric(f"{prefix}{k}", float(v), now, int(row["frames"])) for row in missing for k, v in row.items()]
-    metrics = [m for m in metrics if m.key != f"{prefix}frames"]
-    for start in range(0, len(metrics), 1000):  # MLflow's most metrics in one batch
-        client.log_batch(run_id, metrics=metrics[start : start + 1000])
+    log_batches(run_id, [m for m in metrics if m.key != f"{prefix}frames"])
     return len(missing)
 
 
