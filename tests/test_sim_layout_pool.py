@@ -165,3 +165,13 @@ def test_a_compiled_pool_matches_the_eager_pool_across_new_plans(batch):
         eager.reset(done)
         fused.reset(done)
         assert torch.equal(eager.layout, fused.layout)
+
+
+def test_the_pool_benchmark_times_the_office_one_plan_and_the_pool_in_one_row():
+    from qnav.sim import bench
+
+    row = bench.measure_pool(pool=3, batch=4, device="cpu", repeats=1, compile=False, steps=6)
+    assert {"office", "one_plan", "pool"} <= row.keys() and all(row[k] > 0 for k in ("office", "one_plan", "pool"))
+    assert row["segments"] > len(World(make_scenario("dynamic"), 1).laser.segments)  # the plans' walls, padded
+    line = bench.pool_line(3, 4, row)
+    assert line.count("|") == bench.POOL_TABLE[-1].count("|") and line.startswith(f"| 3 | {row['segments']} | 4 |")

@@ -6,7 +6,7 @@ eager torch reading that tests/test_raycast.py checks against a float64 referenc
 torch and `qnav.sim`, so a machine with its own torch (a GPU host) runs it from the working tree. `qnav bench`
 prints the same figures beside the TorchRL and Gymnasium envs'. `--pool P` adds a batch of different layouts
 (`layout_pool`: each world its own procedural plan, drawn per episode) against `dynamic`, timed in turns in one
-process, since on a loaded host only such a ratio means much.
+process, since on a loaded host only such a ratio means much, beside every world in one of its plans.
 """
 
 from __future__ import annotations
@@ -82,38 +82,47 @@ def measure(scenario: str, batch: int, device: str, repeats: int, compile: bool 
     return row
 
 
-def measure_pool(pool: int, batch: int, device: str, repeats: int, compile: bool = True) -> dict[str, float]:
-    """`dynamic` in a pool of `pool` procedural plans (`layout_pool`) against `dynamic` in the office: env-steps/s
-    of each (medians of `repeats` timings taken in turns, after both are warm) and the plans' most segments."""
-    office = World(make_scenario("dynamic"), batch, device=device, seed=0, compile=compile)
-    plans = make_scenario("dynamic", layout="procedural", layout_pool=pool)
-    pooled = World(plans, batch, device=device, seed=0, compile=compile)
-    steps = steps_for(batch)
-    actions = torch.randint(0, 4, (steps, batch), device=office.device)
-    for world in (office, pooled):
+def measure_pool(
+    pool: int, batch: int, device: str, repeats: int, compile: bool = True, steps: int | None = None
+) -> dict[str, float]:
+    """`dynamic` in a pool of `pool` procedural plans (`layout_pool`) against `dynamic` in the office and in the
+    pool's first plan alone (every world in it: the cost of the plans' walls without the mix): env-steps/s of each
+    (medians of `repeats` timings taken in turns, after all are warm) and the plans' most segments."""
+    worlds = {
+        "office": make_scenario("dynamic"),
+        "one_plan": make_scenario("dynamic", layout="procedural"),
+        "pool": make_scenario("dynamic", layout="procedural", layout_pool=pool),
+    }
+    worlds = {key: World(scenario, batch, device=device, seed=0, compile=compile) for key, scenario in worlds.items()}
+    steps = steps or steps_for(batch)
+    actions = torch.randint(0, 4, (steps, batch), device=worlds["office"].device)
+    for world in worlds.values():
         time_world(world, actions[:5])
-    times: dict[str, list[float]] = {"office": [], "pool": []}
+    times: dict[str, list[float]] = {key: [] for key in worlds}
     for _ in range(repeats):
-        times["office"].append(time_world(office, actions))
-        times["pool"].append(time_world(pooled, actions))
-    office_rate, pool_rate = (batch * steps / statistics.median(times[k]) for k in ("office", "pool"))
-    return {"office": office_rate, "pool": pool_rate, "segments": pooled.laser.segments.shape[-2]}
+        for key, world in worlds.items():
+            times[key].append(time_world(world, actions))
+    row = {key: batch * steps / statistics.median(seconds) for key, seconds in times.items()}
+    return {**row, "segments": worlds["pool"].laser.segments.shape[-2]}
 
 
 POOL_TABLE = [
     "",
     "A batch of different layouts (`layout_pool`): `dynamic` with each world in its own procedural plan, drawn",
-    "per episode, against `dynamic` in the office; timed in turns in one process (medians):",
+    "per episode, against `dynamic` in the office and in the pool's first plan alone (the plans' walls without",
+    "the mix); timed in turns in one process (medians):",
     "",
-    "| plans | most segments | B | office env-steps/s | pool env-steps/s | office / pool |",
-    "|---:|---:|---:|---:|---:|---:|",
+    "| plans | most segments | B | office env-steps/s | one plan env-steps/s | pool env-steps/s | office / pool "
+    "| one plan / pool |",
+    "|---:|---:|---:|---:|---:|---:|---:|---:|",
 ]
 
 
 def pool_line(pool: int, batch: int, row: dict[str, float]) -> str:
     """A row of `POOL_TABLE` from `measure_pool`'s figures."""
-    office, pooled = row["office"], row["pool"]
-    return f"| {pool} | {row['segments']} | {batch} | {office:,.0f} | {pooled:,.0f} | {office / pooled:.2f} |"
+    office, one, pooled = row["office"], row["one_plan"], row["pool"]
+    rates = f"{office:,.0f} | {one:,.0f} | {pooled:,.0f} | {office / pooled:.2f} | {one / pooled:.2f}"
+    return f"| {pool} | {row['segments']} | {batch} | {rates} |"
 
 
 HEADER = "| preset | B | sim env-steps/s |\n|---|---:|---:|"
