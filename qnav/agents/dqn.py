@@ -213,11 +213,11 @@ def write_priorities(replay: TensorDictReplayBuffer, sample: TensorDictBase) -> 
 def replay_state(replay: TensorDictReplayBuffer) -> dict:
     """The filled part of the replay memory, its write position and (prioritised) its priorities, for a
     checkpoint (a state_dict of the buffer would hold the whole preallocated capacity)."""
-    n = len(replay)
-    data = replay.storage[:n] if n else None
-    if data is not None and n < replay.storage.max_size:  # torch.save writes a view's whole storage: copy a part
-        data = data.clone()
-    state = {"data": data.to_dict() if n else {}, "cursor": replay.writer._cursor, "n": n}
+    n, data = len(replay), {}
+    if n:  # torch.save writes a view's whole storage: a part is copied, a full memory saved as it is
+        filled = replay.storage[:n]
+        data = (filled.clone() if n < replay.storage.max_size else filled).to_dict()
+    state = {"data": data, "cursor": replay.writer._cursor, "n": n}
     if isinstance(replay.sampler, PrioritySampler):
         state["sampler"] = replay.sampler.state_dict()
     return state

@@ -88,12 +88,12 @@ def measure_pool(
     """`dynamic` in a pool of `pool` procedural plans (`layout_pool`) against `dynamic` in the office and in the
     pool's first plan alone (every world in it: the cost of the plans' walls without the mix): env-steps/s of each
     (medians of `repeats` timings taken in turns, after all are warm) and the plans' most segments."""
-    worlds = {
+    scenarios = {
         "office": make_scenario("dynamic"),
         "one_plan": make_scenario("dynamic", layout="procedural"),
         "pool": make_scenario("dynamic", layout="procedural", layout_pool=pool),
     }
-    worlds = {key: World(scenario, batch, device=device, seed=0, compile=compile) for key, scenario in worlds.items()}
+    worlds = {key: World(c, batch, device=device, seed=0, compile=compile) for key, c in scenarios.items()}
     steps = steps or steps_for(batch)
     actions = torch.randint(0, 4, (steps, batch), device=worlds["office"].device)
     for world in worlds.values():

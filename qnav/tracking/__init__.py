@@ -180,10 +180,10 @@ class MetricRows:
         self.sent_at = time.monotonic()
 
     def add(self, step: int, row: Mapping[str, float]) -> None:
-        from mlflow.entities import Metric
-
         if self.run_id is None:  # no run: nothing to send
             return
+        from mlflow.entities import Metric
+
         now = int(time.time() * 1000)
         self.pending += [Metric(f"{self.prefix}{k}", float(v), now, step) for k, v in row.items()]
         if time.monotonic() - self.sent_at >= self.every_s:
