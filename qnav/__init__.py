@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
+from qnav.cpu import load_mkl_shim
+
+load_mkl_shim()  # before torch loads MKL: its AVX-512 kernels on AMD processors too (qnav/cpu.py)
+
 try:
     import gymnasium
 except ModuleNotFoundError:  # `qnav.sim` alone needs torch only (`python -m qnav.sim.bench` on a bare GPU host)

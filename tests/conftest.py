@@ -3,6 +3,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import qnav  # noqa: F401  (before torch: the tests run with the numerics the `qnav` command has, qnav/cpu.py)
+
+# isort: split
 import pytest
 import torch
 from helpers.cli import Qnav

@@ -10,6 +10,7 @@ QNAV = Path(__file__).resolve().parents[1] / "qnav"
 MODULES = sorted(QNAV.rglob("*.py"))
 SHARED = {"app", "schema", "help"}  # what the commands share in qnav/cli; every other module there is a command's
 LAYERS = {  # a package imports only from lower layers (and from itself); `qnav` alone is the version
+    "cpu": -1,  # qnav/cpu.py, a module: the machine (flags, C libraries, MKL's kernels), beneath all, without torch
     "sim": 0,
     "brains": 0,
     "envs": 1,

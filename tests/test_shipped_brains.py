@@ -2,7 +2,10 @@
 it was trained (a change to the simulator, the sensor or the brain's loading that alters what it does shows up
 here), and was trained at a clean commit of this history with today's recipe."""
 
+import json
+import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -13,6 +16,7 @@ from omegaconf import OmegaConf
 from qnav.agents.brain import load_brain
 from qnav.cli import schema
 from qnav.cli.study import as_dict, recipe
+from qnav.cpu import mkl_shim_loaded
 from qnav.eval import evaluate
 from qnav.sim import ScenarioConfig
 
@@ -23,16 +27,9 @@ REPO = Path(__file__).resolve().parents[1]
 FIGURES = ("reward_per_step", "targets_per_1k", "contacts_per_1k", "safety_rate", "collision_index_mean")
 
 
-@pytest.mark.heavy
-@pytest.mark.parametrize(
-    "name",
-    ["dynamic", "stationary", pytest.param("waterworld", marks=pytest.mark.slow)],  # 500k ticks at steady state
-)
-def test_a_shipped_brain_scores_exactly_what_it_recorded_on_its_own_evaluation(name):
-    """The same seeds, worlds and ticks as the training run's final evaluation, on the compiled world as it ran
-    there: the world and the brain are deterministic, so every figure comes back (to float rounding in a mean).
-    The eager world is no substitute here: its float operations differ in the last bit, which over thousands of
-    ticks turns some action, and the moving worlds drift apart (dynamic: 0.0330 against 0.0328)."""
+def shipped_figures(name: str) -> tuple[dict, dict]:
+    """The figures `pretrained:<name>` recorded on its training run's final evaluation, and those it scores now on
+    the same seeds, worlds and ticks, on the compiled world as it ran there."""
     brain = load_brain(f"pretrained:{name}")
     provenance = brain.spec["provenance"]
     recorded, ev = provenance["figures"][name], provenance["config"]["eval"]
@@ -47,8 +44,33 @@ def test_a_shipped_brain_scores_exactly_what_it_recorded_on_its_own_evaluation(n
         result = evaluate(scenario, brain.act, ev["num_envs"], ev["steps"], seeds, compile=True, **window)
     finally:
         torch.set_num_threads(threads)
+    return {m: recorded[m] for m in FIGURES}, {m: result.figures[m] for m in FIGURES}
+
+
+@pytest.mark.heavy
+@pytest.mark.parametrize(
+    "name",
+    ["dynamic", "stationary", pytest.param("waterworld", marks=pytest.mark.slow)],  # 500k ticks at steady state
+)
+def test_a_shipped_brain_scores_exactly_what_it_recorded_on_its_own_evaluation(name):
+    """The world and the brain are deterministic, so every figure comes back (to float rounding in a mean). The
+    eager world is no substitute: its float operations differ in the last bit, which over thousands of ticks
+    turns some action, and the moving worlds drift apart (dynamic: 0.0330 against 0.0328). So do the matrix
+    kernels': the evaluation runs in a process with those of the brain's run (`provenance.mkl_shim`, qnav/cpu.py;
+    absent, MKL's own, the only ones before the shim) where they are not this process's."""
+    shim = load_brain(f"pretrained:{name}").spec["provenance"].get("mkl_shim", False)
+    if shim == mkl_shim_loaded():
+        recorded, measured = shipped_figures(name)
+    else:
+        code = (
+            f"import qnav, json, sys; sys.path.insert(0, {str(REPO / 'tests')!r}); "
+            f"from test_shipped_brains import shipped_figures; print(json.dumps(shipped_figures({name!r})))"
+        )
+        env = {**os.environ, "QNAV_MKL_SHIM": "1" if shim else "0"}
+        done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        recorded, measured = json.loads(done.stdout.splitlines()[-1])
     for metric in FIGURES:
-        assert result.figures[metric] == pytest.approx(recorded[metric], rel=1e-6), metric
+        assert measured[metric] == pytest.approx(recorded[metric], rel=1e-6), metric
 
 
 def differences(recorded: dict, now: dict, prefix: str = "") -> list[str]:

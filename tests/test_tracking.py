@@ -5,6 +5,7 @@ import subprocess
 from pathlib import Path
 
 from qnav import tracking
+from qnav.cpu import mkl_shim_loaded
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -22,6 +23,7 @@ def test_code_tags_read_qnavs_checkout_from_any_directory(tmp_path, monkeypatch)
     assert tracking.code_tags() == {
         "mlflow.source.git.commit": head,
         "qnav.git_dirty": "true" if status.strip() else "false",
+        "qnav.mkl_shim": str(mkl_shim_loaded()).lower(),
     }
 
 

@@ -22,6 +22,7 @@ from qnav.agents.dqn import make_collector, make_transitions, write_priorities
 from qnav.agents.networks import QNetwork
 from qnav.cli.app import hydra_app, run_dir
 from qnav.cli.schema import TrainConfig
+from qnav.cpu import mkl_shim_loaded
 from qnav.training.loop import batch_row, build
 
 BATCHES, REPEATS, WARMUP = 20, 5, 3  # collector batches per measured stretch, stretches per path, batches before
@@ -201,11 +202,12 @@ def main(cfg: TrainConfig) -> None:
 
     workers = cfg.collector.workers
     where = f"{workers} collector process(es) beside the learner" if workers else "collection and updates in turn"
+    mkl = "MKL with qnav's shim (AVX-512 kernels on AMD, qnav/cpu.py)" if mkl_shim_loaded() else "MKL's own kernels"
     lines = [
         f"Measured {started:%Y-%m-%d %H:%M}, {cfg.threads} torch thread(s) per process, scenario {cfg.scenario.name}, "
         f"{cfg.collector.num_envs} envs, {fpb} frames and {algo.updates_per_batch} updates of {algo.batch_size} per "
         f"batch ({samples_per_frame:g} samples a frame), network {cfg.network.name}, n_step {algo.n_step}, "
-        f"double_dqn {algo.double_dqn}, {where}. Medians of {REPEATS}, interleaved: pipelines over {BATCHES} "
+        f"double_dqn {algo.double_dqn}, {where}, {mkl}. Medians of {REPEATS}, interleaved: pipelines over {BATCHES} "
         f"batches, bare updates over {BARE_UPDATES} updates. Frames/s of an update alone: its samples/s / "
         f"{samples_per_frame:g}.",
         "",

@@ -8,11 +8,9 @@ a package in inductor's cache directory, from which later worlds of that scenari
 
 from __future__ import annotations
 
-import getpass
 import hashlib
 import os
 import platform
-import re
 import tempfile
 import warnings
 from collections.abc import Callable
@@ -21,30 +19,9 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from qnav.cpu import cache_dir, cpu_flags
+
 SOURCES = Path(__file__).parent  # the simulator's code: a change to any of it builds anew
-
-
-def cache_dir() -> Path:
-    """Inductor's cache directory, found by inductor's rule (`TORCHINDUCTOR_CACHE_DIR`, else `torchinductor_<user>`
-    in the temporary directory) without importing inductor, which takes seconds: looking for a package or the C
-    kernel costs an uncompiled world's start nothing."""
-    root = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
-    if root is None:
-        try:
-            user = getpass.getuser()
-        except (KeyError, ModuleNotFoundError, OSError):
-            user = f"uid_{os.getuid()}" if hasattr(os, "getuid") else "unknown_user"
-        root = os.path.join(tempfile.gettempdir(), "torchinductor_" + re.sub(r'[\\/:*?"<>|]', "_", user))
-    return Path(root).absolute()
-
-
-def cpu_flags() -> str:
-    """The CPU's feature flags (its instruction sets: what inductor's kernels are built for), as the OS lists them."""
-    try:
-        cpuinfo = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return platform.processor()
-    return next((line for line in cpuinfo.splitlines() if line.startswith(("flags", "Features"))), "")
 
 
 def cache_path(key: str) -> Path:

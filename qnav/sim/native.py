@@ -17,18 +17,13 @@ torch graphs.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
 import platform
-import shutil
-import subprocess
-import tempfile
 from functools import cache
 from pathlib import Path
 
 import torch
 
-from qnav.sim import aot
+from qnav import cpu
 
 SOURCE = r"""
 #include <math.h>
@@ -165,40 +160,23 @@ def _flags() -> list[str]:
     """The compiler's flags: IEEE float32 as torch computes it (no fused multiply-adds, no fast math; no trapping,
     so the loops' selections vectorise), with AVX2 where the CPU has it."""
     flags = ["-O3", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno", "-fno-trapping-math"]
-    try:
-        cpu = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        cpu = ""
-    if platform.machine() in ("x86_64", "AMD64") and " avx2" in cpu:
+    if platform.machine() in ("x86_64", "AMD64") and " avx2" in cpu.cpu_flags():
         flags += ["-mavx2"]
     return flags
 
 
 def library_path(compiler: str, source: str = SOURCE, name: str = "sense") -> Path:
     """Where a built kernel lives: inductor's cache directory, named by its source, flags and machine."""
-    key = "\n".join((source, compiler, *_flags(), platform.machine(), platform.system()))
-    return aot.cache_dir() / "qnav_native" / f"{name}_{hashlib.sha256(key.encode()).hexdigest()[:32]}.so"
+    return cpu.library_path(compiler, source, name, _flags())
 
 
 def build(source: str, name: str) -> ctypes.CDLL | None:
     """The C `source` as a library, built with the system's C compiler on first use and kept at `library_path`;
     None where no C compiler is found, the build fails or the library cannot be written or loaded."""
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        return None
-    path = library_path(compiler, source, name)
+    path = cpu.build_library(source, name, _flags())
     try:
-        if not path.exists():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=path.parent) as work:
-                code, built = Path(work) / f"{name}.c", Path(work) / f"{name}.so"
-                code.write_text(source)
-                command = [compiler, *_flags(), str(code), "-o", str(built), "-lm"]
-                if subprocess.run(command, capture_output=True).returncode != 0:
-                    return None
-                os.replace(built, path)  # whole or not at all: another process may be loading it
-        return ctypes.CDLL(str(path))
-    except (OSError, subprocess.SubprocessError):
+        return None if path is None else ctypes.CDLL(str(path))
+    except OSError:
         return None
 
 

@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import Any
 from unittest import mock
 
+from qnav.cpu import mkl_shim_loaded
+
 OUTPUTS = Path("outputs")
 EXPERIMENT_KIND = ("mlflow.experimentKind", "custom_model_development")
 HEARTBEAT = "qnav.heartbeat"  # tag: the unix time a live run's process last said it is alive
@@ -293,5 +295,9 @@ def code_version() -> str:
 
 
 def code_tags() -> dict[str, str]:
-    """The MLflow tags that say which code made a run."""
-    return {"mlflow.source.git.commit": git_commit(), "qnav.git_dirty": str(git_dirty()).lower()}
+    """The MLflow tags that say which code made a run, and with which matrix kernels (qnav/cpu.py)."""
+    return {
+        "mlflow.source.git.commit": git_commit(),
+        "qnav.git_dirty": str(git_dirty()).lower(),
+        "qnav.mkl_shim": str(mkl_shim_loaded()).lower(),
+    }

@@ -19,6 +19,7 @@ from qnav.agents.brain import annotate_brain
 from qnav.agents.config import AlgoKind
 from qnav.baselines import Policy, random_policy
 from qnav.baselines.tabular import train_tabular
+from qnav.cpu import mkl_shim_loaded
 from qnav.eval import evaluate
 from qnav.eval.plots import learning_curves
 from qnav.eval.summary import log_evaluation
@@ -181,6 +182,7 @@ def run_training(
                 "config": OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True),
                 "commit": code["mlflow.source.git.commit"],
                 "dirty": code["qnav.git_dirty"] == "true",  # uncommitted changes to tracked files
+                "mkl_shim": mkl_shim_loaded(),  # which matrix kernels trained it (qnav/cpu.py)
                 "mlflow_run_id": run.info.run_id,
                 "trained_on": time.strftime("%Y-%m-%d"),
                 "train_seconds": round(result.seconds, 1),
