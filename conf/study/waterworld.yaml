@@ -6,4 +6,4 @@ arms:
 baselines: [potential_field, greedy, random]
 train_seeds: [0, 1, 2]
 scenarios: [waterworld]
-ceiling: false  # the privileged planner's eager ticks over the 10k-tick burn-in: about 45 minutes on 2 cores
+ceiling: true  # the privileged planner (its row: the headroom at steady state), over each report seed's 10k-tick burn-in
