@@ -53,6 +53,7 @@ tables:
       - {method: potential_field, label: tuned potential field}
       - {method: greedy, label: greedy chaser}
       - {method: random, label: random}
+      - {method: oracle, label: "*oracle (privileged)*", italic: true}
   - id: generalisation
     study: generalisation
     metric: reward_per_step
