@@ -4,10 +4,11 @@ kernels on AMD processors.
 torch's CPU wheels link Intel's MKL for float32 matrix products, and MKL runs its AVX-512 kernels only where the
 processor says it is Intel's: on an AMD processor with AVX-512 (Zen 4 and later) it runs its AVX2 ones. On this
 project's EPYC, one thread, the products of the default network's layers (512 x 152 x 256, 512 x 256 x 256) run at
-77 GFLOP/s so, and at 185 with the AVX-512 kernels; an update is mostly such products, so training runs at about
-2.2x (BENCHMARKS.md). MKL asks one function, `mkl_serv_intel_cpu_true`, and a library that defines it as 1, loaded
-into the process's global scope before torch loads MKL, answers first; MKL then picks its kernels by the CPU's
-feature flags, as on an Intel processor with the same ones.
+77 GFLOP/s with MKL's choice and at 185 with the AVX-512 kernels; an update is mostly such products, so training
+runs 1.6-2.2x as fast (`qnav bench-train` in turns, BENCHMARKS.md). MKL asks one function,
+`mkl_serv_intel_cpu_true`, and a library that defines it as 1, loaded into the process's global scope before torch
+loads MKL, answers first; MKL then picks its kernels by the CPU's feature flags, as on an Intel processor with the
+same ones.
 
 `import qnav` loads that library (`load_mkl_shim`) when all of these hold: Linux on x86-64, an AMD CPU with
 AVX-512F, torch not yet imported (MKL's symbol is bound when torch loads: `import qnav` before `import torch`), a C
